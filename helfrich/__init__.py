@@ -1,0 +1,31 @@
+"""helfrich: Canham-Helfrich-Evans bending energy of closed triangle meshes.
+
+Conventions: vertices (n, 3) float64, faces (m, 3) int64 counter-clockwise seen from
+outside; H = (k1 + k2)/2 > 0 on an outward sphere (H = 1/R); W = 2 kappa_b int (H - H0)^2;
+e = W / (8 pi kappa_b); reduced volume v = 6 sqrt(pi) V / A^(3/2).
+"""
+
+from .curvature import METHODS, curvature_state, mean_curvature
+from .energy import EnergyTerms, bending_energy, energy
+from .errors import HelfrichError, MeshError, MeshOrientationWarning
+from .generators import (
+    ellipsoid,
+    icosphere,
+    irregular_ellipsoid,
+    irregular_icosphere,
+    irregular_torus,
+    torus,
+)
+from .io import read, write
+from .mesh import Mesh
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Mesh", "MeshError", "MeshOrientationWarning", "HelfrichError",
+    "read", "write",
+    "icosphere", "ellipsoid", "torus", "irregular_icosphere", "irregular_ellipsoid", "irregular_torus",
+    "mean_curvature", "curvature_state", "METHODS",
+    "bending_energy", "energy", "EnergyTerms",
+    "__version__",
+]

@@ -1,0 +1,57 @@
+"""P1 finite-element matrices on flat triangles.
+
+Local (m, 3, 3) blocks are scattered with one ``np.bincount`` into the CSR pattern that
+:class:`helfrich.mesh.Topology` computes once per connectivity, so moving vertices only
+refreshes values.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from .geometry import corner_cotangents, face_areas, vertex_areas
+
+__all__ = ["local_mass", "local_stiffness", "mass_matrix", "lumped_mass", "stiffness_matrix"]
+
+_MASS_REF = (np.ones((3, 3)) + np.eye(3)) / 12.0  # consistent P1 mass on a unit-area triangle
+
+
+def local_mass(areas: np.ndarray) -> np.ndarray:
+    """Consistent P1 mass blocks |T|/12 [[2,1,1],[1,2,1],[1,1,2]]: (m, 3, 3)."""
+    return areas[:, None, None] * _MASS_REF
+
+
+def local_stiffness(cot: np.ndarray) -> np.ndarray:
+    """P1 stiffness blocks from corner cotangents (m, 3): (m, 3, 3).
+
+    The entry between corners a and b is -cot(c)/2 with c the third corner; rows sum to 0.
+    """
+    m = cot.shape[0]
+    K = np.empty((m, 3, 3))
+    for k in range(3):  # corner k is opposite the local edge ((k+1)%3, (k+2)%3)
+        a, b = (k + 1) % 3, (k + 2) % 3
+        K[:, a, b] = K[:, b, a] = -0.5 * cot[:, k]
+    for k in range(3):
+        K[:, k, k] = 0.0
+        K[:, k, k] = -(K[:, k, (k + 1) % 3] + K[:, k, (k + 2) % 3])
+    return K
+
+
+def mass_matrix(V: np.ndarray, topo, areas: np.ndarray | None = None) -> sp.csr_matrix:
+    """Consistent P1 mass matrix (n, n), symmetric positive definite."""
+    if areas is None:
+        areas = face_areas(V, topo.faces)
+    return topo.pattern.assemble(local_mass(areas))
+
+
+def lumped_mass(V: np.ndarray, topo, areas: np.ndarray | None = None) -> np.ndarray:
+    """Row-sum lumped mass: barycentric vertex areas (n,)."""
+    return vertex_areas(V, topo.faces, areas)
+
+
+def stiffness_matrix(V: np.ndarray, topo, areas: np.ndarray | None = None) -> sp.csr_matrix:
+    """P1 stiffness (cotangent Laplacian) K_ij = int grad phi_i . grad phi_j, (n, n), PSD,
+    K @ 1 = 0."""
+    cot = corner_cotangents(V, topo.faces, areas)
+    return topo.pattern.assemble(local_stiffness(cot))

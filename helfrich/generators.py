@@ -1,0 +1,235 @@
+"""Closed test surfaces with exact geometry: spheres, ellipsoids, tori, and seeded
+irregular variants whose vertices still lie on the exact surface.
+
+Irregular variants move every vertex tangentially (on the exact surface) by a random
+vector of length ``jitter`` times its mean incident edge length, in a random direction.
+Steps that would fold a triangle (flip its normal against the exact surface normal) are
+halved for the vertices involved until no triangle is folded.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .mesh import Mesh
+
+__all__ = [
+    "icosphere",
+    "ellipsoid",
+    "torus",
+    "irregular_icosphere",
+    "irregular_ellipsoid",
+    "irregular_torus",
+    "icosphere_subdivisions_for",
+]
+
+
+def _icosahedron() -> tuple[np.ndarray, np.ndarray]:
+    t = (1.0 + 5.0**0.5) / 2.0
+    V = np.array(
+        [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
+         [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]],
+        dtype=np.float64,
+    )
+    F = np.array(
+        [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+         [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
+         [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]],
+        dtype=np.int64,
+    )
+    return V / np.linalg.norm(V, axis=1)[:, None], F
+
+
+def _subdivide(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One 1-to-4 split; new vertices at edge midpoints, projected to the unit sphere."""
+    n = V.shape[0]
+    he = np.stack([F[:, [0, 1, 2]], F[:, [1, 2, 0]]], axis=2).reshape(-1, 2)  # (3m, 2)
+    key = np.minimum(he[:, 0], he[:, 1]) * n + np.maximum(he[:, 0], he[:, 1])
+    uniq, inv = np.unique(key, return_inverse=True)
+    a, b = uniq // n, uniq % n
+    mid = V[a] + V[b]
+    mid /= np.linalg.norm(mid, axis=1)[:, None]
+    e = (inv.reshape(-1, 3) + n).astype(np.int64)  # midpoint of edges (0,1), (1,2), (2,0)
+    c0, c1, c2 = F[:, 0], F[:, 1], F[:, 2]
+    F2 = np.concatenate(
+        [np.stack([c0, e[:, 0], e[:, 2]], 1), np.stack([c1, e[:, 1], e[:, 0]], 1),
+         np.stack([c2, e[:, 2], e[:, 1]], 1), np.stack([e[:, 0], e[:, 1], e[:, 2]], 1)]
+    )
+    return np.concatenate([V, mid]), F2
+
+
+def _unit_icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
+    if int(subdivisions) != subdivisions or subdivisions < 0:
+        raise ValueError(f"subdivisions must be a non-negative integer, got {subdivisions!r}")
+    V, F = _icosahedron()
+    for _ in range(int(subdivisions)):
+        V, F = _subdivide(V, F)
+    return V, F
+
+
+def icosphere_subdivisions_for(n_vertices: int) -> int:
+    """Smallest subdivision level whose icosphere has at least ``n_vertices`` (10 4^s + 2)."""
+    s = 0
+    while 10 * 4**s + 2 < n_vertices:
+        s += 1
+    return s
+
+
+def icosphere(subdivisions: int = 4, radius: float = 1.0) -> Mesh:
+    """Geodesic sphere: icosahedron split 1-to-4 ``subdivisions`` times, projected.
+
+    Vertices: 10 4^s + 2 (s = 5: 10 242; s = 6: 40 962).
+
+    Examples
+    --------
+    >>> import helfrich
+    >>> helfrich.icosphere(1).n_vertices
+    42
+    """
+    V, F = _unit_icosphere(subdivisions)
+    return Mesh(radius * V, F)
+
+
+def ellipsoid(a: float = 1.0, b: float = 1.5, c: float = 0.8, resolution: int = 4) -> Mesh:
+    """Ellipsoid x^2/a^2 + y^2/b^2 + z^2/c^2 = 1: an icosphere of level ``resolution``
+    stretched along the axes (a structured mesh, vertices on the exact surface)."""
+    V, F = _unit_icosphere(resolution)
+    return Mesh(V * np.array([a, b, c], dtype=np.float64), F)
+
+
+def _torus_grid(nu: int, nv: int) -> np.ndarray:
+    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    p00 = (i * nv + j).ravel()
+    p10 = (((i + 1) % nu) * nv + j).ravel()
+    p01 = (i * nv + (j + 1) % nv).ravel()
+    p11 = (((i + 1) % nu) * nv + (j + 1) % nv).ravel()
+    return np.concatenate([np.stack([p00, p10, p11], 1), np.stack([p00, p11, p01], 1)]).astype(np.int64)
+
+
+def _torus_point(u, v, R, r):
+    return np.stack([(R + r * np.cos(v)) * np.cos(u), (R + r * np.cos(v)) * np.sin(u), r * np.sin(v)], axis=-1)
+
+
+def _torus_sizes(R: float, r: float, resolution) -> tuple[int, int]:
+    if np.ndim(resolution) == 0:
+        nv = int(resolution)
+        nu = max(3, int(round(nv * R / r)))
+    else:
+        nu, nv = (int(x) for x in resolution)
+    if nu < 3 or nv < 3:
+        raise ValueError(f"torus needs at least 3 segments each way, got ({nu}, {nv})")
+    return nu, nv
+
+
+def torus(R: float = 3.0, r: float = 1.0, resolution=32) -> Mesh:
+    """Torus of revolution about z, centre-line radius ``R``, tube radius ``r`` < R.
+
+    ``resolution`` is the number of segments around the tube (the ring gets
+    ``round(resolution R / r)``), or a pair (n_ring, n_tube). Quads on the (u, v)
+    parameter grid are split along one diagonal.
+    """
+    if not 0 < r < R:
+        raise ValueError(f"torus needs 0 < r < R, got R={R}, r={r}")
+    nu, nv = _torus_sizes(R, r, resolution)
+    u, v = np.meshgrid(2 * np.pi * np.arange(nu) / nu, 2 * np.pi * np.arange(nv) / nv, indexing="ij")
+    return Mesh(_torus_point(u.ravel(), v.ravel(), R, r), _torus_grid(nu, nv))
+
+
+# --- irregular variants -------------------------------------------------------------------------
+
+
+def _mean_incident_edge(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    lens = np.linalg.norm(V[he[:, 0]] - V[he[:, 1]], axis=1)
+    n = V.shape[0]
+    return np.bincount(he[:, 0], lens, n) / np.bincount(he[:, 0], minlength=n)
+
+
+def _jitter(place, params0, tangent_step, normal_of, F, rng, max_halvings=30):
+    """Move parameters by ``tangent_step`` (n, d), halving the step of vertices of folded
+    faces until no face normal turns against the exact surface normal."""
+    scale = np.ones(params0.shape[0])
+    for _ in range(max_halvings):
+        p = params0 + scale[:, None] * tangent_step
+        X = place(p)
+        c = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
+        centroid_normal = normal_of(X[F].mean(axis=1))
+        # folded, or squeezed to a sliver much thinner than before
+        folded = np.einsum("ij,ij->i", c, centroid_normal) <= 0.05 * np.linalg.norm(c, axis=1)
+        if not folded.any():
+            return X
+        bad = np.unique(F[folded].ravel())
+        scale[bad] *= 0.5
+    return place(params0)
+
+
+def _random_directions(rng, n, dim):
+    d = rng.standard_normal((n, dim))
+    return d / np.linalg.norm(d, axis=1)[:, None]
+
+
+def irregular_icosphere(subdivisions: int = 4, radius: float = 1.0, jitter: float = 0.3, seed: int = 0) -> Mesh:
+    """Icosphere with every vertex slid on the sphere by ``jitter`` x its mean edge length
+    in a random tangent direction (seeded; fold-free)."""
+    return irregular_ellipsoid(radius, radius, radius, subdivisions, jitter=jitter, seed=seed)
+
+
+def irregular_ellipsoid(
+    a: float = 1.0, b: float = 1.5, c: float = 0.8, resolution: int = 4, jitter: float = 0.3, seed: int = 0
+) -> Mesh:
+    """Ellipsoid whose vertices are slid along the exact surface at random (seeded).
+
+    Vertices move on the unit sphere before the axis stretch, by ``jitter`` times the
+    mean incident edge length *measured on the ellipsoid*, so they stay on the exact
+    surface and the local jitter-to-edge ratio is as asked.
+    """
+    rng = np.random.default_rng(seed)
+    S, F = _unit_icosphere(resolution)
+    axes = np.array([a, b, c], dtype=np.float64)
+    X0 = S * axes
+    h = _mean_incident_edge(X0, F)
+    d = _random_directions(rng, S.shape[0], 3)
+    d -= np.einsum("ij,ij->i", d, S)[:, None] * S  # tangent to the sphere
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    # length of the step on the ellipsoid per unit step on the sphere along d
+    stretch = np.linalg.norm(d * axes, axis=1)
+    step = (jitter * h / stretch)[:, None] * d
+
+    def place(p):
+        return p / np.linalg.norm(p, axis=1)[:, None] * axes
+
+    def normal_of(x):
+        g = x / axes**2
+        return g / np.linalg.norm(g, axis=1)[:, None]
+
+    return Mesh(_jitter(place, S, step, normal_of, F, rng), F)
+
+
+def irregular_torus(R: float = 3.0, r: float = 1.0, resolution=32, jitter: float = 0.3, seed: int = 0) -> Mesh:
+    """Structured torus with every vertex slid on the exact torus by ``jitter`` x its mean
+    edge length in a random direction (seeded; fold-free)."""
+    if not 0 < r < R:
+        raise ValueError(f"torus needs 0 < r < R, got R={R}, r={r}")
+    rng = np.random.default_rng(seed)
+    nu, nv = _torus_sizes(R, r, resolution)
+    u, v = np.meshgrid(2 * np.pi * np.arange(nu) / nu, 2 * np.pi * np.arange(nv) / nv, indexing="ij")
+    P = np.stack([u.ravel(), v.ravel()], axis=1)
+    F = _torus_grid(nu, nv)
+
+    def place(p):
+        return _torus_point(p[:, 0], p[:, 1], R, r)
+
+    X0 = place(P)
+    h = _mean_incident_edge(X0, F)
+    d = _random_directions(rng, P.shape[0], 2)
+    # metric of the parametrization: |dx| = sqrt(((R + r cos v) du)^2 + (r dv)^2)
+    stretch = np.hypot((R + r * np.cos(P[:, 1])) * d[:, 0], r * d[:, 1])
+    step = (jitter * h / stretch)[:, None] * d
+
+    def normal_of(x):
+        rho = np.hypot(x[:, 0], x[:, 1])
+        centre = np.stack([R * x[:, 0] / rho, R * x[:, 1] / rho, np.zeros_like(rho)], axis=1)
+        g = x - centre
+        return g / np.linalg.norm(g, axis=1)[:, None]
+
+    return Mesh(_jitter(place, P, step, normal_of, F, rng), F)

@@ -1,0 +1,134 @@
+"""Geometry kernels: pure, vectorized functions of vertex positions and connectivity.
+
+Shapes: ``V`` (n, 3) float64 vertices, ``F`` (m, 3) int64 faces (counter-clockwise from
+outside), ``topo`` a :class:`helfrich.mesh.Topology`. No loops over mesh entities.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "face_normals_and_areas",
+    "face_areas",
+    "face_normals",
+    "edge_vectors",
+    "edge_lengths",
+    "dihedral_angles",
+    "corner_cotangents",
+    "corner_angles",
+    "enclosed_volume",
+    "signed_volume_per_face",
+    "reduced_volume",
+    "vertex_areas",
+    "vertex_normals",
+]
+
+
+def _cross_sides(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    return np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+
+
+def face_normals_and_areas(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals (m, 3) and areas (m,) of the faces."""
+    c = _cross_sides(V, F)
+    two_area = np.sqrt(np.einsum("ij,ij->i", c, c))
+    return c / two_area[:, None], 0.5 * two_area
+
+
+def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Face areas (m,)."""
+    c = _cross_sides(V, F)
+    return 0.5 * np.sqrt(np.einsum("ij,ij->i", c, c))
+
+
+def face_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Outward unit face normals (m, 3)."""
+    return face_normals_and_areas(V, F)[0]
+
+
+def edge_vectors(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """x_j - x_i for every edge (i, j): (ne, 3)."""
+    return V[edges[:, 1]] - V[edges[:, 0]]
+
+
+def edge_lengths(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """|E| for every edge: (ne,)."""
+    d = edge_vectors(V, edges)
+    return np.sqrt(np.einsum("ij,ij->i", d, d))
+
+
+def dihedral_angles(V: np.ndarray, topo, normals: np.ndarray | None = None) -> np.ndarray:
+    """Signed dihedral angle theta_E in (-pi, pi) of every edge: (ne,).
+
+    ``theta_E = atan2((nu_L x nu_R) . tau_E, nu_L . nu_R)`` with ``tau_E`` the unit edge
+    vector oriented as in the left face. Positive on convex edges, zero on flat ones; the
+    atan2 form keeps full accuracy near flat (where arccos of a dot product does not).
+    """
+    if normals is None:
+        normals = face_normals(V, topo.faces)
+    nl = normals[topo.edge_faces[:, 0]]
+    nr = normals[topo.edge_faces[:, 1]]
+    e = edge_vectors(V, topo.edges)
+    tau = e / np.sqrt(np.einsum("ij,ij->i", e, e))[:, None]
+    return np.arctan2(np.einsum("ij,ij->i", np.cross(nl, nr), tau), np.einsum("ij,ij->i", nl, nr))
+
+
+def corner_cotangents(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = None) -> np.ndarray:
+    """cot of the interior angle at every corner: (m, 3), corner k of face f."""
+    x0, x1, x2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    if areas is None:
+        areas = face_areas(V, F)
+    two_area = 2.0 * areas
+    dots = np.stack(
+        [
+            np.einsum("ij,ij->i", x1 - x0, x2 - x0),
+            np.einsum("ij,ij->i", x2 - x1, x0 - x1),
+            np.einsum("ij,ij->i", x0 - x2, x1 - x2),
+        ],
+        axis=1,
+    )
+    return dots / two_area[:, None]
+
+
+def corner_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Interior angle (radians) at every corner: (m, 3), via atan2(|u x w|, u . w)."""
+    x = [V[F[:, k]] for k in range(3)]
+    out = np.empty(F.shape, dtype=np.float64)
+    for k in range(3):  # the three corners of every face at once
+        u = x[(k + 1) % 3] - x[k]
+        w = x[(k + 2) % 3] - x[k]
+        out[:, k] = np.arctan2(np.linalg.norm(np.cross(u, w), axis=1), np.einsum("ij,ij->i", u, w))
+    return out
+
+
+def signed_volume_per_face(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(1/6) x_a . (x_b x x_c) per face: (m,); their sum is the enclosed volume."""
+    return np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])) / 6.0
+
+
+def enclosed_volume(V: np.ndarray, F: np.ndarray) -> float:
+    """|Omega| enclosed by a closed, outward-oriented mesh (positive)."""
+    # Shift to the centroid first: the sum is translation invariant but loses digits far from 0.
+    c = V.mean(axis=0)
+    return float(signed_volume_per_face(V - c, F).sum())
+
+
+def reduced_volume(area: float, volume: float) -> float:
+    """v = 6 sqrt(pi) V / A^(3/2); 1 for a sphere, < 1 otherwise."""
+    return float(6.0 * np.sqrt(np.pi) * volume / area**1.5)
+
+
+def vertex_areas(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = None) -> np.ndarray:
+    """Barycentric (lumped-mass) vertex areas A_i = sum_{T ni i} |T| / 3: (n,)."""
+    if areas is None:
+        areas = face_areas(V, F)
+    return np.bincount(F.ravel(), weights=np.repeat(areas / 3.0, 3), minlength=V.shape[0])
+
+
+def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals (n, 3)."""
+    c = _cross_sides(V, F)
+    n = V.shape[0]
+    acc = np.stack([np.bincount(F.ravel(), weights=np.repeat(c[:, d], 3), minlength=n) for d in range(3)], axis=1)
+    return acc / np.linalg.norm(acc, axis=1)[:, None]

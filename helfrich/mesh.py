@@ -1,0 +1,406 @@
+"""Triangle meshes: validation and connectivity computed once.
+
+Index conventions (used by every module):
+
+* ``faces[f]`` = (a, b, c) counter-clockwise seen from outside, so the face normal
+  ``(x_b - x_a) x (x_c - x_a)`` points outwards.
+* Local edge ``k`` of a face is opposite its corner ``k``: it runs from corner
+  ``(k + 1) % 3`` to corner ``(k + 2) % 3``.
+* Edge ``e`` = (i, j) is oriented as it appears in its *left* face
+  ``edge_faces[e, 0]`` = T_L = (i, j, k); its right face ``edge_faces[e, 1]`` = T_R
+  traverses it as (j, i). ``edge_opposite[e]`` = (k, l) are the corners of T_L and T_R
+  opposite the edge. T_L is the face with the lower index.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from .errors import MeshError, MeshOrientationWarning
+
+__all__ = ["Mesh", "Topology", "SparsityPattern"]
+
+_SHOW = 5  # offending indices quoted in an error message
+
+
+def _first(idx) -> str:
+    idx = np.asarray(idx).ravel()
+    head = ", ".join(str(int(i)) for i in idx[:_SHOW])
+    return head + (", ..." if idx.size > _SHOW else "")
+
+
+@dataclass(frozen=True)
+class SparsityPattern:
+    """CSR pattern of a P1 matrix assembled from (m, 3, 3) local blocks.
+
+    ``scatter`` maps the 9 m local entries (row-major per face) to positions in
+    ``indices``; assembling is one ``np.bincount`` and needs no sorting.
+    """
+
+    n: int
+    indptr: np.ndarray
+    indices: np.ndarray
+    scatter: np.ndarray
+
+    @classmethod
+    def from_faces(cls, faces: np.ndarray, n: int) -> SparsityPattern:
+        rows = np.repeat(faces, 3, axis=1).ravel()  # (m*9,) a a a b b b c c c
+        cols = np.tile(faces, (1, 3)).ravel()  # (m*9,) a b c a b c a b c
+        keys, scatter = np.unique(rows * np.int64(n) + cols, return_inverse=True)
+        indptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(keys // n, minlength=n), out=indptr[1:])
+        return cls(n, indptr, (keys % n).astype(np.int32), scatter.ravel())
+
+    def assemble(self, local: np.ndarray) -> sp.csr_matrix:
+        """CSR matrix from local blocks ``local`` of shape (m, 3, 3)."""
+        data = np.bincount(self.scatter, weights=local.reshape(-1), minlength=self.indices.size)
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+
+class Topology:
+    """Connectivity of a closed, oriented 2-manifold triangle mesh.
+
+    Computed once from ``faces``; reused while vertex positions change.
+
+    Attributes
+    ----------
+    n_vertices : int
+    faces : (m, 3) int64
+    edges : (ne, 2) int64
+        Edge (i, j), oriented as in its left face.
+    edge_faces : (ne, 2) int64
+        (T_L, T_R) for every edge.
+    edge_opposite : (ne, 2) int64
+        (k, l): the corner of T_L and of T_R opposite the edge.
+    face_edges : (m, 3) int64
+        Edge index of local edge k (opposite corner k) of every face.
+    """
+
+    def __init__(self, faces: np.ndarray, n_vertices: int, edges, edge_faces, edge_opposite, face_edges):
+        self.faces = faces
+        self.n_vertices = int(n_vertices)
+        self.edges = edges
+        self.edge_faces = edge_faces
+        self.edge_opposite = edge_opposite
+        self.face_edges = face_edges
+
+    @property
+    def n_faces(self) -> int:
+        return self.faces.shape[0]
+
+    @property
+    def n_edges(self) -> int:
+        return self.edges.shape[0]
+
+    @property
+    def euler_characteristic(self) -> int:
+        return self.n_vertices - self.n_edges + self.n_faces
+
+    @cached_property
+    def pattern(self) -> SparsityPattern:
+        """Sparsity pattern shared by the P1 mass and stiffness matrices."""
+        return SparsityPattern.from_faces(self.faces, self.n_vertices)
+
+    @cached_property
+    def vertex_faces_matrix(self) -> sp.csr_matrix:
+        """(n, m) incidence: 1 where vertex i is a corner of face f."""
+        m = self.n_faces
+        rows = self.faces.ravel()
+        cols = np.repeat(np.arange(m), 3)
+        return sp.csr_matrix((np.ones(3 * m), (rows, cols)), shape=(self.n_vertices, m))
+
+    @cached_property
+    def components(self) -> tuple[int, np.ndarray]:
+        """Number of connected components and the component label of every face."""
+        m = self.n_faces
+        graph = sp.coo_matrix(
+            (np.ones(self.n_edges), (self.edge_faces[:, 0], self.edge_faces[:, 1])), shape=(m, m)
+        )
+        return connected_components(graph, directed=False)
+
+    @classmethod
+    def build(cls, faces: np.ndarray, n_vertices: int) -> Topology:
+        """Compute the connectivity, raising :class:`MeshError` if ``faces`` is not a
+        closed, consistently oriented 2-manifold."""
+        m = faces.shape[0]
+        n = int(n_vertices)
+        src = faces[:, [1, 2, 0]].ravel()  # half-edge h = 3 f + k is local edge k of face f
+        dst = faces[:, [2, 0, 1]].ravel()
+        lo, hi = np.minimum(src, dst), np.maximum(src, dst)
+        keys, he_edge, counts = np.unique(lo * np.int64(n) + hi, return_inverse=True, return_counts=True)
+        he_edge = he_edge.ravel()
+        ne = keys.size
+
+        bad = np.flatnonzero(counts > 2)
+        if bad.size:
+            pairs = np.stack([keys[bad] // n, keys[bad] % n], axis=1)
+            raise MeshError(
+                f"{bad.size} non-manifold edge(s) shared by more than two faces, first vertex pairs: "
+                f"{_first_pairs(pairs)}. Split the mesh into manifold pieces or remesh it."
+            )
+        bad = np.flatnonzero(counts == 1)
+        if bad.size:
+            pairs = np.stack([keys[bad] // n, keys[bad] % n], axis=1)
+            raise MeshError(
+                f"mesh is open: {bad.size} boundary edge(s) belong to one face only, first vertex pairs: "
+                f"{_first_pairs(pairs)}. Energies need a closed surface: fill the holes "
+                "(e.g. trimesh.repair.fill_holes) or close the mesh in your mesher."
+            )
+
+        order = np.argsort(he_edge, kind="stable")  # the two half-edges of each edge, lower face first
+        h_l, h_r = order[0::2], order[1::2]
+        same_dir = src[h_l] == src[h_r]
+        if np.any(same_dir):
+            bad = np.flatnonzero(same_dir)
+            faces_bad = np.stack([h_l[bad] // 3, h_r[bad] // 3], axis=1)
+            raise MeshError(
+                f"inconsistent orientation: {bad.size} edge(s) are traversed in the same direction by "
+                f"both of their faces, first face pairs: {_first_pairs(faces_bad)}. Reorient the faces "
+                "consistently (e.g. trimesh.repair.fix_winding)."
+            )
+        edges = np.stack([src[h_l], dst[h_l]], axis=1)
+        edge_faces = np.stack([h_l // 3, h_r // 3], axis=1)
+        # corner opposite local edge k is corner k itself
+        edge_opposite = np.stack([faces.ravel()[h_l], faces.ravel()[h_r]], axis=1)
+        face_edges = he_edge.reshape(m, 3)
+
+        topo = cls(faces, n, edges, edge_faces, edge_opposite, face_edges)
+        _check_vertex_manifold(topo, h_l, h_r)
+        return topo
+
+
+def _first_pairs(pairs: np.ndarray) -> str:
+    head = ", ".join(f"({int(a)}, {int(b)})" for a, b in pairs[:_SHOW])
+    return head + (", ..." if len(pairs) > _SHOW else "")
+
+
+def _check_vertex_manifold(topo: Topology, h_l: np.ndarray, h_r: np.ndarray) -> None:
+    """Every vertex's faces must form a single fan (a disk), not several touching at the vertex."""
+    faces = topo.faces
+    m = faces.shape[0]
+    # Corner c = 3 f + k. Across half-edge h (local edge k of f, from corner k+1 to k+2) the corner
+    # at its source vertex continues in the neighbouring face: link those corners.
+    f_l, k_l = h_l // 3, h_l % 3
+    f_r, k_r = h_r // 3, h_r % 3
+    # source of h_l is corner (k_l+1) of f_l and equals the target of h_r, corner (k_r+2) of f_r
+    a = np.concatenate([3 * f_l + (k_l + 1) % 3, 3 * f_l + (k_l + 2) % 3])
+    b = np.concatenate([3 * f_r + (k_r + 2) % 3, 3 * f_r + (k_r + 1) % 3])
+    g = sp.coo_matrix((np.ones(a.size), (a, b)), shape=(3 * m, 3 * m))
+    ncomp, labels = connected_components(g, directed=False)
+    fans_per_vertex = np.bincount(
+        np.unique(faces.ravel() * np.int64(ncomp) + labels) // ncomp, minlength=topo.n_vertices
+    )
+    bad = np.flatnonzero(fans_per_vertex > 1)
+    if bad.size:
+        raise MeshError(
+            f"{bad.size} non-manifold vertex(es) where separate fans of faces touch, first vertices: "
+            f"{_first(bad)}. Duplicate those vertices (one copy per fan) or remesh."
+        )
+
+
+def _as_vertices(vertices) -> np.ndarray:
+    try:
+        v = np.array(vertices, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(f"vertices must be a numeric (n, 3) array: {exc}") from None
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise MeshError(f"vertices must have shape (n, 3), got {v.shape}")
+    bad = np.flatnonzero(~np.isfinite(v).all(axis=1))
+    if bad.size:
+        raise MeshError(
+            f"{bad.size} vertex(es) have non-finite coordinates (NaN or inf), first indices: {_first(bad)}"
+        )
+    return v
+
+
+def _as_faces(faces, n: int) -> np.ndarray:
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise MeshError(f"faces must have shape (m, 3) (triangles only), got {f.shape}")
+    if f.shape[0] == 0:
+        raise MeshError("mesh has no faces")
+    if not np.issubdtype(f.dtype, np.integer):
+        if np.issubdtype(f.dtype, np.floating) and np.all(np.isfinite(f)) and np.all(f == np.round(f)):
+            f = f.astype(np.int64)
+        else:
+            raise MeshError(f"faces must hold integer vertex indices, got dtype {f.dtype}")
+    f = np.ascontiguousarray(f, dtype=np.int64)
+    bad = np.flatnonzero(((f < 0) | (f >= n)).any(axis=1))
+    if bad.size:
+        raise MeshError(
+            f"{bad.size} face(s) have vertex indices outside [0, {n - 1}], first faces: {_first(bad)} "
+            f"(e.g. face {int(bad[0])} = {f[bad[0]].tolist()}); indices are 0-based"
+        )
+    return f
+
+
+class Mesh:
+    """A closed, oriented triangle mesh with cached connectivity.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float
+        Vertex coordinates (any length unit; energies are scale invariant at H0 = 0).
+    faces : (m, 3) array_like of int
+        Vertex indices, counter-clockwise seen from outside (0-based).
+    fix_orientation : bool, default True
+        A closed mesh whose connected components enclose negative volume (normals
+        inwards) has those components' faces flipped, with a
+        :class:`MeshOrientationWarning`. With ``False`` it raises instead.
+
+    Raises
+    ------
+    MeshError
+        For non-finite coordinates, indices out of range, degenerate (zero-area) or
+        duplicate faces, non-manifold edges or vertices, boundary edges, inconsistent
+        orientation and unreferenced vertices. Vertices are never renumbered.
+
+    Examples
+    --------
+    >>> import helfrich
+    >>> m = helfrich.icosphere(2)
+    >>> m.vertices.shape, m.faces.shape
+    ((162, 3), (320, 3))
+    """
+
+    source = None  # resolved path of the file the mesh was read from (never overwritten)
+
+    def __init__(self, vertices, faces, *, fix_orientation: bool = True, _topology: Topology | None = None):
+        self.point_data: dict = {}
+        v = _as_vertices(vertices)
+        if _topology is not None:  # trusted path: same connectivity, new positions
+            self._vertices = v
+            self._topology = _topology
+            self._vertices.flags.writeable = False
+            return
+        f = _as_faces(faces, v.shape[0])
+        _check_faces(v, f)
+        topo = Topology.build(f, v.shape[0])
+        unused = np.flatnonzero(np.bincount(f.ravel(), minlength=v.shape[0]) == 0)
+        if unused.size:
+            raise MeshError(
+                f"{unused.size} unreferenced vertex(es) belong to no face, first indices: {_first(unused)}. "
+                "Remove them (e.g. trimesh's remove_unreferenced_vertices) - helfrich never renumbers "
+                "vertices silently."
+            )
+        self._vertices = v
+        self._topology = topo
+        self._vertices.flags.writeable = False
+        self._orient_outwards(fix_orientation)
+
+    def _orient_outwards(self, fix: bool) -> None:
+        from .geometry import signed_volume_per_face
+
+        ncomp, labels = self._topology.components
+        vol = np.bincount(labels, weights=signed_volume_per_face(self._vertices, self.faces), minlength=ncomp)
+        inward = np.flatnonzero(vol < 0)
+        if inward.size == 0:
+            return
+        if not fix:
+            raise MeshError(
+                f"{inward.size} of {ncomp} connected component(s) are oriented inwards (negative "
+                "enclosed volume); flip their faces or pass fix_orientation=True"
+            )
+        warnings.warn(
+            f"mesh oriented inwards (enclosed volume {vol[inward].sum():.6g} < 0 in {inward.size} of {ncomp} "
+            "component(s)); flipped those faces so that normals point outwards",
+            MeshOrientationWarning,
+            stacklevel=3,
+        )
+        f = self.faces.copy()
+        flip = np.isin(labels, inward)
+        f[flip] = f[flip][:, [0, 2, 1]]
+        self._topology = Topology.build(f, self._vertices.shape[0])
+
+    # -- data -------------------------------------------------------------------------------
+    @property
+    def vertices(self) -> np.ndarray:
+        """(n, 3) float64, read-only."""
+        return self._vertices
+
+    @property
+    def faces(self) -> np.ndarray:
+        """(m, 3) int64, counter-clockwise seen from outside."""
+        return self._topology.faces
+
+    @property
+    def topology(self) -> Topology:
+        return self._topology
+
+    @property
+    def n_vertices(self) -> int:
+        return self._vertices.shape[0]
+
+    @property
+    def n_faces(self) -> int:
+        return self._topology.n_faces
+
+    def with_vertices(self, vertices) -> Mesh:
+        """Same connectivity, new positions (n, 3): no re-validation of topology.
+
+        Only finiteness and shape are checked; use this inside optimizers.
+        """
+        v = _as_vertices(vertices)
+        if v.shape != self._vertices.shape:
+            raise MeshError(f"new vertices have shape {v.shape}, expected {self._vertices.shape}")
+        out = Mesh(v, None, _topology=self._topology)
+        out.source = self.source
+        return out
+
+    def copy(self) -> Mesh:
+        return self.with_vertices(self._vertices.copy())
+
+    def __repr__(self) -> str:
+        return f"Mesh(n_vertices={self.n_vertices}, n_faces={self.n_faces})"
+
+    # -- convenience ------------------------------------------------------------------------
+    @property
+    def area(self) -> float:
+        from .geometry import face_areas
+
+        return float(face_areas(self._vertices, self.faces).sum())
+
+    @property
+    def volume(self) -> float:
+        from .geometry import enclosed_volume
+
+        return enclosed_volume(self._vertices, self.faces)
+
+    @property
+    def reduced_volume(self) -> float:
+        from .geometry import reduced_volume
+
+        return reduced_volume(self.area, self.volume)
+
+
+def _check_faces(v: np.ndarray, f: np.ndarray) -> None:
+    repeated = np.flatnonzero((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0]))
+    if repeated.size:
+        raise MeshError(
+            f"{repeated.size} degenerate face(s) repeat a vertex index, first faces: {_first(repeated)} "
+            f"(e.g. face {int(repeated[0])} = {f[repeated[0]].tolist()}); remove them"
+        )
+    key = np.sort(f, axis=1)
+    _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
+    if np.any(counts > 1):
+        dup = np.sort(first[counts > 1])
+        raise MeshError(
+            f"{int((counts[counts > 1] - 1).sum())} duplicate face(s) (same three vertices), first "
+            f"repeated faces: {_first(dup)}; remove the duplicates"
+        )
+    d1 = v[f[:, 1]] - v[f[:, 0]]
+    d2 = v[f[:, 2]] - v[f[:, 0]]
+    area2 = np.linalg.norm(np.cross(d1, d2), axis=1)
+    scale = max(np.ptp(v, axis=0).max(), np.finfo(float).tiny)
+    zero = np.flatnonzero(area2 <= 1e-14 * scale**2)
+    if zero.size:
+        raise MeshError(
+            f"{zero.size} degenerate face(s) with zero area (collinear or coincident corners), first "
+            f"faces: {_first(zero)}; collapse or remove them before computing curvature"
+        )

@@ -1,0 +1,92 @@
+"""Symmetric positive definite sparse solves, factored once and reused.
+
+The state and adjoint problems of one geometry share a matrix, so one object factors
+it once and solves many right-hand sides.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+__all__ = ["SPDSolver"]
+
+_CONTROLLER = None
+
+
+def _one_blas_thread():
+    """Context limiting BLAS to one thread: the dot products inside CG are small and
+    OpenBLAS's threading makes them many times slower on busy 2-core machines
+    (see shared/docs/platform.md)."""
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        from threadpoolctl import ThreadpoolController
+
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER.limit(limits=1, user_api="blas")
+
+
+class SPDSolver:
+    """Solve ``A x = b`` for a sparse SPD matrix ``A`` (n, n).
+
+    Parameters
+    ----------
+    A : sparse matrix
+    method : {"auto", "direct", "cg"}
+        "cg": Jacobi-preconditioned conjugate gradients to ``rtol`` (the default
+        for "auto": the mass and regularized-lifting matrices are well conditioned,
+        tens of iterations at any size). "direct": sparse LU (COLAMD ordering), exact to
+        round-off but 10-20x slower beyond 10^4 unknowns.
+    rtol : float
+        Relative residual of the CG solves.
+    """
+
+    def __init__(self, A, method: str = "auto", rtol: float = 1e-10):
+        self.A = sp.csr_matrix(A)
+        if method == "auto":
+            method = "cg"
+        if method not in ("direct", "cg"):
+            raise ValueError(f"unknown solver method {method!r}; use 'auto', 'direct' or 'cg'")
+        self.method = method
+        self.rtol = rtol
+        self.iterations: list[int] = []
+        if method == "direct":
+            self._lu = spla.splu(self.A.tocsc())
+        else:
+            self._dinv = 1.0 / self.A.diagonal()
+
+    def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+        b = np.asarray(b, dtype=np.float64)
+        if self.method == "direct":
+            return self._lu.solve(b)
+        if b.ndim == 2:
+            return np.stack([self.solve(b[:, k]) for k in range(b.shape[1])], axis=1)
+        with _one_blas_thread():
+            return _pcg(self.A, b, self._dinv, self.rtol, x0, self.iterations)
+
+
+def _pcg(A, b, dinv, rtol, x0, log, maxiter=5000):
+    """Plain Jacobi-PCG; SciPy's cg adds per-call overhead that dominates at these sizes."""
+    x = np.zeros_like(b) if x0 is None else x0.copy()
+    r = b - A @ x if x0 is not None else b.copy()
+    bnorm = np.linalg.norm(b)
+    if bnorm == 0.0:
+        return np.zeros_like(b)
+    z = dinv * r
+    p = z.copy()
+    rz = r @ z
+    for it in range(1, maxiter + 1):
+        Ap = A @ p
+        a = rz / (p @ Ap)
+        x += a * p
+        r -= a * Ap
+        if np.linalg.norm(r) <= rtol * bnorm:
+            log.append(it)
+            return x
+        z = dinv * r
+        rz_new = r @ z
+        p *= rz_new / rz
+        p += z
+        rz = rz_new
+    raise RuntimeError(f"conjugate gradients did not reach rtol={rtol} in {maxiter} iterations")

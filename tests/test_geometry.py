@@ -1,0 +1,101 @@
+import numpy as np
+import pytest
+
+import helfrich
+from helfrich.geometry import (
+    corner_angles,
+    corner_cotangents,
+    dihedral_angles,
+    edge_lengths,
+    enclosed_volume,
+    face_normals_and_areas,
+    reduced_volume,
+    vertex_areas,
+    vertex_normals,
+)
+from helfrich.mesh import Topology
+
+
+def hinge(height):
+    """Two triangles over the edge (0,0,0)-(1,0,0); the wings drop by ``height`` at |y| = 1."""
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, 1, -height], [0.5, -1, -height]])
+    F = np.array([[0, 1, 2], [1, 0, 3]])
+    return V, F
+
+
+def hinge_topology(F):
+    # the open hinge is not a valid Mesh; build its single interior edge by hand
+    return Topology(F, 4, np.array([[0, 1]]), np.array([[0, 1]]), np.array([[2, 3]]), np.array([[-1, -1, 0], [-1, -1, 0]]))
+
+
+@pytest.mark.parametrize("height", [0.3, -0.3, 1e-9, -2.0])
+def test_hinge_dihedral_sign_and_value(height):
+    V, F = hinge(height)
+    theta = dihedral_angles(V, hinge_topology(F))
+    # each wing tilts by atan(height / 1) from the horizontal; convex (height > 0) is positive
+    assert theta[0] == pytest.approx(2 * np.arctan(height), rel=1e-12, abs=1e-15)
+
+
+def test_dihedral_keeps_accuracy_near_flat():
+    V, F = hinge(1e-12)
+    theta = dihedral_angles(V, hinge_topology(F))
+    assert theta[0] == pytest.approx(2e-12, rel=1e-6)  # arccos(n_L . n_R) would return 0 or 1e-8
+
+
+def test_cube_edges_are_right_angles():
+    import trimesh
+
+    box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    mesh = helfrich.Mesh(box.vertices, box.faces)
+    theta = dihedral_angles(mesh.vertices, mesh.topology)
+    on_cube_edge = np.abs(theta) > 1e-12
+    assert on_cube_edge.sum() == 12  # diagonals of the square sides are flat
+    np.testing.assert_allclose(theta[on_cube_edge], np.pi / 2, rtol=1e-14)
+    assert mesh.volume == pytest.approx(8.0, rel=1e-14)
+    assert mesh.area == pytest.approx(24.0, rel=1e-14)
+    # Steiner: total mean curvature 1/2 sum theta |E| = 3 pi s for a cube of side s
+    L = edge_lengths(mesh.vertices, mesh.topology.edges)
+    assert 0.5 * np.sum(theta * L) == pytest.approx(3 * np.pi * 2.0, rel=1e-14)
+
+
+def test_normals_areas_single_triangle():
+    V = np.array([[0.0, 0, 0], [2, 0, 0], [0, 3, 0]])
+    n, a = face_normals_and_areas(V, np.array([[0, 1, 2]]))
+    np.testing.assert_allclose(n, [[0, 0, 1]])
+    assert a[0] == pytest.approx(3.0)
+    cot = corner_cotangents(V, np.array([[0, 1, 2]]))
+    ang = corner_angles(V, np.array([[0, 1, 2]]))
+    np.testing.assert_allclose(cot[0], 1 / np.tan(ang[0]), atol=1e-15)
+    np.testing.assert_allclose(ang[0], [np.pi / 2, np.arctan(3 / 2), np.arctan(2 / 3)])
+
+
+def test_sphere_volume_area_converge_at_second_order():
+    from conftest import fitted_rate
+
+    h, eV, eA = [], [], []
+    for s in range(2, 6):
+        m = helfrich.icosphere(s, radius=1.5)
+        h.append(np.sqrt(m.area / m.n_faces))
+        eV.append(m.volume / (4 / 3 * np.pi * 1.5**3) - 1)
+        eA.append(m.area / (4 * np.pi * 1.5**2) - 1)
+    assert fitted_rate(h, eV) > 1.9 and fitted_rate(h, eA) > 1.9
+
+
+def test_volume_is_translation_invariant():
+    m = helfrich.irregular_ellipsoid(resolution=3)
+    V2 = m.vertices + 1e4
+    assert enclosed_volume(V2, m.faces) == pytest.approx(m.volume, rel=1e-10)
+
+
+def test_reduced_volume():
+    assert reduced_volume(4 * np.pi, 4 * np.pi / 3) == pytest.approx(1.0)
+    m = helfrich.ellipsoid(1, 1.5, 0.8, resolution=5)
+    assert m.reduced_volume == pytest.approx(0.926550, abs=5e-4)  # references.md
+
+
+def test_vertex_areas_and_normals_on_sphere():
+    m = helfrich.icosphere(4)
+    A = vertex_areas(m.vertices, m.faces)
+    assert A.sum() == pytest.approx(m.area, rel=1e-14)
+    n = vertex_normals(m.vertices, m.faces)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", n, m.vertices), 1.0, atol=1e-3)

@@ -1,0 +1,173 @@
+import numpy as np
+import pytest
+
+import helfrich
+from helfrich import Mesh, MeshError, MeshOrientationWarning
+
+TET_V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+TET_F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+
+
+def test_tetrahedron_is_valid_and_outward():
+    m = Mesh(TET_V, TET_F)
+    assert m.vertices.dtype == np.float64 and m.faces.dtype == np.int64
+    assert m.volume == pytest.approx(1 / 6, rel=1e-14)
+    assert m.topology.n_edges == 6 and m.topology.euler_characteristic == 2
+
+
+def test_arrays_are_not_renumbered_and_read_only():
+    m = Mesh(TET_V, TET_F)
+    np.testing.assert_array_equal(m.faces, TET_F)
+    np.testing.assert_array_equal(m.vertices, TET_V)
+    with pytest.raises(ValueError):
+        m.vertices[0, 0] = 5.0
+
+
+def test_non_finite_coordinates():
+    V = TET_V.copy()
+    V[2, 1] = np.nan
+    with pytest.raises(MeshError, match=r"1 vertex\(es\) have non-finite coordinates.*first indices: 2"):
+        Mesh(V, TET_F)
+
+
+def test_index_out_of_range():
+    F = TET_F.copy()
+    F[3, 2] = 7
+    with pytest.raises(MeshError, match=r"1 face\(s\) have vertex indices outside \[0, 3\].*face 3 = \[1, 2, 7\]"):
+        Mesh(TET_V, F)
+
+
+def test_negative_index():
+    F = TET_F.copy()
+    F[0, 0] = -1
+    with pytest.raises(MeshError, match=r"outside \[0, 3\], first faces: 0"):
+        Mesh(TET_V, F)
+
+
+def test_repeated_vertex_in_face():
+    F = np.vstack([TET_F, [[0, 0, 1]]])
+    with pytest.raises(MeshError, match=r"1 degenerate face\(s\) repeat a vertex index, first faces: 4"):
+        Mesh(TET_V, F)
+
+
+def test_zero_area_face():
+    V = TET_V.copy()
+    V[3] = [0.5, 0.5, 0.0]  # face (1, 2, 3) becomes a segment
+    with pytest.raises(MeshError, match=r"1 degenerate face\(s\) with zero area.*first faces: 3"):
+        Mesh(V, TET_F)
+
+
+def test_duplicate_faces():
+    F = np.vstack([TET_F, TET_F[1][[1, 2, 0]]])
+    with pytest.raises(MeshError, match=r"1 duplicate face\(s\).*first repeated faces: 1"):
+        Mesh(TET_V, F)
+
+
+def test_non_manifold_edge():
+    V = np.vstack([TET_V, [[0.5, -1.0, 0.5]]])
+    F = np.vstack([TET_F, [[0, 1, 4]]])
+    with pytest.raises(MeshError, match=r"1 non-manifold edge\(s\) shared by more than two faces.*\(0, 1\)"):
+        Mesh(V, F)
+
+
+def test_boundary_edges():
+    with pytest.raises(MeshError, match=r"mesh is open: 3 boundary edge\(s\).*\(1, 2\), \(1, 3\), \(2, 3\)"):
+        Mesh(TET_V, TET_F[:3])
+
+
+def test_inconsistent_orientation():
+    F = TET_F.copy()
+    F[3] = F[3][[0, 2, 1]]
+    with pytest.raises(MeshError, match=r"inconsistent orientation: 3 edge\(s\).*first face pairs: \(0, 3\), \(1, 3\), \(2, 3\)"):
+        Mesh(TET_V, F)
+
+
+def test_non_manifold_vertex():
+    V = np.vstack([TET_V, TET_V[1:] + [0.0, 0.0, 1.0]])  # second tetrahedron touches at vertex 3
+    F2 = TET_F.copy() + 3
+    F2[F2 == 3] = 3  # its corner 0 is vertex 3 of the first
+    F = np.vstack([TET_F, F2])
+    with pytest.raises(MeshError, match=r"1 non-manifold vertex\(es\).*first vertices: 3"):
+        Mesh(V, F)
+
+
+def test_unreferenced_vertices():
+    V = np.vstack([TET_V, [[5.0, 5, 5], [6.0, 6, 6]]])
+    with pytest.raises(MeshError, match=r"2 unreferenced vertex\(es\).*first indices: 4, 5.*never renumbers"):
+        Mesh(V, TET_F)
+
+
+def test_bad_shapes():
+    with pytest.raises(MeshError, match=r"vertices must have shape \(n, 3\), got \(4, 2\)"):
+        Mesh(TET_V[:, :2], TET_F)
+    with pytest.raises(MeshError, match=r"faces must have shape \(m, 3\) \(triangles only\), got \(1, 4\)"):
+        Mesh(TET_V, [[0, 1, 2, 3]])
+    with pytest.raises(MeshError, match="integer vertex indices"):
+        Mesh(TET_V, TET_F + 0.5)
+    with pytest.raises(MeshError, match="numeric"):
+        Mesh([["a", "b", "c"]], TET_F)
+
+
+def test_inward_mesh_is_flipped_with_warning():
+    F_in = TET_F[:, [0, 2, 1]]
+    with pytest.warns(MeshOrientationWarning, match="oriented inwards.*flipped"):
+        m = Mesh(TET_V, F_in)
+    assert m.volume == pytest.approx(1 / 6)
+    np.testing.assert_array_equal(np.sort(m.faces, axis=1), np.sort(F_in, axis=1))
+    np.testing.assert_array_equal(m.vertices, TET_V)  # vertices untouched
+
+
+def test_inward_mesh_rejected_without_fix():
+    with pytest.raises(MeshError, match="oriented inwards"):
+        Mesh(TET_V, TET_F[:, [0, 2, 1]], fix_orientation=False)
+
+
+def test_only_inward_component_is_flipped():
+    V = np.vstack([TET_V, TET_V + 3.0])
+    F = np.vstack([TET_F, TET_F[:, [0, 2, 1]] + 4])
+    with pytest.warns(MeshOrientationWarning, match="1 of 2 component"):
+        m = Mesh(V, F)
+    np.testing.assert_array_equal(m.faces[:4], TET_F)
+    assert m.volume == pytest.approx(2 / 6)
+
+
+def test_topology_conventions_statement_by_statement():
+    m = helfrich.irregular_icosphere(2, seed=3)
+    t = m.topology
+    F = t.faces
+    # local edge k of face f joins corners k+1 and k+2
+    for k in range(3):
+        ends = np.sort(t.edges[t.face_edges[:, k]], axis=1)
+        np.testing.assert_array_equal(ends, np.sort(F[:, [(k + 1) % 3, (k + 2) % 3]], axis=1))
+    # edge (i, j) runs i -> j in its left face and j -> i in its right face; left has the lower index
+    def runs(face_idx, a, b):
+        f = F[face_idx]
+        return ((f == a[:, None]) & (np.roll(f, -1, axis=1) == b[:, None])).any(axis=1)
+
+    i, j = t.edges[:, 0], t.edges[:, 1]
+    assert runs(t.edge_faces[:, 0], i, j).all()
+    assert runs(t.edge_faces[:, 1], j, i).all()
+    assert (t.edge_faces[:, 0] < t.edge_faces[:, 1]).all()
+    # opposite corners belong to their faces and are not on the edge
+    for s in range(2):
+        k = t.edge_opposite[:, s]
+        assert ((F[t.edge_faces[:, s]] == k[:, None]).any(axis=1)).all()
+        assert ((k != i) & (k != j)).all()
+    assert t.n_edges == 3 * m.n_faces // 2
+
+
+def test_with_vertices_shares_topology_and_checks():
+    m = helfrich.icosphere(1)
+    m2 = m.with_vertices(2.0 * m.vertices)
+    assert m2.topology is m.topology
+    assert m2.volume == pytest.approx(8 * m.volume)
+    bad = m.vertices.copy()
+    bad[3] = np.inf
+    with pytest.raises(MeshError, match="non-finite.*3"):
+        m.with_vertices(bad)
+    with pytest.raises(MeshError, match="expected"):
+        m.with_vertices(m.vertices[:-1])
+
+
+def test_mesh_error_is_value_error():
+    assert issubclass(MeshError, ValueError)
