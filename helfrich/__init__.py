@@ -16,6 +16,7 @@ from .generators import (
     irregular_torus,
     torus,
 )
+from .gradient import EnergyGradient, area_gradient, energy_and_gradient, shape_gradient, volume_gradient
 from .io import read, write
 from .mesh import Mesh
 
@@ -27,5 +28,6 @@ __all__ = [
     "icosphere", "ellipsoid", "torus", "irregular_icosphere", "irregular_ellipsoid", "irregular_torus",
     "mean_curvature", "curvature_state", "METHODS",
     "bending_energy", "energy", "EnergyTerms",
+    "energy_and_gradient", "shape_gradient", "area_gradient", "volume_gradient", "EnergyGradient",
     "__version__",
 ]

@@ -1,0 +1,112 @@
+"""Time of mean curvature + bending energy from 10^4 to >10^6 faces, and the same job
+done by libigl's compiled cotangent mean curvature in the same run.
+
+    python benchmarks/curvature_speed.py [--max-faces 1400000] [--repeat 5] [--out benchmarks/results]
+
+BLAS is limited to one thread for the whole run (threadpoolctl), as helfrich does inside
+its solvers. Timings are medians of ``--repeat`` runs; ratios are per size, same run.
+Prints a Markdown table and writes curvature_speed.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+import helfrich
+
+
+def median_time(fn, repeat):
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def peak_mib(fn):
+    tracemalloc.start()
+    fn()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / 2**20
+
+
+def helfrich_job(mesh, method):
+    def run():
+        st = helfrich.curvature_state(mesh, method)
+        helfrich.energy(mesh, state=st)
+        return st.kappa
+    return run
+
+
+def igl_job(mesh):
+    import igl
+    import scipy.sparse as sp
+
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+    def run():
+        L = igl.cotmatrix(V, F)
+        M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
+        HN = -(L @ V) / M.diagonal()[:, None]  # libigl: |M^-1 L V| = 2 |H|
+        H = 0.5 * np.linalg.norm(HN, axis=1)
+        return H @ (M.diagonal() * H)  # its energy, for the same work
+    return run
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--max-faces", type=int, default=1_400_000)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    args = ap.parse_args(argv)
+    try:
+        import igl  # noqa: F401
+        have_igl = True
+    except ImportError:
+        have_igl = False
+    rows = []
+    with threadpool_limits(1):
+        for s in range(5, 9):
+            for kind in ("icosphere", "irregular"):
+                mesh = helfrich.icosphere(s) if kind == "icosphere" else helfrich.irregular_icosphere(s, seed=1)
+                if mesh.n_faces > args.max_faces:
+                    continue
+                helfrich_job(mesh, "regularized")()  # warm caches (topology pattern)
+                row = {"mesh": kind, "faces": mesh.n_faces}
+                for method in ("regularized", "consistent", "lumped"):
+                    row[method] = median_time(helfrich_job(mesh, method), args.repeat)
+                row["peak_MiB"] = peak_mib(helfrich_job(mesh, "regularized"))
+                if have_igl:
+                    row["igl_cotan"] = median_time(igl_job(mesh), args.repeat)
+                rows.append(row)
+                print(row, flush=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"machine": platform.platform(), "processor": platform.processor(), "cpus": __import__("os").cpu_count(),
+            "python": platform.python_version(), "numpy": np.__version__, "blas_threads": 1, "repeat": args.repeat}
+    (out / "curvature_speed.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    print()
+    print("| mesh | faces | regularized s | s per 1M faces | consistent s | lumped s | peak MiB |"
+          + (" libigl cotan s | regularized / libigl |" if have_igl else ""))
+    print("|---|---|---|---|---|---|---|" + ("---|---|" if have_igl else ""))
+    for r in rows:
+        line = (f"| {r['mesh']} | {r['faces']} | {r['regularized']:.3f} | {r['regularized'] / r['faces'] * 1e6:.2f} | "
+                f"{r['consistent']:.3f} | {r['lumped']:.3f} | {r['peak_MiB']:.0f} |")
+        if have_igl:
+            line += f" {r['igl_cotan']:.3f} | {r['regularized'] / r['igl_cotan']:.1f} |"
+        print(line)
+
+
+if __name__ == "__main__":
+    main()

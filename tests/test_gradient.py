@@ -1,0 +1,151 @@
+"""The shape gradient is the exact derivative of the discrete energy: Taylor tests, finite
+differences, exact invariances and closed forms, for every curvature variant."""
+
+import math
+
+import numpy as np
+import pytest
+
+import helfrich
+from helfrich.curvature import METHODS
+from helfrich.geometry import dihedral_angles
+from helfrich.gradient import Scatter, add_dihedral_terms, area_gradient, volume_gradient
+from helfrich.mesh import Topology
+from helfrich.testing import nodal_direction, smooth_direction, taylor_test
+
+MESHES = {
+    "sphere": lambda: helfrich.irregular_icosphere(2, seed=21),
+    "ellipsoid": lambda: helfrich.irregular_ellipsoid(1, 1.5, 0.8, 2, seed=22),
+    "torus": lambda: helfrich.irregular_torus(3, 1, 8, seed=23),
+}
+PHYS = dict(kappa_b=1.7, H0=0.6, c_A=2.0, c_V=3.0)
+
+
+def targets(mesh):
+    return dict(area=1.05 * mesh.area, volume=0.9 * mesh.volume)
+
+
+@pytest.fixture(scope="module", params=list(MESHES))
+def mesh(request):
+    return MESHES[request.param]()
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("kind", ["smooth", "nodal"])
+@pytest.mark.parametrize("term", ["total", "bending", "area_penalty", "volume_penalty", "area", "volume"])
+def test_taylor_second_order(mesh, method, kind, term):
+    V = (smooth_direction if kind == "smooth" else nodal_direction)(mesh, seed=hash((kind, term)) % 1000)
+    r = taylor_test(mesh, V, halvings=5, verbose=False, term=term, method=method, **PHYS, **targets(mesh))
+    assert 1.9 <= r.slope <= 2.1, f"{method}/{term}: slope {r.slope:.3f}\n{r}"
+    assert np.all(r.orders > 1.8), str(r)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_central_difference(mesh, method):
+    kw = dict(method=method, **PHYS, **targets(mesh))
+    res = helfrich.energy_and_gradient(mesh, **kw)
+    for seed in range(3):
+        V = nodal_direction(mesh, seed)
+        t = 1e-6
+        Jp = helfrich.energy_and_gradient(mesh.with_vertices(mesh.vertices + t * V), **kw).total
+        Jm = helfrich.energy_and_gradient(mesh.with_vertices(mesh.vertices - t * V), **kw).total
+        fd = (Jp - Jm) / (2 * t)
+        assert fd == pytest.approx(np.sum(res.gradient * V), rel=1e-6)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_exact_invariances(mesh, method):
+    res = helfrich.energy_and_gradient(mesh, method=method, solver="direct", **PHYS, **targets(mesh))
+    X = mesh.vertices - mesh.vertices.mean(axis=0)
+    for G in (res.gradient, res.bending_gradient, res.area_gradient, res.volume_gradient):
+        scale = np.linalg.norm(G, axis=1).sum()
+        assert np.abs(G.sum(axis=0)).max() <= 1e-10 * scale  # translation
+        assert np.abs(np.cross(X, G).sum(axis=0)).max() <= 1e-10 * scale * np.abs(X).max()  # rotation
+    # scale invariance of W alone at H0 = 0
+    G0 = helfrich.energy_and_gradient(mesh, method=method, solver="direct", kappa_b=2.0).bending_gradient
+    assert abs(np.sum(X * G0)) <= 1e-10 * np.sum(np.linalg.norm(X, axis=1) * np.linalg.norm(G0, axis=1))
+
+
+def test_gradients_of_area_and_volume_are_homogeneous(mesh):
+    """Euler's theorem: x . d|S|/dx = 2 |S| and x . d|Omega|/dx = 3 |Omega|."""
+    X = mesh.vertices - mesh.vertices.mean(axis=0)
+    m0 = mesh.with_vertices(X)
+    assert np.sum(X * area_gradient(m0)) == pytest.approx(2 * m0.area, rel=1e-13)
+    assert np.sum(X * volume_gradient(m0)) == pytest.approx(3 * m0.volume, rel=1e-13)
+
+
+@pytest.mark.parametrize("h", [0.3, -0.5, 1.2])
+def test_single_hinge_closed_form(h):
+    """Two triangles over the x axis, wings at (0.5, +-1, -h): theta = 2 atan(h) and
+    dtheta/dx_k = (0, -h, -1)/(1 + h^2), dtheta/dx_l = (0, h, -1)/(1 + h^2),
+    dtheta/dx_i = dtheta/dx_j = (0, 0, 1)/(1 + h^2)."""
+    V = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, 1, -h], [0.5, -1, -h]])
+    F = np.array([[0, 1, 2], [1, 0, 3]])
+    topo = Topology(F, 4, np.array([[0, 1]]), np.array([[0, 1]]), np.array([[2, 3]]), np.zeros((2, 3), int))
+    normals, areas = helfrich.geometry.face_normals_and_areas(V, F)
+    assert dihedral_angles(V, topo)[0] == pytest.approx(2 * math.atan(h), rel=1e-14)
+    S = Scatter(4)
+    add_dihedral_terms(S, V, topo, normals, areas, np.array([1.0]), np.array([1.0]))
+    q = 1 + h * h
+    expected = np.array([[0, 0, 1 / q], [0, 0, 1 / q], [0, -h / q, -1 / q], [0, h / q, -1 / q]])
+    np.testing.assert_allclose(S.result(), expected, atol=1e-15)
+
+
+@pytest.mark.parametrize("method", ["lumped", "consistent", "regularized"])
+def test_regular_tetrahedron_closed_form(method):
+    """Regular tetrahedron, edge a: theta = pi - arccos(1/3) on every edge, kappa uniform, so
+    W(a) = 2 kappa_b (3 sqrt3 theta^2 - 6 H0 theta a + sqrt3 H0^2 a^2) for all three liftings, and by
+    symmetry g_i = gamma x_i with gamma * 1.5 a^2 = a dW/da."""
+    a, kb, H0 = 1.3, 1.9, 0.7
+    V = np.array([[1.0, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) * a / (2 * math.sqrt(2))
+    F = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])
+    m = helfrich.Mesh(V, F)
+    th = math.pi - math.acos(1 / 3)
+    s3 = math.sqrt(3)
+    W = 2 * kb * (3 * s3 * th**2 - 6 * H0 * th * a + s3 * H0**2 * a**2)
+    a_dWda = 2 * kb * (-6 * H0 * th * a + 2 * s3 * H0**2 * a**2)
+    res = helfrich.energy_and_gradient(m, kappa_b=kb, H0=H0, method=method, solver="direct")
+    assert res.terms.bending == pytest.approx(W, rel=1e-13)
+    np.testing.assert_allclose(res.bending_gradient, a_dWda / (1.5 * a**2) * V, rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(res.area_gradient, 4 / s3 * V, rtol=1e-13)
+    np.testing.assert_allclose(res.volume_gradient, a / (3 * math.sqrt(2)) * V, rtol=1e-13)
+
+
+def test_adjoint_is_exposed():
+    m = helfrich.irregular_icosphere(2, seed=2)
+    res = helfrich.energy_and_gradient(m, kappa_b=2.0, H0=0.3, method="consistent")
+    np.testing.assert_allclose(res.sigma, 4 * 2.0 * (res.state.kappa - 0.3))  # sigma = 4 kappa_b (kappa - H0)
+    reg = helfrich.energy_and_gradient(m, kappa_b=2.0, H0=0.3)
+    assert reg.sigma.shape == (m.n_vertices,)
+    # regularized: (M + alpha K) sigma = 4 kappa_b M (kappa - H0) + M sigma2
+    st = reg.state
+    lhs = (st.M + st.alpha * st.K) @ reg.sigma
+    rhs = st.M @ (4 * 2.0 * (st.kappa - 0.3) + st.extra["sigma2"])
+    np.testing.assert_allclose(lhs, rhs, rtol=1e-8, atol=1e-10 * np.abs(rhs).max())
+    assert helfrich.energy_and_gradient(m, method="cotan").sigma is None
+
+
+def test_unpacks_and_matches_energy():
+    m = helfrich.icosphere(2)
+    J, G = helfrich.energy_and_gradient(m, H0=0.2, area=13.0, c_A=1.0)
+    t = helfrich.energy(m, H0=0.2, area=13.0, c_A=1.0)
+    assert J == pytest.approx(t.total, rel=1e-14)
+    assert G.shape == (m.n_vertices, 3) and G.dtype == np.float64
+    np.testing.assert_allclose(helfrich.shape_gradient(m, H0=0.2, area=13.0, c_A=1.0), G)
+
+
+def test_taylor_helper_detects_a_wrong_gradient(capsys, monkeypatch):
+    m = helfrich.irregular_icosphere(2, seed=4)
+    import helfrich.testing as ht
+
+    real = ht.energy_and_gradient
+
+    def broken(mesh, **kw):
+        r = real(mesh, **kw)
+        r.gradient = 1.05 * r.gradient
+        return r
+
+    monkeypatch.setattr(ht, "energy_and_gradient", broken)
+    r = taylor_test(m, H0=0.4, halvings=10)
+    assert r.orders[-1] < 1.2 and r.slope < 1.7  # the first-order remainder exposes the 5 % error
+    assert "fitted slope" in capsys.readouterr().out
