@@ -141,7 +141,9 @@ def curvature_state(mesh, method: str = "regularized", smoothing: float = DEFAUL
         st.M = mass_matrix(V, topo, areas)
         st.K = stiffness_matrix(V, topo, areas)
         st.alpha = smoothing_length2(st.total_area, topo.n_faces, smoothing)
-        st.solver = SPDSolver(st.M + st.alpha * st.K, solver)
+        # M and K share the topology's pattern: add their value arrays, no sparse addition
+        A = sp.csr_matrix((st.M.data + st.alpha * st.K.data, st.M.indices, st.M.indptr), shape=st.M.shape)
+        st.solver = SPDSolver(A, solver)
         # warm starts: the lumped estimate for kappa, kappa itself for its smoothed copy
         st.kappa = st.solver.solve(b, x0=b / A_v)
         st.kappa2 = st.solver.solve(st.M @ st.kappa, x0=st.kappa)

@@ -40,43 +40,54 @@ __all__ = [
 
 
 class Scatter:
-    """Accumulates per-entity vector contributions to vertices; one bincount per axis."""
+    """Accumulates derivative contributions per face corner, per edge stencil (i, j, k, l)
+    and per vertex; ``result`` scatters them to the vertices with two sparse products."""
 
-    def __init__(self, n: int):
-        self.n = n
-        self._idx: list[np.ndarray] = []
-        self._vec: list[np.ndarray] = []
-
-    def add(self, idx: np.ndarray, vec: np.ndarray) -> None:
-        self._idx.append(idx)
-        self._vec.append(vec)
+    def __init__(self, topo):
+        self.topo = topo
+        self.corner = np.zeros((topo.n_faces, 3, 3))  # [face, corner, xyz]
+        self.edge = np.zeros((topo.n_edges, 4, 3))  # [edge, (i, j, k, l), xyz]
+        self.vertex = np.zeros((topo.n_vertices, 3))
 
     def result(self) -> np.ndarray:
-        if not self._idx:
-            return np.zeros((self.n, 3))
-        idx = np.concatenate(self._idx)
-        vec = np.concatenate(self._vec)
-        return np.stack([np.bincount(idx, weights=vec[:, d], minlength=self.n) for d in range(3)], axis=1)
+        t = self.topo
+        return (self.vertex + t.corner_scatter @ self.corner.reshape(-1, 3)
+                + t.edge_stencil_scatter @ self.edge.reshape(-1, 3))
 
 
 # --- derivative kernels: each adds sum_entity w * d(quantity)/dX to a Scatter -----------------
 
 
-def add_face_area_terms(S: Scatter, V, F, normals, w_face) -> None:
-    """Add sum_T w_T d|T|/dX."""
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (several times faster than np.cross here)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def face_area_derivatives(V, F, normals) -> np.ndarray:
+    """d|T|/dx_a for every corner a of every face: (m, 3, 3) = 1/2 nu_T x (x_c - x_b)."""
+    D = np.empty((F.shape[0], 3, 3))
     x = [V[F[:, k]] for k in range(3)]
-    half_wn = 0.5 * w_face[:, None] * normals
     for a in range(3):
         b, c = (a + 1) % 3, (a + 2) % 3
-        S.add(F[:, a], np.cross(half_wn, x[c] - x[b]))
+        D[:, a] = cross(0.5 * normals, x[c] - x[b])
+    return D
+
+
+def add_face_area_terms(S: Scatter, D, w_face) -> None:
+    """Add sum_T w_T d|T|/dX, with D from :func:`face_area_derivatives`."""
+    S.corner += w_face[:, None, None] * D
 
 
 def add_edge_length_terms(S: Scatter, V, edges, lengths, w_edge) -> None:
     """Add sum_E w_E d|E|/dX."""
     e = V[edges[:, 1]] - V[edges[:, 0]]
     g = (w_edge / lengths)[:, None] * e
-    S.add(edges[:, 1], g)
-    S.add(edges[:, 0], -g)
+    S.edge[:, 1] += g
+    S.edge[:, 0] -= g
 
 
 def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> None:
@@ -87,30 +98,31 @@ def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> 
     xi = V[i]
     e = V[j] - xi
     inv_l2 = 1.0 / (lengths * lengths)
-    s_k = np.einsum("ij,ij->i", V[k] - xi, e) * inv_l2
-    s_l = np.einsum("ij,ij->i", V[l] - xi, e) * inv_l2
+    s_k = (np.einsum("ij,ij->i", V[k] - xi, e) * inv_l2)[:, None]
+    s_l = (np.einsum("ij,ij->i", V[l] - xi, e) * inv_l2)[:, None]
     gk = (-w_edge * lengths / (2.0 * areas[fl]))[:, None] * normals[fl]
     gl = (-w_edge * lengths / (2.0 * areas[fr]))[:, None] * normals[fr]
-    S.add(k, gk)
-    S.add(l, gl)
-    S.add(i, -(1.0 - s_k)[:, None] * gk - (1.0 - s_l)[:, None] * gl)
-    S.add(j, -s_k[:, None] * gk - s_l[:, None] * gl)
+    S.edge[:, 2] += gk
+    S.edge[:, 3] += gl
+    S.edge[:, 0] -= (1.0 - s_k) * gk + (1.0 - s_l) * gl
+    S.edge[:, 1] -= s_k * gk + s_l * gl
 
 
-def add_cotangent_terms(S: Scatter, V, F, normals, areas, cot, w_corner) -> None:
-    """Add sum_{T,k} w_Tk dcot_Tk/dX; ``w_corner`` (m, 3)."""
+def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner) -> np.ndarray:
+    """Add sum_{T,k} w_Tk dcot_Tk/dX except its d|T| part, which is returned as face
+    weights (m,) for :func:`add_face_area_terms`; ``w_corner`` (m, 3)."""
     x = [V[F[:, k]] for k in range(3)]
     inv_2A = 1.0 / (2.0 * areas)
-    # d cot_k = [d(u.w) - 2 cot_k dA] / (2A): collect the dA part as a face-area weight
+    # d cot_k = [d(u.w) - 2 cot_k dA] / (2A)
     w_area = -2.0 * np.einsum("ij,ij->i", w_corner, cot) * inv_2A
-    add_face_area_terms(S, V, F, normals, w_area)
     for k in range(3):
         a, b = (k + 1) % 3, (k + 2) % 3
         u, w = x[a] - x[k], x[b] - x[k]
         s = (w_corner[:, k] * inv_2A)[:, None]
-        S.add(F[:, a], s * w)
-        S.add(F[:, b], s * u)
-        S.add(F[:, k], -s * (u + w))
+        S.corner[:, a] += s * w
+        S.corner[:, b] += s * u
+        S.corner[:, k] -= s * (u + w)
+    return w_area
 
 
 def add_volume_terms(S: Scatter, V, F, w: float) -> None:
@@ -119,7 +131,7 @@ def add_volume_terms(S: Scatter, V, F, w: float) -> None:
     x = [Vc[F[:, k]] for k in range(3)]
     for a in range(3):
         b, c = (a + 1) % 3, (a + 2) % 3
-        S.add(F[:, a], (w / 6.0) * np.cross(x[b], x[c]))
+        S.corner[:, a] += (w / 6.0) * cross(x[b], x[c])
 
 
 # --- bilinear forms of the matrix derivatives ---------------------------------------------------
@@ -151,22 +163,21 @@ def stiffness_form_weights(F, pairs) -> np.ndarray:
 def _cross_matrix_terms(S: Scatter, V, F, Q) -> None:
     """Add d/dX of sum_T Q_T . c_T with c_T = (x_b - x_a) x (x_c - x_a); Q (m, 3)."""
     xa, xb, xc = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    gb = np.cross(xc - xa, Q)
-    gc = np.cross(Q, xb - xa)
-    S.add(F[:, 1], gb)
-    S.add(F[:, 2], gc)
-    S.add(F[:, 0], -(gb + gc))
+    gb = cross(xc - xa, Q)
+    gc = cross(Q, xb - xa)
+    S.corner[:, 1] += gb
+    S.corner[:, 2] += gc
+    S.corner[:, 0] -= gb + gc
 
 
 # --- per-method bending gradients ---------------------------------------------------------------
 
 
-def _bending_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float):
-    """Returns (gradient (n, 3), sigma (n,) or None)."""
+def _bending_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float, D: np.ndarray):
+    """Returns (gradient (n, 3), sigma (n,) or None); D from :func:`face_area_derivatives`."""
     V, topo = mesh.vertices, mesh.topology
     F = topo.faces
-    n = topo.n_vertices
-    S = Scatter(n)
+    S = Scatter(topo)
     if st.method == "lumped":
         sigma = 4.0 * kappa_b * (st.kappa - H0)
         beta = 2.0 * kappa_b * (H0**2 - st.kappa**2)  # weight of dA_i
@@ -180,22 +191,24 @@ def _bending_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float):
         M, K = st.M, st.K
         Kk2 = K @ k2
         # adjoints share the state factorization; warm starts from their smooth limits
+        # warm start sigma from its smooth limit 4 kappa_b (k2 - H0) + sigma2 (sigma2 from 0: an
+        # extrapolated guess 8 kappa_b (k1 - k2) measured slower)
         sigma2 = st.solver.solve(8.0 * kappa_b * a * Kk2)
-        sigma = st.solver.solve(M @ (4.0 * kappa_b * (k1 - H0) + sigma2), x0=4.0 * kappa_b * (k2 - H0))
+        sigma = st.solver.solve(M @ (4.0 * kappa_b * (k1 - H0) + sigma2), x0=4.0 * kappa_b * (k2 - H0) + sigma2)
         km = k1 - H0
         w_face = mass_form_weights(F, [(2.0 * kappa_b, km, km), (-1.0, sigma, k1), (1.0, sigma2, k1), (-1.0, sigma2, k2)])
         w_corner = stiffness_form_weights(F, [(4.0 * kappa_b * a, k2, k2), (-a, sigma, k1), (-a, sigma2, k2)])
         cot = corner_cotangents(V, F, st.areas)
-        add_cotangent_terms(S, V, F, st.normals, st.areas, cot, w_corner)
+        w_face = w_face + add_cotangent_terms(S, V, F, st.areas, cot, w_corner)
         # alpha = c |S| / sqrt(4 pi m): d alpha = alpha / |S| d|S|
         c_alpha = 4.0 * kappa_b * (k2 @ Kk2) - sigma @ (K @ k1) - sigma2 @ Kk2
         w_face = w_face + c_alpha * a / st.total_area
         st.extra["sigma2"] = sigma2
     elif st.method == "cotan":
-        return _cotan_gradient(mesh, st, kappa_b, H0), None
+        return _cotan_gradient(mesh, st, kappa_b, H0, D), None
     else:  # pragma: no cover - curvature_state validates the method
         raise ValueError(st.method)
-    add_face_area_terms(S, V, F, st.normals, w_face)
+    add_face_area_terms(S, D, w_face)
     # sigma^T db = sum_E 1/4 (sigma_i + sigma_j) (theta d|E| + |E| dtheta)
     s_edge = 0.25 * sigma[topo.edges].sum(1)
     add_edge_length_terms(S, V, topo.edges, st.lengths, s_edge * st.theta)
@@ -203,7 +216,7 @@ def _bending_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float):
     return S.result(), sigma
 
 
-def _cotan_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float) -> np.ndarray:
+def _cotan_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float, D: np.ndarray) -> np.ndarray:
     """W = 2 kappa_b sum_i A_i (H_i - H0)^2, H_i = n_i . (K X)_i / (2 A_i), n_i = N_i/|N_i|."""
     V, F = mesh.vertices, mesh.faces
     n = V.shape[0]
@@ -211,34 +224,34 @@ def _cotan_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float) -> np.n
     nv = st.extra["vertex_normals"]
     KX = K @ V
     w = 2.0 * kappa_b * (H - H0)  # dW = sum w [dn.(KX) + n.(dK X) + n.(K dX)] + area terms
-    S = Scatter(n)
+    S = Scatter(mesh.topology)
     p = w[:, None] * nv
-    S.add(np.arange(n), K @ p)  # sum_i p_i . (K dX)_i
+    S.vertex += K @ p  # sum_i p_i . (K dX)_i
     cot = corner_cotangents(V, F, st.areas)
-    add_cotangent_terms(S, V, F, st.normals, st.areas, cot, stiffness_form_weights(F, [(1.0, p, V)]))
+    w_area = add_cotangent_terms(S, V, F, st.areas, cot, stiffness_form_weights(F, [(1.0, p, V)]))
     # n_i = N_i / |N_i|, N_i = sum_T c_T: dn_i = (I - n n^T) dN_i / |N_i|
-    c = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    c = cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     N = np.stack([np.bincount(F.ravel(), weights=np.repeat(c[:, d], 3), minlength=n) for d in range(3)], axis=1)
     Nn = np.linalg.norm(N, axis=1)
     q = w[:, None] * (KX - np.einsum("ij,ij->i", nv, KX)[:, None] * nv) / Nn[:, None]
     _cross_matrix_terms(S, V, F, q[F].sum(1))
     # A_i terms: 2 kappa_b (H - H0)^2 dA_i - 2 kappa_b 2 (H - H0) H dA_i
     beta = 2.0 * kappa_b * (H - H0) ** 2 - 2.0 * w * H
-    add_face_area_terms(S, V, F, st.normals, beta[F].sum(1) / 3.0)
+    add_face_area_terms(S, D, w_area + beta[F].sum(1) / 3.0)
     return S.result()
 
 
-def area_gradient(mesh) -> np.ndarray:
-    """d|S|/dX (n, 3)."""
-    normals, _ = face_normals_and_areas(mesh.vertices, mesh.faces)
-    S = Scatter(mesh.n_vertices)
-    add_face_area_terms(S, mesh.vertices, mesh.faces, normals, np.ones(mesh.n_faces))
-    return S.result()
+def area_gradient(mesh, D: np.ndarray | None = None) -> np.ndarray:
+    """d|S|/dX (n, 3); D (m, 3, 3) from :func:`face_area_derivatives` if already at hand."""
+    if D is None:
+        normals, _ = face_normals_and_areas(mesh.vertices, mesh.faces)
+        D = face_area_derivatives(mesh.vertices, mesh.faces, normals)
+    return mesh.topology.corner_scatter @ D.reshape(-1, 3)
 
 
 def volume_gradient(mesh) -> np.ndarray:
     """d|Omega|/dX (n, 3)."""
-    S = Scatter(mesh.n_vertices)
+    S = Scatter(mesh.topology)
     add_volume_terms(S, mesh.vertices, mesh.faces, 1.0)
     return S.result()
 
@@ -309,8 +322,9 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
     kappa_b, H0, area, volume, c_A, c_V = check_parameters(kappa_b, H0, area, volume, c_A, c_V)
     st = curvature_state(mesh, method, smoothing, solver)
     terms = energy(mesh, kappa_b, H0, area, volume, c_A, c_V, state=st)
-    gW, sigma = _bending_gradient(mesh, st, kappa_b, H0)
-    gA = area_gradient(mesh)
+    D = face_area_derivatives(mesh.vertices, mesh.faces, st.normals)
+    gW, sigma = _bending_gradient(mesh, st, kappa_b, H0, D)
+    gA = area_gradient(mesh, D)
     gV = volume_gradient(mesh)
     gpA = 2.0 * c_A * (terms.area - area) * gA if area is not None and c_A > 0 else np.zeros_like(gA)
     gpV = 2.0 * c_V * (terms.volume - volume) * gV if volume is not None and c_V > 0 else np.zeros_like(gV)

@@ -116,6 +116,20 @@ class Topology:
         return sp.csr_matrix((np.ones(3 * m), (rows, cols)), shape=(self.n_vertices, m))
 
     @cached_property
+    def corner_scatter(self) -> sp.csr_matrix:
+        """(n, 3 m) 0/1 matrix: column 3 f + k adds to vertex faces[f, k]. Scatters
+        per-corner values with one sparse product."""
+        m = self.n_faces
+        return sp.csr_matrix((np.ones(3 * m), (self.faces.ravel(), np.arange(3 * m))), shape=(self.n_vertices, 3 * m))
+
+    @cached_property
+    def edge_stencil_scatter(self) -> sp.csr_matrix:
+        """(n, 4 ne) 0/1 matrix: column 4 e + s adds to vertex (i, j, k, l)[s] of edge e."""
+        ne = self.n_edges
+        rows = np.concatenate([self.edges, self.edge_opposite], axis=1).ravel()
+        return sp.csr_matrix((np.ones(4 * ne), (rows, np.arange(4 * ne))), shape=(self.n_vertices, 4 * ne))
+
+    @cached_property
     def components(self) -> tuple[int, np.ndarray]:
         """Number of connected components and the component label of every face."""
         m = self.n_faces

@@ -84,7 +84,7 @@ def test_single_hinge_closed_form(h):
     topo = Topology(F, 4, np.array([[0, 1]]), np.array([[0, 1]]), np.array([[2, 3]]), np.zeros((2, 3), int))
     normals, areas = helfrich.geometry.face_normals_and_areas(V, F)
     assert dihedral_angles(V, topo)[0] == pytest.approx(2 * math.atan(h), rel=1e-14)
-    S = Scatter(4)
+    S = Scatter(topo)
     add_dihedral_terms(S, V, topo, normals, areas, np.array([1.0]), np.array([1.0]))
     q = 1 + h * h
     expected = np.array([[0, 0, 1 / q], [0, 0, 1 / q], [0, -h / q, -1 / q], [0, h / q, -1 / q]])
