@@ -45,8 +45,9 @@ class Scatter:
 
     def __init__(self, topo):
         self.topo = topo
-        self.corner = np.zeros((topo.n_faces, 3, 3))  # [face, corner, xyz]
-        self.edge = np.zeros((topo.n_edges, 4, 3))  # [edge, (i, j, k, l), xyz]
+        # slot-major layouts: every update below touches contiguous (m, 3) or (ne, 3) blocks
+        self.corner = np.zeros((3, topo.n_faces, 3))  # [corner, face, xyz]
+        self.edge = np.zeros((4, topo.n_edges, 3))  # [(i, j, k, l), edge, xyz]
         self.vertex = np.zeros((topo.n_vertices, 3))
 
     def result(self) -> np.ndarray:
@@ -68,26 +69,27 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def face_area_derivatives(V, F, normals) -> np.ndarray:
-    """d|T|/dx_a for every corner a of every face: (m, 3, 3) = 1/2 nu_T x (x_c - x_b)."""
-    D = np.empty((F.shape[0], 3, 3))
+    """d|T|/dx_a for every corner a of every face: (3, m, 3), [a, T] = 1/2 nu_T x (x_c - x_b)."""
+    D = np.empty((3, F.shape[0], 3))
     x = [V[F[:, k]] for k in range(3)]
+    half_n = 0.5 * normals
     for a in range(3):
         b, c = (a + 1) % 3, (a + 2) % 3
-        D[:, a] = cross(0.5 * normals, x[c] - x[b])
+        D[a] = cross(half_n, x[c] - x[b])
     return D
 
 
 def add_face_area_terms(S: Scatter, D, w_face) -> None:
     """Add sum_T w_T d|T|/dX, with D from :func:`face_area_derivatives`."""
-    S.corner += w_face[:, None, None] * D
+    S.corner += w_face[None, :, None] * D
 
 
 def add_edge_length_terms(S: Scatter, V, edges, lengths, w_edge) -> None:
     """Add sum_E w_E d|E|/dX."""
     e = V[edges[:, 1]] - V[edges[:, 0]]
     g = (w_edge / lengths)[:, None] * e
-    S.edge[:, 1] += g
-    S.edge[:, 0] -= g
+    S.edge[1] += g
+    S.edge[0] -= g
 
 
 def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> None:
@@ -102,10 +104,10 @@ def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> 
     s_l = (np.einsum("ij,ij->i", V[l] - xi, e) * inv_l2)[:, None]
     gk = (-w_edge * lengths / (2.0 * areas[fl]))[:, None] * normals[fl]
     gl = (-w_edge * lengths / (2.0 * areas[fr]))[:, None] * normals[fr]
-    S.edge[:, 2] += gk
-    S.edge[:, 3] += gl
-    S.edge[:, 0] -= (1.0 - s_k) * gk + (1.0 - s_l) * gl
-    S.edge[:, 1] -= s_k * gk + s_l * gl
+    S.edge[2] += gk
+    S.edge[3] += gl
+    S.edge[0] -= gk + gl - s_k * gk - s_l * gl
+    S.edge[1] -= s_k * gk + s_l * gl
 
 
 def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner) -> np.ndarray:
@@ -119,9 +121,9 @@ def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner) -> np.ndarray:
         a, b = (k + 1) % 3, (k + 2) % 3
         u, w = x[a] - x[k], x[b] - x[k]
         s = (w_corner[:, k] * inv_2A)[:, None]
-        S.corner[:, a] += s * w
-        S.corner[:, b] += s * u
-        S.corner[:, k] -= s * (u + w)
+        S.corner[a] += s * w
+        S.corner[b] += s * u
+        S.corner[k] -= s * (u + w)
     return w_area
 
 
@@ -131,7 +133,7 @@ def add_volume_terms(S: Scatter, V, F, w: float) -> None:
     x = [Vc[F[:, k]] for k in range(3)]
     for a in range(3):
         b, c = (a + 1) % 3, (a + 2) % 3
-        S.corner[:, a] += (w / 6.0) * cross(x[b], x[c])
+        S.corner[a] += (w / 6.0) * cross(x[b], x[c])
 
 
 # --- bilinear forms of the matrix derivatives ---------------------------------------------------
@@ -165,9 +167,9 @@ def _cross_matrix_terms(S: Scatter, V, F, Q) -> None:
     xa, xb, xc = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     gb = cross(xc - xa, Q)
     gc = cross(Q, xb - xa)
-    S.corner[:, 1] += gb
-    S.corner[:, 2] += gc
-    S.corner[:, 0] -= gb + gc
+    S.corner[1] += gb
+    S.corner[2] += gc
+    S.corner[0] -= gb + gc
 
 
 # --- per-method bending gradients ---------------------------------------------------------------
@@ -242,7 +244,7 @@ def _cotan_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float, D: np.n
 
 
 def area_gradient(mesh, D: np.ndarray | None = None) -> np.ndarray:
-    """d|S|/dX (n, 3); D (m, 3, 3) from :func:`face_area_derivatives` if already at hand."""
+    """d|S|/dX (n, 3); D (3, m, 3) from :func:`face_area_derivatives` if already at hand."""
     if D is None:
         normals, _ = face_normals_and_areas(mesh.vertices, mesh.faces)
         D = face_area_derivatives(mesh.vertices, mesh.faces, normals)

@@ -117,16 +117,16 @@ class Topology:
 
     @cached_property
     def corner_scatter(self) -> sp.csr_matrix:
-        """(n, 3 m) 0/1 matrix: column 3 f + k adds to vertex faces[f, k]. Scatters
-        per-corner values with one sparse product."""
+        """(n, 3 m) 0/1 matrix: column k m + f adds to vertex faces[f, k] (corner-major, so
+        each corner's values are contiguous). Scatters per-corner values with one product."""
         m = self.n_faces
-        return sp.csr_matrix((np.ones(3 * m), (self.faces.ravel(), np.arange(3 * m))), shape=(self.n_vertices, 3 * m))
+        return sp.csr_matrix((np.ones(3 * m), (self.faces.T.ravel(), np.arange(3 * m))), shape=(self.n_vertices, 3 * m))
 
     @cached_property
     def edge_stencil_scatter(self) -> sp.csr_matrix:
-        """(n, 4 ne) 0/1 matrix: column 4 e + s adds to vertex (i, j, k, l)[s] of edge e."""
+        """(n, 4 ne) 0/1 matrix: column s ne + e adds to vertex (i, j, k, l)[s] of edge e."""
         ne = self.n_edges
-        rows = np.concatenate([self.edges, self.edge_opposite], axis=1).ravel()
+        rows = np.concatenate([self.edges, self.edge_opposite], axis=1).T.ravel()
         return sp.csr_matrix((np.ones(4 * ne), (rows, np.arange(4 * ne))), shape=(self.n_vertices, 4 * ne))
 
     @cached_property
