@@ -25,8 +25,18 @@ __all__ = [
 ]
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (several times faster than np.cross on them)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def _cross_sides(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    return np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    x0 = V[F[:, 0]]
+    return cross(V[F[:, 1]] - x0, V[F[:, 2]] - x0)
 
 
 def face_normals_and_areas(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -71,7 +81,7 @@ def dihedral_angles(V: np.ndarray, topo, normals: np.ndarray | None = None) -> n
     nr = normals[topo.edge_faces[:, 1]]
     e = edge_vectors(V, topo.edges)
     tau = e / np.sqrt(np.einsum("ij,ij->i", e, e))[:, None]
-    return np.arctan2(np.einsum("ij,ij->i", np.cross(nl, nr), tau), np.einsum("ij,ij->i", nl, nr))
+    return np.arctan2(np.einsum("ij,ij->i", cross(nl, nr), tau), np.einsum("ij,ij->i", nl, nr))
 
 
 def corner_cotangents(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = None) -> np.ndarray:
@@ -98,13 +108,13 @@ def corner_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     for k in range(3):  # the three corners of every face at once
         u = x[(k + 1) % 3] - x[k]
         w = x[(k + 2) % 3] - x[k]
-        out[:, k] = np.arctan2(np.linalg.norm(np.cross(u, w), axis=1), np.einsum("ij,ij->i", u, w))
+        out[:, k] = np.arctan2(np.linalg.norm(cross(u, w), axis=1), np.einsum("ij,ij->i", u, w))
     return out
 
 
 def signed_volume_per_face(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """(1/6) x_a . (x_b x x_c) per face: (m,); their sum is the enclosed volume."""
-    return np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])) / 6.0
+    return np.einsum("ij,ij->i", V[F[:, 0]], cross(V[F[:, 1]], V[F[:, 2]])) / 6.0
 
 
 def enclosed_volume(V: np.ndarray, F: np.ndarray) -> float:

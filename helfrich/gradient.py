@@ -27,7 +27,7 @@ import numpy as np
 
 from .curvature import DEFAULT_SMOOTHING, CurvatureState, curvature_state
 from .energy import EnergyTerms, check_parameters, energy
-from .geometry import corner_cotangents, face_normals_and_areas
+from .geometry import corner_cotangents, cross, face_normals_and_areas
 
 __all__ = [
     "EnergyGradient",
@@ -57,15 +57,6 @@ class Scatter:
 
 
 # --- derivative kernels: each adds sum_entity w * d(quantity)/dX to a Scatter -----------------
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (N, 3) arrays (several times faster than np.cross here)."""
-    out = np.empty_like(a)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
 
 
 def face_area_derivatives(V, F, normals) -> np.ndarray:

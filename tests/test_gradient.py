@@ -2,6 +2,7 @@
 differences, exact invariances and closed forms, for every curvature variant."""
 
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -34,8 +35,10 @@ def mesh(request):
 @pytest.mark.parametrize("kind", ["smooth", "nodal"])
 @pytest.mark.parametrize("term", ["total", "bending", "area_penalty", "volume_penalty", "area", "volume"])
 def test_taylor_second_order(mesh, method, kind, term):
-    V = (smooth_direction if kind == "smooth" else nodal_direction)(mesh, seed=hash((kind, term)) % 1000)
-    r = taylor_test(mesh, V, halvings=5, verbose=False, term=term, method=method, **PHYS, **targets(mesh))
+    V = (smooth_direction if kind == "smooth" else nodal_direction)(mesh, seed=zlib.crc32(f"{kind}{term}".encode()) % 1000)
+    # direct solves: CG's 1e-10 residual would show in the smallest remainders
+    r = taylor_test(mesh, V, halvings=5, verbose=False, term=term, method=method, solver="direct",
+                    **PHYS, **targets(mesh))
     assert 1.9 <= r.slope <= 2.1, f"{method}/{term}: slope {r.slope:.3f}\n{r}"
     assert np.all(r.orders > 1.8), str(r)
 

@@ -1,0 +1,90 @@
+"""Exact area and volume constraints: targets, multipliers and the retraction that puts a
+mesh back on {|S| = A0, |Omega| = V0}."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import enclosed_volume, face_areas
+from .gradient import area_gradient, volume_gradient
+
+__all__ = ["Targets", "resolve_targets", "retract", "volume_for_reduced_volume"]
+
+
+def volume_for_reduced_volume(area: float, v: float) -> float:
+    """V with 6 sqrt(pi) V / A^(3/2) = v."""
+    return v * area**1.5 / (6.0 * math.sqrt(math.pi))
+
+
+@dataclass(frozen=True)
+class Targets:
+    """Target area A0 and volume V0 (absolute units of the mesh)."""
+
+    area: float
+    volume: float
+
+    @property
+    def reduced_volume(self) -> float:
+        return 6.0 * math.sqrt(math.pi) * self.volume / self.area**1.5
+
+
+def resolve_targets(mesh, *, area=None, volume=None, reduced_volume=None, area_fraction=None,
+                    volume_fraction=None) -> Targets:
+    """Targets from absolute values, fractions of the input, or a reduced volume.
+
+    ``area``/``area_fraction``: A0 absolute or as a fraction of the input area (default: the
+    input area). ``volume``/``volume_fraction``/``reduced_volume``: at most one; default the
+    input volume. Raises ``ValueError`` for conflicting or impossible targets (v > 1).
+    """
+    A_in, V_in = mesh.area, mesh.volume
+    if area is not None and area_fraction is not None:
+        raise ValueError("give area or area_fraction, not both")
+    given = [x is not None for x in (volume, volume_fraction, reduced_volume)]
+    if sum(given) > 1:
+        raise ValueError("give at most one of volume, volume_fraction and reduced_volume")
+    for name, x in (("area", area), ("area_fraction", area_fraction), ("volume", volume),
+                    ("volume_fraction", volume_fraction), ("reduced_volume", reduced_volume)):
+        if x is not None and not (isinstance(x, (int, float, np.floating)) and math.isfinite(x) and x > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {x!r}")
+    A0 = float(area) if area is not None else A_in * (float(area_fraction) if area_fraction is not None else 1.0)
+    if reduced_volume is not None:
+        if reduced_volume > 1.0:
+            raise ValueError(f"reduced volume must be in (0, 1] (1 is a sphere), got {reduced_volume}")
+        V0 = volume_for_reduced_volume(A0, float(reduced_volume))
+    elif volume is not None:
+        V0 = float(volume)
+    else:
+        V0 = V_in * (float(volume_fraction) if volume_fraction is not None else 1.0)
+    v = 6.0 * math.sqrt(math.pi) * V0 / A0**1.5
+    if v > 1.0 + 1e-12:
+        raise ValueError(
+            f"unreachable targets: area {A0:.6g} and volume {V0:.6g} give reduced volume {v:.6f} > 1; "
+            "no closed surface encloses more volume than the sphere of the same area"
+        )
+    return Targets(A0, V0)
+
+
+def retract(mesh, area: float, volume: float, *, tol: float = 1e-12, max_iter: int = 8):
+    """Move ``mesh`` onto |S| = area, |Omega| = volume by Newton steps along d|S|, d|Omega|.
+
+    Returns (new mesh, relative residual). Displacements are combinations of the two
+    constraint gradients, the smallest (Euclidean) correction at first order.
+    """
+    X = mesh.vertices
+    F = mesh.faces
+    res = np.inf
+    for _ in range(max_iter):
+        m = mesh.with_vertices(X)
+        c = np.array([face_areas(X, F).sum() - area, enclosed_volume(X, F) - volume])
+        res = max(abs(c[0]) / area, abs(c[1]) / volume)
+        if res <= tol:
+            return m, res
+        G = np.stack([area_gradient(m).ravel(), volume_gradient(m).ravel()], axis=1)
+        lam = np.linalg.solve(G.T @ G, -c)
+        X = X + (G @ lam).reshape(X.shape)
+    m = mesh.with_vertices(X)
+    c = np.array([face_areas(X, F).sum() - area, enclosed_volume(X, F) - volume])
+    return m, max(abs(c[0]) / area, abs(c[1]) / volume)

@@ -1,0 +1,396 @@
+"""Relaxation to equilibrium shapes under exact area and volume constraints.
+
+Each iteration:
+
+1. Evaluate W and dW/dX (:func:`helfrich.energy_and_gradient`), and d|S|, d|Omega|.
+2. Riesz map in the surface H^1 metric B = K + M / R0^2 (per component), and Lagrange
+   multipliers (lambda_A, lambda_V) that make the direction tangent to the constraints:
+   ``g_c = g - lambda_A dA - lambda_V dV`` with ``<dA, B^-1 g_c> = <dV, B^-1 g_c> = 0``.
+   The reported gradient norm is the dual norm ``R0 sqrt(g_c . B^-1 g_c) / (8 pi kappa_b)``.
+3. Direction: L-BFGS in the B metric (``optimizer="lbfgs"``, default) or the seed's plain
+   H^1 descent (``"gradient"``: accept and increase the step, or reject and reduce it).
+   With ``normal_motion`` the direction keeps only its component along the vertex
+   normals, so vertices do not drift tangentially and triangles do not degenerate.
+4. Backtracking line search on W (Armijo), every trial point retracted onto the exact
+   constraints; trial steps that fold or crush triangles are rejected.
+5. Every ``redistribute_every`` iterations, tangential redistribution of the vertices.
+
+Volume targets far from the start are reached by a homotopy: the constraint moves towards
+the target by at most ``volume_rate`` (relative) per iteration; energies are compared only
+at fixed constraints, so the accepted steps decrease W monotonically.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .assembly import mass_matrix, stiffness_matrix
+from .constraints import Targets, resolve_targets, retract
+from .curvature import DEFAULT_SMOOTHING
+from .energy import EnergyTerms, check_parameters, energy
+from .errors import MeshError
+from .geometry import face_normals_and_areas, vertex_normals
+from .gradient import energy_and_gradient
+from .remesh import quality, redistribute_tangentially
+from .solvers import SPDSolver
+
+__all__ = ["RelaxResult", "relax", "STATUSES", "OPTIMIZERS"]
+
+STATUSES = ("converged", "max_iterations", "line_search_failed", "non_finite", "mesh_degenerate", "interrupted")
+OPTIMIZERS = ("lbfgs", "gradient")
+
+
+@dataclass
+class RelaxResult:
+    """Outcome of :func:`relax`.
+
+    ``mesh`` is the last accepted mesh and every figure is computed on it. ``status`` is one
+    of ``converged``, ``max_iterations``, ``line_search_failed``, ``non_finite``,
+    ``mesh_degenerate``, ``interrupted``. ``history`` has one dict per iteration.
+    """
+
+    mesh: object
+    terms: EnergyTerms
+    status: str
+    message: str
+    iterations: int
+    wall_time_s: float
+    targets: Targets
+    history: list = field(default_factory=list)
+    quality: dict = field(default_factory=dict)
+    gradient_norm: float = math.nan
+    relative_energy_change: float = math.nan
+    multipliers: tuple = (math.nan, math.nan)
+    sigma: np.ndarray | None = None
+    H: np.ndarray | None = None
+
+    @property
+    def energy(self) -> float:
+        return self.terms.bending
+
+    @property
+    def e(self) -> float:
+        return self.terms.e
+
+    @property
+    def reduced_volume(self) -> float:
+        return self.terms.reduced_volume
+
+    @property
+    def area_error(self) -> float:
+        return self.terms.area / self.targets.area - 1.0
+
+    @property
+    def volume_error(self) -> float:
+        return self.terms.volume / self.targets.volume - 1.0
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+
+class _Metric:
+    """Riesz map of one geometry: B^-1 with B = K + M / R0^2 per component, factored once;
+    with ``normal_motion`` the operator is P B^-1 P, P the projection on the vertex normals,
+    so directions, multipliers and the dual norm all refer to normal motion."""
+
+    def __init__(self, mesh, R0: float, normal_motion: bool):
+        V, t = mesh.vertices, mesh.topology
+        B = stiffness_matrix(V, t) + mass_matrix(V, t) / R0**2
+        self.solver = SPDSolver(B, "direct" if mesh.n_vertices <= 40_000 else "cg", rtol=1e-8)
+        self.normals = vertex_normals(V, mesh.faces) if normal_motion else None
+
+    def project(self, G: np.ndarray) -> np.ndarray:
+        """P G for G (n, 3k)."""
+        if self.normals is None:
+            return G
+        n = self.normals
+        k = G.shape[1] // 3
+        Gr = G.reshape(G.shape[0], k, 3)
+        return (np.einsum("ikd,id->ik", Gr, n)[:, :, None] * n[:, None, :]).reshape(G.shape)
+
+    def solve(self, G: np.ndarray) -> np.ndarray:
+        return self.project(self.solver.solve(self.project(G)))
+
+
+def _folded(V_old, V_new, F, min_cos=0.5, min_area_ratio=0.05) -> bool:
+    n_old, a_old = face_normals_and_areas(V_old, F)
+    n_new, a_new = face_normals_and_areas(V_new, F)
+    if not np.all(np.isfinite(n_new)):
+        return True
+    return bool(np.einsum("ij,ij->i", n_old, n_new).min() < min_cos or (a_new / a_old).min() < min_area_ratio)
+
+
+def _atomic_save_npz(path: Path, **arrays) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent)
+    os.close(fd)
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=None, area_fraction=None,
+          volume_fraction=None, method: str = "regularized", smoothing: float = DEFAULT_SMOOTHING,
+          optimizer: str = "lbfgs", max_iter: int = 2000, gtol: float = 1e-4, ftol: float = 1e-9,
+          normal_motion: bool = True, redistribute_every: int = 25, volume_rate: float = 0.01,
+          memory: int = 10, callback=None, checkpoint=None, checkpoint_every: int = 50, resume=None,
+          progress_every: int = 0, log=print) -> RelaxResult:
+    """Relax ``mesh`` to an equilibrium of W = 2 kappa_b int (H - H0)^2 at fixed area and volume.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Closed starting shape. The result keeps its connectivity.
+    kappa_b : float
+        Bending modulus (> 0).
+    H0 : float
+        Spontaneous mean curvature (1/length), sign of H; Seifert's c0 = 2 H0 R0.
+    area, area_fraction : float, optional
+        Target area A0, absolute or as a fraction of the input area (default: input area).
+    volume, volume_fraction, reduced_volume : float, optional
+        Target volume (at most one): absolute, fraction of the input volume, or reduced
+        volume v in (0, 1] at the target area (default: input volume).
+    method, smoothing
+        Curvature discretization (see :func:`helfrich.mean_curvature`).
+    optimizer : {"lbfgs", "gradient"}
+        L-BFGS in the H^1 metric (default) or the seed's plain H^1 descent.
+    max_iter : int
+        Iterations (each one gradient evaluation plus a line search).
+    gtol : float
+        Stop when the dual norm of the constrained gradient, ``R0 |g_c|_{B^-1} / (8 pi kappa_b)``,
+        falls below ``gtol`` ...
+    ftol : float
+        ... or the relative change of W over the last 10 iterations is below ``ftol``, with
+        the constraints at their targets.
+    normal_motion : bool
+        Move vertices along their normals only (tangential motion is left to the
+        redistribution step).
+    redistribute_every : int
+        Iterations between tangential redistributions (0: never).
+    volume_rate : float
+        Largest relative change of the volume constraint per iteration during the homotopy.
+    callback : callable(iteration, mesh, record) -> bool or None, optional
+        Called after every iteration; returning True stops with status ``interrupted``.
+    checkpoint : path, optional
+        ``.npz`` file rewritten atomically every ``checkpoint_every`` iterations and at the end;
+        pass it as ``resume`` to continue.
+    resume : path, optional
+        Continue from a checkpoint (vertices, homotopy state, history).
+    progress_every : int
+        Log one line every so many iterations (0: silent).
+
+    Returns
+    -------
+    RelaxResult
+
+    Examples
+    --------
+    >>> import helfrich
+    >>> start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    >>> res = helfrich.relax(start, reduced_volume=0.9, max_iter=300)
+    >>> res.status, round(res.reduced_volume, 4)
+    ('converged', 0.9)
+    """
+    t_start = time.perf_counter()
+    kappa_b, H0, *_ = check_parameters(kappa_b, H0)
+    if optimizer not in OPTIMIZERS:
+        raise ValueError(f"unknown optimizer {optimizer!r}; choose one of {', '.join(OPTIMIZERS)}")
+    if int(max_iter) != max_iter or max_iter < 0:
+        raise ValueError(f"max_iter must be a non-negative integer, got {max_iter!r}")
+    if not (0 < volume_rate <= 0.5):
+        raise ValueError(f"volume_rate must be in (0, 0.5], got {volume_rate}")
+    targets = resolve_targets(mesh, area=area, volume=volume, reduced_volume=reduced_volume,
+                              area_fraction=area_fraction, volume_fraction=volume_fraction)
+    history: list = []
+    X = mesh
+    A_t, V_t = X.area, X.volume  # homotopy state: current constraint values
+    it0 = 0
+    if resume is not None:
+        ck = np.load(resume, allow_pickle=False)
+        if ck["faces"].shape != mesh.faces.shape or not np.array_equal(ck["faces"], mesh.faces):
+            raise MeshError(f"checkpoint '{resume}' belongs to a mesh with other connectivity")
+        X = mesh.with_vertices(ck["vertices"])
+        A_t, V_t = float(ck["A_t"]), float(ck["V_t"])
+        it0 = int(ck["iteration"])
+        history = json.loads(str(ck["history"]))
+    R0 = math.sqrt(targets.area / (4 * math.pi))
+    kw = dict(kappa_b=kappa_b, H0=H0, method=method, smoothing=smoothing)
+    scale = 8 * math.pi * kappa_b
+
+    def at_target():
+        return A_t == targets.area and V_t == targets.volume
+
+    def evaluate(m):
+        r = energy_and_gradient(m, **kw)
+        return r
+
+    def advance_homotopy():
+        nonlocal A_t, V_t
+        A_t = targets.area if abs(A_t - targets.area) <= volume_rate * A_t else A_t + math.copysign(volume_rate * A_t, targets.area - A_t)
+        V_t = targets.volume if abs(V_t - targets.volume) <= volume_rate * V_t else V_t + math.copysign(volume_rate * V_t, targets.volume - V_t)
+
+    def save_checkpoint(m, iteration):
+        if checkpoint is not None:
+            _atomic_save_npz(Path(checkpoint), vertices=m.vertices, faces=m.faces, A_t=A_t, V_t=V_t,
+                             iteration=iteration, history=json.dumps(history),
+                             targets=np.array([targets.area, targets.volume]))
+
+    status, message = "max_iterations", f"reached max_iter = {max_iter} iterations"
+    X, _ = retract(X, A_t, V_t)
+    cur = evaluate(X)
+    s_list: list = []
+    y_list: list = []
+    prev_gc = None
+    step = None  # gradient optimizer's adaptive step / first L-BFGS scaling
+    gnorm = rel_change = math.nan
+    lam = (math.nan, math.nan)
+    it = it0
+    metric, metric_it = None, it0
+    try:
+        for it in range(it0 + 1, it0 + max_iter + 1):
+            if not at_target():
+                advance_homotopy()
+                Xn, res = retract(X, A_t, V_t)
+                if _folded(X.vertices, Xn.vertices, X.faces):
+                    status, message = "mesh_degenerate", "constraint homotopy step folded the mesh"
+                    break
+                X, cur = Xn, evaluate(Xn)
+                s_list.clear(), y_list.clear()
+                prev_gc = None
+            W, g = cur.terms.bending, cur.bending_gradient
+            if not (np.isfinite(W) and np.all(np.isfinite(g))):
+                status, message = "non_finite", "energy or gradient is not finite"
+                break
+            if metric is None or it - metric_it >= 10:  # any SPD metric is valid: refactor now and then
+                metric, metric_it = _Metric(X, R0, normal_motion), it
+            elif normal_motion:
+                metric.normals = vertex_normals(X.vertices, X.faces)
+            Z = metric.solve(np.concatenate([g, cur.area_gradient, cur.volume_gradient], axis=1))
+            Zg, ZA, ZV = Z[:, 0:3], Z[:, 3:6], Z[:, 6:9]
+            gA, gV = cur.area_gradient, cur.volume_gradient
+            gram = np.array([[np.sum(gA * ZA), np.sum(gA * ZV)], [np.sum(gV * ZA), np.sum(gV * ZV)]])
+            lam = tuple(np.linalg.solve(gram, [np.sum(gA * Zg), np.sum(gV * Zg)]))
+            gc = g - lam[0] * gA - lam[1] * gV
+            zc = Zg - lam[0] * ZA - lam[1] * ZV
+            gnorm = R0 * math.sqrt(max(np.sum(gc * zc), 0.0)) / scale
+            rel_change = (abs(history[-10]["energy"] - W) / max(abs(W), 1e-300)
+                          if len(history) >= 10 and history[-10].get("at_target") else math.nan)
+            if at_target() and (gnorm < gtol or rel_change < ftol):
+                status = "converged"
+                message = (f"dual gradient norm {gnorm:.3e} < gtol {gtol:g}" if gnorm < gtol
+                           else f"relative energy change {rel_change:.3e} over 10 iterations < ftol {ftol:g}")
+                break
+            # --- direction
+            if optimizer == "lbfgs":
+                p = -_two_loop(gc, zc, s_list, y_list, metric)
+            else:
+                p = -zc
+            slope = float(np.sum(gc * p))
+            if slope >= 0:  # not a descent direction any more: restart from the Riesz gradient
+                s_list.clear(), y_list.clear()
+                p = -zc
+                slope = float(np.sum(gc * p))
+            # --- step: at most a fraction of the mean edge per iteration
+            h = math.sqrt(X.area / X.n_faces)
+            pmax = float(np.linalg.norm(p, axis=1).max())
+            t_cap = 0.3 * h / pmax
+            if optimizer == "lbfgs":
+                t = 1.0 if s_list else min(t_cap, 0.05 * h / pmax * 4)
+            else:
+                t = step if step is not None else 0.1 * h / pmax
+            t = min(t, t_cap)
+            accepted = False
+            for _ in range(30):
+                Xn, res = retract(X.with_vertices(X.vertices + t * p), A_t, V_t)
+                if not _folded(X.vertices, Xn.vertices, X.faces):
+                    Wn = energy(Xn, **kw).bending
+                    if np.isfinite(Wn) and Wn <= W + 1e-4 * t * slope:
+                        accepted = True
+                        break
+                t *= 0.5
+                if optimizer == "gradient":
+                    step = t
+            if not accepted:
+                if not at_target():
+                    continue
+                status, message = "line_search_failed", "no step decreased the energy (30 halvings)"
+                break
+            new = evaluate(Xn)
+            if optimizer == "lbfgs":
+                # pairs in the metric of the constrained gradients; keep only curvature-positive ones
+                gA2, gV2 = new.area_gradient, new.volume_gradient
+                gc_new = new.bending_gradient - lam[0] * gA2 - lam[1] * gV2
+                s, y = Xn.vertices - X.vertices, gc_new - gc
+                if np.sum(s * y) > 1e-12 * math.sqrt(np.sum(s * s) * np.sum(y * y)):
+                    s_list.append(s), y_list.append(y)
+                    if len(s_list) > memory:
+                        s_list.pop(0), y_list.pop(0)
+            else:
+                step = 1.5 * t
+            X, cur = Xn, new
+            if redistribute_every and it % redistribute_every == 0:
+                Xr, _ = retract(redistribute_tangentially(X), A_t, V_t)
+                if not _folded(X.vertices, Xr.vertices, X.faces):
+                    X, cur = Xr, evaluate(Xr)
+                    s_list.clear(), y_list.clear()
+            rec = {"iteration": it, "energy": cur.terms.bending, "e": cur.terms.e,
+                   "reduced_volume": cur.terms.reduced_volume, "area": cur.terms.area, "volume": cur.terms.volume,
+                   "gradient_norm": gnorm, "step": t, "at_target": at_target(),
+                   "lambda_area": lam[0], "lambda_volume": lam[1], "time_s": time.perf_counter() - t_start}
+            if it % 10 == 0 or it == it0 + 1:
+                rec.update(quality(X))
+            history.append(rec)
+            if progress_every and it % progress_every == 0:
+                log(f"it {it:5d}  W {rec['energy']:.8g}  e {rec['e']:.6f}  v {rec['reduced_volume']:.6f}  "
+                    f"|g| {gnorm:.2e}  step {t:.2e}")
+            if checkpoint is not None and it % checkpoint_every == 0:
+                save_checkpoint(X, it)
+            if callback is not None and callback(it, X, rec):
+                status, message = "interrupted", "stopped by the callback"
+                break
+        else:
+            it = it0 + max_iter
+    except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted (Ctrl-C); the last accepted mesh is returned"
+    save_checkpoint(X, it)
+    terms = energy(X, kappa_b, H0, method=method, smoothing=smoothing)
+    iterations = len(history)
+    return RelaxResult(
+        mesh=X, terms=terms, status=status, message=message, iterations=iterations,
+        wall_time_s=time.perf_counter() - t_start, targets=targets, history=history, quality=quality(X),
+        gradient_norm=gnorm, relative_energy_change=rel_change, multipliers=lam, sigma=cur.sigma, H=cur.state.kappa,
+    )
+
+
+def _two_loop(g, z, s_list, y_list, metric) -> np.ndarray:
+    """L-BFGS two-loop recursion with B^-1 (scaled) as the initial inverse Hessian; z = B^-1 g."""
+    if not s_list:
+        return z
+    q = g.copy()
+    alphas = []
+    rhos = [1.0 / np.sum(y * s) for s, y in zip(s_list, y_list)]
+    for s, y, rho in zip(reversed(s_list), reversed(y_list), reversed(rhos)):
+        a = rho * np.sum(s * q)
+        alphas.append(a)
+        q -= a * y
+    s, y = s_list[-1], y_list[-1]
+    By = metric.solve(y)
+    gamma = np.sum(s * y) / np.sum(y * By)
+    r = gamma * metric.solve(q)
+    for (s, y, rho), a in zip(zip(s_list, y_list, rhos), reversed(alphas)):
+        b = rho * np.sum(y * r)
+        r += (a - b) * s
+    return r
