@@ -71,6 +71,9 @@ class RelaxResult:
     multipliers: tuple = (math.nan, math.nan)
     sigma: np.ndarray | None = None
     H: np.ndarray | None = None
+    e_check: float = math.nan
+    """e of the final mesh with the other estimator ("regularized" if ``method`` is not):
+    their difference estimates the discretization error."""
 
     @property
     def energy(self) -> float:
@@ -143,7 +146,7 @@ def _atomic_save_npz(path: Path, **arrays) -> None:
 
 
 def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=None, area_fraction=None,
-          volume_fraction=None, method: str = "regularized", smoothing: float = DEFAULT_SMOOTHING,
+          volume_fraction=None, method: str = "lumped", smoothing: float = DEFAULT_SMOOTHING,
           optimizer: str = "lbfgs", max_iter: int = 2000, gtol: float = 1e-4, ftol: float = 1e-9,
           normal_motion: bool = True, redistribute_every: int = 25, volume_rate: float = 0.01,
           memory: int = 10, callback=None, checkpoint=None, checkpoint_every: int = 50, resume=None,
@@ -164,7 +167,12 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         Target volume (at most one): absolute, fraction of the input volume, or reduced
         volume v in (0, 1] at the target area (default: input volume).
     method, smoothing
-        Curvature discretization (see :func:`helfrich.mean_curvature`).
+        Curvature discretization minimized (see :func:`helfrich.mean_curvature`). The
+        default ``"lumped"`` (vertex dihedral formula) is *coercive*: mesh-scale wrinkles
+        raise its energy. The regularized estimator smooths such wrinkles away and, when
+        minimized, lets the optimizer create them (measured: e 52 % below Seifert's value for
+        a v = 0.7 discocyte at 2.5k vertices), so it serves as the cross-check
+        ``RelaxResult.e_check`` of the final mesh rather than as the minimized energy.
     optimizer : {"lbfgs", "gradient"}
         L-BFGS in the H^1 metric (default) or the seed's plain H^1 descent.
     max_iter : int
@@ -341,15 +349,18 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             else:
                 step = 1.5 * t
             X, cur = Xn, new
+            W_before_redistribution = None
             if redistribute_every and it % redistribute_every == 0:
                 Xr, _ = retract(redistribute_tangentially(X), A_t, V_t)
                 if not _folded(X.vertices, Xr.vertices, X.faces):
+                    W_before_redistribution = cur.terms.bending
                     X, cur = Xr, evaluate(Xr)
                     s_list.clear(), y_list.clear()
             rec = {"iteration": it, "energy": cur.terms.bending, "e": cur.terms.e,
                    "reduced_volume": cur.terms.reduced_volume, "area": cur.terms.area, "volume": cur.terms.volume,
                    "gradient_norm": gnorm, "step": t, "at_target": at_target(),
-                   "lambda_area": lam[0], "lambda_volume": lam[1], "time_s": time.perf_counter() - t_start}
+                   "lambda_area": lam[0], "lambda_volume": lam[1], "time_s": time.perf_counter() - t_start,
+                   "energy_before_redistribution": W_before_redistribution}
             if it % 10 == 0 or it == it0 + 1:
                 rec.update(quality(X))
             history.append(rec)
@@ -367,11 +378,13 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         status, message = "interrupted", "interrupted (Ctrl-C); the last accepted mesh is returned"
     save_checkpoint(X, it)
     terms = energy(X, kappa_b, H0, method=method, smoothing=smoothing)
+    check = energy(X, kappa_b, H0, method="regularized" if method != "regularized" else "lumped", smoothing=smoothing)
     iterations = len(history)
     return RelaxResult(
         mesh=X, terms=terms, status=status, message=message, iterations=iterations,
         wall_time_s=time.perf_counter() - t_start, targets=targets, history=history, quality=quality(X),
         gradient_norm=gnorm, relative_energy_change=rel_change, multipliers=lam, sigma=cur.sigma, H=cur.state.kappa,
+        e_check=check.e,
     )
 
 

@@ -1,0 +1,147 @@
+"""Relaxation to equilibrium shapes, validated against Seifert, Berndl & Lipowsky (1991)
+as tabulated in shared/docs/references.md (digitized, about +-0.01-0.02 in e)."""
+
+import json
+
+import numpy as np
+import pytest
+
+import helfrich
+from helfrich.optimize import STATUSES
+
+
+def principal_axis_ratios(mesh):
+    """Sorted sqrt of the eigenvalues of the vertex second-moment tensor, largest = 1."""
+    X = mesh.vertices - mesh.vertices.mean(axis=0)
+    ev = np.sqrt(np.linalg.eigvalsh(X.T @ X))
+    return ev / ev.max()
+
+
+CASES = {
+    # name: (start axes, v, Seifert e)
+    "prolate-0.9": ((1, 1, 1.6), 0.9, 1.192),
+    "prolate-0.8": ((1, 1, 2.0), 0.8, 1.387),
+    "discocyte-0.7": ((1, 1, 0.45), 0.7, 1.700),
+    "discocyte-0.6": ((1, 1, 0.35), 0.6, 1.957),
+}
+
+
+@pytest.fixture(scope="module")
+def relaxed():
+    return {name: helfrich.relax(helfrich.ellipsoid(*axes, resolution=3), reduced_volume=v, max_iter=1000)
+            for name, (axes, v, _) in CASES.items()}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_seifert_energies(relaxed, name):
+    r = relaxed[name]
+    _, v, e_ref = CASES[name]
+    assert r.status == "converged", r.message
+    assert abs(r.e / e_ref - 1) <= 0.015  # the relax issue's 1.5 % floor
+    assert abs(r.reduced_volume - v) <= 1e-6 * v  # exact constraints
+    assert abs(r.area_error) <= 1e-8 and abs(r.volume_error) <= 1e-8
+    # the other estimator agrees on the returned mesh: no energy hidden in mesh-scale wrinkles,
+    # and nothing below the reference beyond the discretization error (~1 % at 642 vertices)
+    assert abs(r.e_check / r.e - 1) <= 5e-3
+    assert r.e >= 0.99 * e_ref
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_shapes_by_principal_axes(relaxed, name):
+    r = relaxed[name]
+    a = principal_axis_ratios(r.mesh)
+    if name.startswith("prolate"):  # two short axes equal, one long
+        assert abs(a[0] - a[1]) < 0.01 and a[1] < 0.65
+    else:  # discocyte: two long axes equal, one short, and a dimple (H < 0 at the poles)
+        assert abs(a[1] - a[2]) < 0.01 and a[0] < 0.45
+        assert r.H.min() < -0.5
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_mesh_quality_kept(relaxed, name):
+    r = relaxed[name]
+    assert r.quality["min_angle_deg"] > 20
+    assert r.quality["max_aspect_ratio"] < 4
+    hist = [h for h in r.history if h["at_target"]]
+    # every accepted descent step at fixed constraints lowers W (Armijo) ...
+    for prev, h in zip(hist, hist[1:]):
+        W_step_end = h["energy_before_redistribution"] or h["energy"]
+        assert W_step_end <= prev["energy"]
+    # ... and tangential redistribution changes the discrete W only by the discretization error
+    jumps = [abs(h["energy"] / h["energy_before_redistribution"] - 1) for h in hist if h["energy_before_redistribution"]]
+    assert jumps and max(jumps) < 1e-3
+
+
+def test_result_fields(relaxed):
+    r = relaxed["prolate-0.9"]
+    assert r.status in STATUSES and r.iterations == len(r.history) > 0
+    assert r.mesh.n_vertices == 642 and r.wall_time_s > 0
+    assert r.energy == pytest.approx(8 * np.pi * r.e)
+    for key in ("iteration", "energy", "e", "reduced_volume", "gradient_norm", "step", "lambda_area", "lambda_volume"):
+        assert key in r.history[-1]
+    assert "min_angle_deg" in r.history[0]
+
+
+def test_seed_gradient_descent_reaches_the_same_shape():
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    a = helfrich.relax(start, reduced_volume=0.9, optimizer="gradient", max_iter=3000)
+    b = helfrich.relax(start, reduced_volume=0.9)
+    assert a.status == "converged" and b.status == "converged"
+    assert a.e == pytest.approx(b.e, rel=2e-3)
+    assert b.iterations < a.iterations
+
+
+def test_targets_absolute_and_fractions():
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    r = helfrich.relax(start, area_fraction=1.0, volume_fraction=0.97, max_iter=400)
+    assert r.mesh.area == pytest.approx(start.area, rel=1e-10)
+    assert r.mesh.volume == pytest.approx(0.97 * start.volume, rel=1e-10)
+    r2 = helfrich.relax(start, area=2 * start.area, volume=start.volume * 2**1.5, max_iter=5)
+    assert r2.targets.area == pytest.approx(2 * start.area)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"reduced_volume": 1.2}, r"reduced volume must be in \(0, 1\]"),
+        ({"kappa_b": -1.0}, r"kappa_b \(bending modulus\) must be > 0"),
+        ({"H0": float("nan")}, r"H0 \(spontaneous mean curvature\) must be finite"),
+        ({"area": 1.0, "volume": 10.0}, r"unreachable targets: .* reduced volume .* > 1"),
+        ({"volume": 1.0, "reduced_volume": 0.8}, "at most one of volume"),
+        ({"optimizer": "newton"}, "unknown optimizer 'newton'"),
+        ({"reduced_volume": -0.5}, "reduced_volume must be a finite number > 0"),
+    ],
+)
+def test_bad_options_rejected_up_front(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        helfrich.relax(helfrich.icosphere(1), **kwargs)
+
+
+def test_callback_interrupts_and_checkpoint_resumes(tmp_path):
+    start = helfrich.ellipsoid(1, 1, 2.0, resolution=2)
+    ck = tmp_path / "ck.npz"
+    a = helfrich.relax(start, reduced_volume=0.8, checkpoint=ck, callback=lambda it, m, rec: it >= 15)
+    assert a.status == "interrupted" and a.iterations == 15 and ck.exists()
+    b = helfrich.relax(start, reduced_volume=0.8, resume=ck)
+    full = helfrich.relax(start, reduced_volume=0.8)
+    assert b.status == "converged" and b.history[0]["iteration"] == 1 and b.history[15]["iteration"] == 16
+    assert b.e == pytest.approx(full.e, rel=1e-3)
+
+
+def test_keyboard_interrupt_returns_last_mesh(tmp_path):
+    def stop(it, m, rec):
+        if it == 5:
+            raise KeyboardInterrupt
+    r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=2), reduced_volume=0.9, callback=stop,
+                       checkpoint=tmp_path / "c.npz")
+    assert r.status == "interrupted" and r.iterations == 5
+    ck = np.load(tmp_path / "c.npz")
+    np.testing.assert_array_equal(ck["vertices"], r.mesh.vertices)
+    assert json.loads(str(ck["history"]))[-1]["iteration"] == 5
+
+
+def test_resume_refuses_other_connectivity(tmp_path):
+    ck = tmp_path / "ck.npz"
+    helfrich.relax(helfrich.icosphere(1), max_iter=2, checkpoint=ck)
+    with pytest.raises(helfrich.MeshError, match="other connectivity"):
+        helfrich.relax(helfrich.icosphere(2), resume=ck)
