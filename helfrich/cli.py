@@ -11,6 +11,7 @@ import hashlib
 import json
 import math
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -26,7 +27,7 @@ from .io import SUPPORTED_READ, read, write
 
 __all__ = ["main", "build_parser", "write_json"]
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 GENERATORS = ("icosphere", "ellipsoid", "torus", "irregular-icosphere", "irregular-ellipsoid", "irregular-torus")
 
@@ -62,9 +63,13 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         epilog=(
             "Examples:\n"
-            "  helfrich-relax cell.vtu --max-iter 0 -o cell-H.vtu --summary cell.json\n"
-            "  helfrich-relax --generate ellipsoid --axes 1,1.5,0.8 --resolution 5 --max-iter 0\n"
-            "Exit codes: 0 success, 1 run failed (see status in the summary), 2 bad input or options."
+            "  helfrich-relax cell.vtu --reduced-volume 0.6 -o relaxed.vtu\n"
+            "  helfrich-relax --generate ellipsoid --axes 1,1,2 --resolution 3 --reduced-volume 0.8\n"
+            "  helfrich-relax cell.vtu --max-iter 0 -o cell-H.vtu     (curvature and energy only)\n"
+            "Outputs: the mesh (VTU point data H, H_minus_H0, sigma, displacement, vertex_area), a JSON\n"
+            "summary, a JSON-lines history and a checkpoint; all written atomically, never over the input.\n"
+            "Exit codes: 0 converged (or evaluated), 1 run stopped otherwise (reason on stderr; outputs\n"
+            "hold the last good mesh), 2 bad input or options, 130 interrupted (state saved; --resume)."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -86,23 +91,45 @@ def build_parser() -> argparse.ArgumentParser:
     phys.add_argument("--kappa-b", type=_finite, default=1.0, help="bending modulus kappa_b > 0, energy units (default 1)")
     phys.add_argument("--H0", type=_finite, default=0.0,
                       help="spontaneous mean curvature H0 in 1/length, sign of H (Seifert's c0 = 2 H0 R0; default 0)")
-    phys.add_argument("--area", type=_finite, help="target area A0 (length^2), for the penalty c_A (A - A0)^2")
-    phys.add_argument("--volume", type=_finite, help="target volume V0 (length^3), for the penalty c_V (V - V0)^2")
-    phys.add_argument("--c-A", dest="c_A", type=_finite, default=0.0, help="area penalty stiffness >= 0 (default 0)")
-    phys.add_argument("--c-V", dest="c_V", type=_finite, default=0.0, help="volume penalty stiffness >= 0 (default 0)")
+    phys.add_argument("--reduced-volume", type=_finite,
+                      help="target reduced volume v = 6 sqrt(pi) V / A^(3/2) in (0, 1] at the target area")
+    phys.add_argument("--area", type=_finite, help="target area A0 (length^2; default: the input area)")
+    phys.add_argument("--area-fraction", type=_finite, help="target area as a fraction of the input area")
+    phys.add_argument("--volume", type=_finite, help="target volume V0 (length^3; default: the input volume)")
+    phys.add_argument("--volume-fraction", type=_finite, help="target volume as a fraction of the input volume")
+    phys.add_argument("--constraints", choices=("exact", "penalty"), default="exact",
+                      help="exact area/volume (Lagrange multipliers, default) or the seed's penalties")
+    phys.add_argument("--c-A", dest="c_A", type=_finite, default=0.0,
+                      help="area penalty stiffness >= 0, energy/length^4 (penalty mode and evaluation; default 0)")
+    phys.add_argument("--c-V", dest="c_V", type=_finite, default=0.0,
+                      help="volume penalty stiffness >= 0, energy/length^6 (penalty mode and evaluation; default 0)")
 
     num = p.add_argument_group("discretization")
-    num.add_argument("--method", choices=METHODS, default="regularized",
-                     help="mean-curvature estimator (default: regularized lifting, accurate on irregular meshes)")
+    num.add_argument("--method", choices=METHODS,
+                     help="mean-curvature estimator. Default: 'lumped' when relaxing (coercive: wrinkles cost "
+                          "energy), 'regularized' with --max-iter 0 (accurate on irregular meshes)")
     num.add_argument("--smoothing", type=_finite, default=DEFAULT_SMOOTHING,
                      help=f"dimensionless smoothing c of the regularized lifting, alpha = c h R0 (default {DEFAULT_SMOOTHING})")
-    num.add_argument("--max-iter", type=int, default=0,
-                     help="relaxation iterations; 0 evaluates curvature and energy only (default 0)")
+    num.add_argument("--max-iter", type=int, default=2000,
+                     help="relaxation iterations; 0 evaluates curvature and energy only (default 2000)")
+    num.add_argument("--optimizer", choices=("lbfgs", "gradient"), default="lbfgs",
+                     help="L-BFGS in the H1 metric (default) or the seed's plain H1 gradient descent")
+    num.add_argument("--gtol", type=_finite, default=1e-4,
+                     help="stop when the dual norm of the constrained gradient (dimensionless) is below (default 1e-4)")
+    num.add_argument("--ftol", type=_finite, default=1e-9,
+                     help="... or the relative energy change over 10 iterations is below (default 1e-9)")
 
     out = p.add_argument_group("output")
     out.add_argument("-o", "--output", help="mesh with point data H, H-H0, vertex_area (VTU recommended; "
                      "default <input stem>-helfrich.vtu in the current folder)")
     out.add_argument("--summary", help="JSON summary (default: output path with .json)")
+    out.add_argument("--history", help="per-iteration history as JSON lines (default: output path with .history.jsonl)")
+    out.add_argument("--series", help="folder for a VTU time series with a .pvd index (off by default)")
+    out.add_argument("--series-every", type=int, default=10, help="iterations between time-series frames (default 10)")
+    out.add_argument("--checkpoint", help="resumable checkpoint (.npz; default: output path with .checkpoint.npz)")
+    out.add_argument("--checkpoint-every", type=int, default=50, help="iterations between checkpoints (default 50)")
+    out.add_argument("--resume", help="continue from a checkpoint written by an earlier run on the same input")
+    out.add_argument("--progress", type=int, default=25, help="print a progress line every N iterations (default 25)")
     out.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--version", action="version", version=f"helfrich {__version__}")
     return p
@@ -157,30 +184,19 @@ def _load(args):
     return make(), params
 
 
-def run(args) -> int:
-    t0 = time.perf_counter()
-    check_parameters(args.kappa_b, args.H0, args.area, args.volume, args.c_A, args.c_V)
-    if args.max_iter < 0:
-        raise ValueError(f"--max-iter must be >= 0, got {args.max_iter}")
-    if args.max_iter > 0:
-        raise ValueError("relaxation (--max-iter > 0) is not available in this version yet; use --max-iter 0")
-    mesh, source = _load(args)
-    st = curvature_state(mesh, args.method, args.smoothing)
-    terms = energy(mesh, args.kappa_b, args.H0, args.area, args.volume, args.c_A, args.c_V, state=st)
-    stem = Path(args.mesh).stem if args.mesh else args.generate
-    out = Path(args.output) if args.output else Path.cwd() / f"{stem}-helfrich.vtu"
-    summary_path = Path(args.summary) if args.summary else out.with_suffix(".json")
-    write(out, mesh, point_data={"H": st.kappa, "H_minus_H0": st.kappa - args.H0, "vertex_area": st.vertex_areas})
-    H = st.kappa
-    summary = {
-        "status": "evaluated",
+def _summary_common(args, mesh, source, out, terms, status, message, iterations, t0, method):
+    H_stats = None
+    return {
+        "status": status,
+        "message": message,
         "version": __version__,
         "input": source,
-        "output": str(out.resolve()),
+        "output": str(Path(out).resolve()),
         "n_vertices": mesh.n_vertices,
         "n_faces": mesh.n_faces,
-        "method": args.method,
-        "smoothing": args.smoothing if args.method == "regularized" else None,
+        "parameters": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(args).items()},
+        "method": method,
+        "smoothing": args.smoothing if method == "regularized" else None,
         "kappa_b": terms.kappa_b,
         "H0": terms.H0,
         "energy": terms.bending,
@@ -190,16 +206,127 @@ def run(args) -> int:
         "area": terms.area,
         "volume": terms.volume,
         "reduced_volume": terms.reduced_volume,
-        "mean_curvature": {"min": float(H.min()), "max": float(H.max()), "mean": float(np.mean(H))},
-        "iterations": 0,
+        "iterations": iterations,
         "wall_time_s": time.perf_counter() - t0,
+        "mean_curvature": H_stats,
     }
+
+
+def _write_history(path: Path, history: list) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as fh:
+        for rec in history:
+            fh.write(json.dumps(rec) + "\n")
+    os.replace(tmp, path)
+
+
+class _Series:
+    """VTU frames every N iterations and a ParaView .pvd index, rewritten atomically."""
+
+    def __init__(self, folder: Path, every: int):
+        self.folder, self.every, self.frames = Path(folder), max(1, every), []
+        self.folder.mkdir(parents=True, exist_ok=True)
+
+    def __call__(self, it, mesh, rec):
+        if it % self.every == 0:
+            name = f"frame_{it:06d}.vtu"
+            write(self.folder / name, mesh)
+            self.frames.append((it, name))
+            body = "".join(f'    <DataSet timestep="{i}" file="{n}"/>\n' for i, n in self.frames)
+            text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
+                    f"{body}  </Collection>\n</VTKFile>\n")
+            fd, tmp = tempfile.mkstemp(dir=self.folder, suffix=".pvd")
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+            os.replace(tmp, self.folder / "series.pvd")
+        return False
+
+
+def run(args) -> int:
+    t0 = time.perf_counter()
+    check_parameters(args.kappa_b, args.H0, args.area, args.volume, args.c_A, args.c_V)
+    if args.max_iter < 0:
+        raise ValueError(f"--max-iter must be >= 0, got {args.max_iter}")
+    if args.reduced_volume is not None and not 0 < args.reduced_volume <= 1:
+        raise ValueError(f"--reduced-volume must be in (0, 1] (1 is a sphere), got {args.reduced_volume}")
+    mesh, source = _load(args)
+    stem = Path(args.mesh).stem if args.mesh else args.generate
+    out = Path(args.output) if args.output else Path.cwd() / f"{stem}-helfrich.vtu"
+    summary_path = Path(args.summary) if args.summary else out.with_suffix(".json")
+    relaxing = args.max_iter > 0
+    method = args.method or ("lumped" if relaxing else "regularized")
+    if not relaxing:
+        st = curvature_state(mesh, method, args.smoothing)
+        terms = energy(mesh, args.kappa_b, args.H0, args.area, args.volume, args.c_A, args.c_V, state=st)
+        write(out, mesh, point_data={"H": st.kappa, "H_minus_H0": st.kappa - args.H0, "vertex_area": st.vertex_areas})
+        summary = _summary_common(args, mesh, source, out, terms, "evaluated", "curvature and energy evaluated",
+                                  0, t0, method)
+        summary["mean_curvature"] = {"min": float(st.kappa.min()), "max": float(st.kappa.max()),
+                                     "mean": float(np.mean(st.kappa))}
+        write_json(summary_path, summary)
+        if not args.quiet:
+            print(f"{mesh.n_vertices} vertices, {mesh.n_faces} faces: W = {terms.bending:.10g}, e = {terms.e:.8f}, "
+                  f"A = {terms.area:.8g}, V = {terms.volume:.8g}, v = {terms.reduced_volume:.6f}")
+            print(f"wrote {out} and {summary_path}")
+        return EXIT_OK
+
+    from .optimize import relax
+
+    history_path = Path(args.history) if args.history else out.with_suffix(".history.jsonl")
+    checkpoint = Path(args.checkpoint) if args.checkpoint else out.with_suffix(".checkpoint.npz")
+    series = _Series(Path(args.series), args.series_every) if args.series else None
+    log = (lambda line: None) if args.quiet else (lambda line: print(line, flush=True))
+    # a kill (SIGTERM) ends the run like Ctrl-C: the last accepted mesh and a checkpoint are written
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        res = relax(mesh, kappa_b=args.kappa_b, H0=args.H0, area=args.area, volume=args.volume,
+                    reduced_volume=args.reduced_volume, area_fraction=args.area_fraction,
+                    volume_fraction=args.volume_fraction, method=method, smoothing=args.smoothing,
+                    optimizer=args.optimizer, max_iter=args.max_iter, gtol=args.gtol, ftol=args.ftol,
+                    constraints=args.constraints, c_A=args.c_A, c_V=args.c_V, callback=series,
+                    checkpoint=checkpoint, checkpoint_every=args.checkpoint_every, resume=args.resume,
+                    progress_every=0 if args.quiet else args.progress, log=log)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    m = res.mesh
+    write(out, m, point_data={"H": res.H, "H_minus_H0": res.H - args.H0,
+                              "sigma": res.sigma if res.sigma is not None else np.full(m.n_vertices, np.nan),
+                              "displacement": m.vertices - mesh.vertices,
+                              "vertex_area": helfrich_vertex_areas(m)})
+    _write_history(history_path, res.history)
+    summary = _summary_common(args, m, source, out, res.terms, res.status, res.message, res.iterations, t0, method)
+    summary.update({
+        "mean_curvature": {"min": float(res.H.min()), "max": float(res.H.max()), "mean": float(np.mean(res.H))},
+        "targets": {"area": res.targets.area, "volume": res.targets.volume, "reduced_volume": res.targets.reduced_volume},
+        "area_error": res.area_error, "volume_error": res.volume_error,
+        "gradient_norm": res.gradient_norm, "relative_energy_change": res.relative_energy_change,
+        "multipliers": {"area": res.multipliers[0], "volume": res.multipliers[1]},
+        "e_check": res.e_check, "quality": res.quality,
+        "history": str(history_path.resolve()), "checkpoint": str(checkpoint.resolve()),
+        "optimizer": args.optimizer, "constraints": args.constraints,
+    })
     write_json(summary_path, summary)
     if not args.quiet:
-        print(f"{mesh.n_vertices} vertices, {mesh.n_faces} faces: W = {terms.bending:.10g}, e = {terms.e:.8f}, "
-              f"A = {terms.area:.8g}, V = {terms.volume:.8g}, v = {terms.reduced_volume:.6f}")
-        print(f"wrote {out} and {summary_path}")
-    return EXIT_OK
+        print(f"{res.status}: {res.message}")
+        print(f"e = {res.e:.6f} (check {res.e_check:.6f}), v = {res.reduced_volume:.8f}, "
+              f"{res.iterations} iterations, {res.wall_time_s:.1f} s")
+        print(f"wrote {out}, {summary_path}, {history_path}")
+    if res.status == "converged":
+        return EXIT_OK
+    print(f"helfrich-relax: {res.status}: {res.message} (last good mesh in {out}; resume with --resume {checkpoint})",
+          file=sys.stderr)
+    return EXIT_INTERRUPTED if res.status == "interrupted" else EXIT_FAILED
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def helfrich_vertex_areas(mesh):
+    from .geometry import vertex_areas
+
+    return vertex_areas(mesh.vertices, mesh.faces)
 
 
 def main(argv=None) -> int:

@@ -46,6 +46,8 @@ __all__ = ["RelaxResult", "relax", "STATUSES", "OPTIMIZERS"]
 
 STATUSES = ("converged", "max_iterations", "line_search_failed", "non_finite", "mesh_degenerate", "interrupted")
 OPTIMIZERS = ("lbfgs", "gradient")
+METRIC_EVERY = 1  # refactor the H1 metric every iteration: reusing it for 3-10 iterations let
+# wrinkles form during the volume homotopy at 2.5k vertices (measured; cause not yet understood)
 
 
 @dataclass
@@ -150,7 +152,8 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
           optimizer: str = "lbfgs", max_iter: int = 2000, gtol: float = 1e-4, ftol: float = 1e-9,
           normal_motion: bool = True, redistribute_every: int = 25, volume_rate: float = 0.01,
           memory: int = 10, callback=None, checkpoint=None, checkpoint_every: int = 50, resume=None,
-          progress_every: int = 0, log=print) -> RelaxResult:
+          progress_every: int = 0, log=print, constraints: str = "exact", c_A: float = 0.0,
+          c_V: float = 0.0) -> RelaxResult:
     """Relax ``mesh`` to an equilibrium of W = 2 kappa_b int (H - H0)^2 at fixed area and volume.
 
     Parameters
@@ -199,6 +202,12 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         Continue from a checkpoint (vertices, homotopy state, history).
     progress_every : int
         Log one line every so many iterations (0: silent).
+    constraints : {"exact", "penalty"}
+        "exact" (default): area and volume held at their targets by Lagrange multipliers and
+        a Newton retraction. "penalty": the seed's c_A (|S| - A0)^2 + c_V (|Omega| - V0)^2
+        added to W instead (targets met only approximately, the more so the stiffer c).
+    c_A, c_V : float
+        Penalty stiffnesses for ``constraints="penalty"``.
 
     Returns
     -------
@@ -222,6 +231,13 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         raise ValueError(f"volume_rate must be in (0, 0.5], got {volume_rate}")
     targets = resolve_targets(mesh, area=area, volume=volume, reduced_volume=reduced_volume,
                               area_fraction=area_fraction, volume_fraction=volume_fraction)
+    if constraints not in ("exact", "penalty"):
+        raise ValueError(f"constraints must be 'exact' or 'penalty', got {constraints!r}")
+    penalty = constraints == "penalty"
+    if penalty:
+        check_parameters(kappa_b, H0, targets.area, targets.volume, c_A, c_V)
+        if c_A <= 0 and c_V <= 0:
+            raise ValueError("constraints='penalty' needs c_A > 0 and/or c_V > 0")
     history: list = []
     X = mesh
     A_t, V_t = X.area, X.volume  # homotopy state: current constraint values
@@ -239,11 +255,18 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
     scale = 8 * math.pi * kappa_b
 
     def at_target():
-        return A_t == targets.area and V_t == targets.volume
+        return penalty or (A_t == targets.area and V_t == targets.volume)
+
+    pen = dict(area=targets.area, volume=targets.volume, c_A=c_A, c_V=c_V) if penalty else {}
 
     def evaluate(m):
-        r = energy_and_gradient(m, **kw)
-        return r
+        return energy_and_gradient(m, **kw, **pen)
+
+    def objective(m):
+        return energy(m, **kw, **pen).total
+
+    def place(m):  # onto the constraints (exact mode); penalties need no retraction
+        return (m, 0.0) if penalty else retract(m, A_t, V_t)
 
     def advance_homotopy():
         nonlocal A_t, V_t
@@ -257,7 +280,7 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
                              targets=np.array([targets.area, targets.volume]))
 
     status, message = "max_iterations", f"reached max_iter = {max_iter} iterations"
-    X, _ = retract(X, A_t, V_t)
+    X, _ = place(X)
     cur = evaluate(X)
     s_list: list = []
     y_list: list = []
@@ -278,11 +301,11 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
                 X, cur = Xn, evaluate(Xn)
                 s_list.clear(), y_list.clear()
                 prev_gc = None
-            W, g = cur.terms.bending, cur.bending_gradient
+            W, g = (cur.total, cur.gradient) if penalty else (cur.terms.bending, cur.bending_gradient)
             if not (np.isfinite(W) and np.all(np.isfinite(g))):
                 status, message = "non_finite", "energy or gradient is not finite"
                 break
-            if metric is None or it - metric_it >= 10:  # any SPD metric is valid: refactor now and then
+            if metric is None or it - metric_it >= METRIC_EVERY:  # any SPD metric is valid: refactor now and then
                 metric, metric_it = _Metric(X, R0, normal_motion), it
             elif normal_motion:
                 metric.normals = vertex_normals(X.vertices, X.faces)
@@ -290,7 +313,7 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             Zg, ZA, ZV = Z[:, 0:3], Z[:, 3:6], Z[:, 6:9]
             gA, gV = cur.area_gradient, cur.volume_gradient
             gram = np.array([[np.sum(gA * ZA), np.sum(gA * ZV)], [np.sum(gV * ZA), np.sum(gV * ZV)]])
-            lam = tuple(np.linalg.solve(gram, [np.sum(gA * Zg), np.sum(gV * Zg)]))
+            lam = (0.0, 0.0) if penalty else tuple(np.linalg.solve(gram, [np.sum(gA * Zg), np.sum(gV * Zg)]))
             gc = g - lam[0] * gA - lam[1] * gV
             zc = Zg - lam[0] * ZA - lam[1] * ZV
             gnorm = R0 * math.sqrt(max(np.sum(gc * zc), 0.0)) / scale
@@ -322,9 +345,9 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             t = min(t, t_cap)
             accepted = False
             for _ in range(30):
-                Xn, res = retract(X.with_vertices(X.vertices + t * p), A_t, V_t)
+                Xn, res = place(X.with_vertices(X.vertices + t * p))
                 if not _folded(X.vertices, Xn.vertices, X.faces):
-                    Wn = energy(Xn, **kw).bending
+                    Wn = objective(Xn)
                     if np.isfinite(Wn) and Wn <= W + 1e-4 * t * slope:
                         accepted = True
                         break
@@ -340,7 +363,8 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             if optimizer == "lbfgs":
                 # pairs in the metric of the constrained gradients; keep only curvature-positive ones
                 gA2, gV2 = new.area_gradient, new.volume_gradient
-                gc_new = new.bending_gradient - lam[0] * gA2 - lam[1] * gV2
+                g_new = new.gradient if penalty else new.bending_gradient
+                gc_new = g_new - lam[0] * gA2 - lam[1] * gV2
                 s, y = Xn.vertices - X.vertices, gc_new - gc
                 if np.sum(s * y) > 1e-12 * math.sqrt(np.sum(s * s) * np.sum(y * y)):
                     s_list.append(s), y_list.append(y)
@@ -351,12 +375,12 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             X, cur = Xn, new
             W_before_redistribution = None
             if redistribute_every and it % redistribute_every == 0:
-                Xr, _ = retract(redistribute_tangentially(X), A_t, V_t)
+                Xr, _ = place(redistribute_tangentially(X))
                 if not _folded(X.vertices, Xr.vertices, X.faces):
-                    W_before_redistribution = cur.terms.bending
+                    W_before_redistribution = cur.total if penalty else cur.terms.bending
                     X, cur = Xr, evaluate(Xr)
                     s_list.clear(), y_list.clear()
-            rec = {"iteration": it, "energy": cur.terms.bending, "e": cur.terms.e,
+            rec = {"iteration": it, "energy": cur.total if penalty else cur.terms.bending, "e": cur.terms.e,
                    "reduced_volume": cur.terms.reduced_volume, "area": cur.terms.area, "volume": cur.terms.volume,
                    "gradient_norm": gnorm, "step": t, "at_target": at_target(),
                    "lambda_area": lam[0], "lambda_volume": lam[1], "time_s": time.perf_counter() - t_start,
@@ -377,7 +401,7 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted (Ctrl-C); the last accepted mesh is returned"
     save_checkpoint(X, it)
-    terms = energy(X, kappa_b, H0, method=method, smoothing=smoothing)
+    terms = energy(X, kappa_b, H0, method=method, smoothing=smoothing, **pen)
     check = energy(X, kappa_b, H0, method="regularized" if method != "regularized" else "lumped", smoothing=smoothing)
     iterations = len(history)
     return RelaxResult(

@@ -75,3 +75,77 @@ def test_help_documents_conventions(capsys):
     text = capsys.readouterr().out
     for needle in ("H = (k1+k2)/2", "kappa_b", "--H0", "1/length", "reduced volume", "Exit codes"):
         assert needle in text
+
+
+def test_relax_writes_everything(tmp_path, capsys):
+    src = helfrich.write(tmp_path / "start.vtu", helfrich.ellipsoid(1, 1, 2.0, resolution=2))
+    before = src.read_bytes()
+    out = tmp_path / "res" / "prolate.vtu"
+    code = main([str(src), "--reduced-volume", "0.8", "-o", str(out), "--series", str(tmp_path / "series"),
+                 "--series-every", "5", "--progress", "5"])
+    assert code == 0
+    s = json.loads(out.with_suffix(".json").read_text())
+    assert s["status"] == "converged" and s["iterations"] > 0
+    assert s["reduced_volume"] == pytest.approx(0.8, rel=1e-6)
+    assert s["targets"]["reduced_volume"] == pytest.approx(0.8)
+    assert s["parameters"]["reduced_volume"] == 0.8 and s["method"] == "lumped"
+    assert s["e"] == pytest.approx(1.387, rel=0.02)
+    lines = out.with_suffix(".history.jsonl").read_text().splitlines()
+    assert len(lines) == s["iterations"] and json.loads(lines[-1])["iteration"] == s["iterations"]
+    m = helfrich.read(out)
+    for key in ("H", "H_minus_H0", "sigma", "displacement", "vertex_area"):
+        assert key in m.point_data
+    np.testing.assert_allclose(m.point_data["displacement"], m.vertices - helfrich.read(src).vertices, atol=1e-12)
+    assert (tmp_path / "series" / "series.pvd").exists() and list((tmp_path / "series").glob("frame_*.vtu"))
+    assert src.read_bytes() == before
+    text = capsys.readouterr().out
+    assert "it     5" in text and "converged" in text
+
+
+def test_max_iterations_then_resume(tmp_path, capsys):
+    out = tmp_path / "p.vtu"
+    base = ["--generate", "ellipsoid", "--axes", "1,1,2", "--resolution", "2", "--reduced-volume", "0.8", "-o", str(out), "-q"]
+    assert main(base + ["--max-iter", "10"]) == 1
+    err = capsys.readouterr().err
+    assert "max_iterations" in err and "--resume" in err and err.count("\n") == 1
+    assert main(base + ["--resume", str(out.with_suffix(".checkpoint.npz"))]) == 0
+    s = json.loads(out.with_suffix(".json").read_text())
+    assert s["status"] == "converged" and s["iterations"] > 10
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--reduced-volume", "1.3"], "--reduced-volume must be in (0, 1]"),
+    (["--area", "1.0", "--volume", "5.0"], "no closed surface of area 1 encloses volume 5"),
+    (["--constraints", "penalty"], "needs c_A > 0"),
+])
+def test_relax_option_errors(argv, message, tmp_path, capsys):
+    assert main(["--generate", "icosphere", "--resolution", "1", "-o", str(tmp_path / "x.vtu")] + argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_sigterm_saves_state(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "k.vtu"
+    cmd = [sys.executable, "-m", "helfrich.cli", "--generate", "ellipsoid", "--axes", "1,1,0.35", "--resolution", "4",
+           "--reduced-volume", "0.6", "--gtol", "1e-9", "--ftol", "0", "--max-iter", "100000", "--checkpoint-every", "5",
+           "-o", str(out), "--progress", "1"]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([os.path.dirname(os.path.dirname(helfrich.__file__))]))
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    # wait until it iterates, then kill it politely
+    line = proc.stdout.readline()
+    while line and not line.startswith("it"):
+        line = proc.stdout.readline()
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    s = json.loads(out.with_suffix(".json").read_text())
+    assert s["status"] == "interrupted" and s["iterations"] > 0
+    assert out.with_suffix(".checkpoint.npz").exists()
+    assert helfrich.read(out).n_vertices == 2562

@@ -145,3 +145,26 @@ def test_resume_refuses_other_connectivity(tmp_path):
     helfrich.relax(helfrich.icosphere(1), max_iter=2, checkpoint=ck)
     with pytest.raises(helfrich.MeshError, match="other connectivity"):
         helfrich.relax(helfrich.icosphere(2), resume=ck)
+
+
+def test_penalty_constraints_only_approximate_the_target():
+    """The seed's penalties: the stiffer c_V, the closer the volume; exact mode hits it."""
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    errs = []
+    for c in (10.0, 1000.0):
+        r = helfrich.relax(start, reduced_volume=0.9, constraints="penalty", c_A=c, c_V=c, max_iter=2000)
+        assert r.status == "converged", r.message
+        errs.append(abs(r.reduced_volume / 0.9 - 1))
+        assert r.terms.total == pytest.approx(r.terms.bending + r.terms.area_penalty + r.terms.volume_penalty)
+    assert errs[1] < errs[0] and errs[1] > 1e-9
+    with pytest.raises(ValueError, match="needs c_A > 0"):
+        helfrich.relax(start, constraints="penalty")
+
+
+def test_prolate_2562_vertices_stays_smooth():
+    """Finer mesh, same physics: no wrinkles (the estimators agree), Seifert within 0.5 %."""
+    r = helfrich.relax(helfrich.ellipsoid(1, 1, 2.0, resolution=4), reduced_volume=0.8)
+    assert r.status == "converged", r.message
+    assert abs(r.e / 1.387 - 1) < 5e-3
+    assert abs(r.e_check / r.e - 1) < 2e-3
+    assert r.H.min() > 0.3  # a prolate is convex everywhere
