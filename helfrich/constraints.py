@@ -67,15 +67,25 @@ def resolve_targets(mesh, *, area=None, volume=None, reduced_volume=None, area_f
     return Targets(A0, V0)
 
 
-def retract(mesh, area: float, volume: float, *, tol: float = 1e-12, max_iter: int = 8):
-    """Move ``mesh`` onto |S| = area, |Omega| = volume by Newton steps along d|S|, d|Omega|.
+def retract(mesh, area: float, volume: float, *, directions=None, tol: float = 1e-12, max_iter: int = 12):
+    """Move ``mesh`` onto |S| = area, |Omega| = volume by Newton steps.
 
-    Returns (new mesh, relative residual). Displacements are combinations of the two
-    constraint gradients, the smallest (Euclidean) correction at first order.
+    Parameters
+    ----------
+    directions : pair of (n, 3) arrays, optional
+        Displacement fields D_A, D_V whose combination corrects the constraints. Use smooth
+        ones: the Riesz representers of d|S| and d|Omega| in the H^1 metric (what
+        :func:`helfrich.relax` passes). The default, the Euclidean gradients themselves,
+        is the smallest correction but d|S| is the discrete mean-curvature vector, and
+        moving *up* it (to restore area after a volume decrease) is backward
+        mean-curvature flow, which amplifies mesh-scale noise.
+
+    Returns (new mesh, relative residual).
     """
     X = mesh.vertices
     F = mesh.faces
     res = np.inf
+    D = None if directions is None else np.stack([np.ravel(d) for d in directions], axis=1)
     for _ in range(max_iter):
         m = mesh.with_vertices(X)
         c = np.array([face_areas(X, F).sum() - area, enclosed_volume(X, F) - volume])
@@ -83,8 +93,9 @@ def retract(mesh, area: float, volume: float, *, tol: float = 1e-12, max_iter: i
         if res <= tol:
             return m, res
         G = np.stack([area_gradient(m).ravel(), volume_gradient(m).ravel()], axis=1)
-        lam = np.linalg.solve(G.T @ G, -c)
-        X = X + (G @ lam).reshape(X.shape)
+        Dk = G if D is None else D
+        lam = np.linalg.solve(G.T @ Dk, -c)
+        X = X + (Dk @ lam).reshape(X.shape)
     m = mesh.with_vertices(X)
     c = np.array([face_areas(X, F).sum() - area, enclosed_volume(X, F) - volume])
     return m, max(abs(c[0]) / area, abs(c[1]) / volume)
