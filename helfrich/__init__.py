@@ -19,7 +19,7 @@ from .generators import (
 from .gradient import EnergyGradient, area_gradient, energy_and_gradient, shape_gradient, volume_gradient
 from .io import read, write
 from .mesh import Mesh
-from .optimize import RelaxResult, relax
+from .optimize import RelaxResult, relax, relax_coarse_to_fine
 
 __version__ = "0.1.0"
 
@@ -30,6 +30,6 @@ __all__ = [
     "mean_curvature", "curvature_state", "METHODS",
     "bending_energy", "energy", "EnergyTerms",
     "energy_and_gradient", "shape_gradient", "area_gradient", "volume_gradient", "EnergyGradient",
-    "relax", "RelaxResult",
+    "relax", "relax_coarse_to_fine", "RelaxResult",
     "__version__",
 ]

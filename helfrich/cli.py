@@ -112,6 +112,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"dimensionless smoothing c of the regularized lifting, alpha = c h R0 (default {DEFAULT_SMOOTHING})")
     num.add_argument("--max-iter", type=int, default=2000,
                      help="relaxation iterations; 0 evaluates curvature and energy only (default 2000)")
+    num.add_argument("--refine", type=int, default=0,
+                     help="coarse-to-fine: after relaxing, Loop-subdivide and relax again up to N times (default 0)")
+    num.add_argument("--accuracy", type=_finite,
+                     help="with --refine: stop refining once the estimated relative error of e is below (e.g. 0.01)")
     num.add_argument("--optimizer", choices=("lbfgs", "gradient"), default="lbfgs",
                      help="L-BFGS in the H1 metric (default) or the seed's plain H1 gradient descent")
     num.add_argument("--gtol", type=_finite, default=1e-4,
@@ -271,7 +275,7 @@ def run(args) -> int:
             print(f"wrote {out} and {summary_path}")
         return EXIT_OK
 
-    from .optimize import relax
+    from .optimize import relax, relax_coarse_to_fine
 
     history_path = Path(args.history) if args.history else out.with_suffix(".history.jsonl")
     checkpoint = Path(args.checkpoint) if args.checkpoint else out.with_suffix(".checkpoint.npz")
@@ -279,20 +283,33 @@ def run(args) -> int:
     log = (lambda line: None) if args.quiet else (lambda line: print(line, flush=True))
     # a kill (SIGTERM) ends the run like Ctrl-C: the last accepted mesh and a checkpoint are written
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    if args.refine < 0:
+        raise ValueError(f"--refine must be >= 0, got {args.refine}")
+    if args.accuracy is not None and not args.accuracy > 0:
+        raise ValueError(f"--accuracy must be > 0, got {args.accuracy}")
+    if args.refine and args.resume:
+        raise ValueError("--resume continues a single-level run; it cannot be combined with --refine")
+    driver = relax
+    extra = {}
+    if args.refine:
+        driver = relax_coarse_to_fine
+        extra = {"levels": args.refine, "accuracy": args.accuracy, "log": log}
     try:
-        res = relax(mesh, kappa_b=args.kappa_b, H0=args.H0, area=args.area, volume=args.volume,
+        res = driver(mesh, kappa_b=args.kappa_b, H0=args.H0, area=args.area, volume=args.volume,
                     reduced_volume=args.reduced_volume, area_fraction=args.area_fraction,
                     volume_fraction=args.volume_fraction, method=method, smoothing=args.smoothing,
                     optimizer=args.optimizer, max_iter=args.max_iter, gtol=args.gtol, ftol=args.ftol,
                     constraints=args.constraints, c_A=args.c_A, c_V=args.c_V, callback=series,
                     checkpoint=checkpoint, checkpoint_every=args.checkpoint_every, resume=args.resume,
-                    progress_every=0 if args.quiet else args.progress, log=log)
+                    progress_every=0 if args.quiet else args.progress, **({"log": log} if not args.refine else {}),
+                    **extra)
     finally:
         signal.signal(signal.SIGTERM, previous)
     m = res.mesh
+    moved = m.vertices - mesh.vertices if m.n_vertices == mesh.n_vertices else np.full((m.n_vertices, 3), np.nan)
     write(out, m, point_data={"H": res.H, "H_minus_H0": res.H - args.H0,
                               "sigma": res.sigma if res.sigma is not None else np.full(m.n_vertices, np.nan),
-                              "displacement": m.vertices - mesh.vertices,
+                              "displacement": moved,
                               "vertex_area": helfrich_vertex_areas(m)})
     _write_history(history_path, res.history)
     summary = _summary_common(args, m, source, out, res.terms, res.status, res.message, res.iterations, t0, method)
@@ -305,6 +322,7 @@ def run(args) -> int:
         "e_check": res.e_check, "quality": res.quality,
         "history": str(history_path.resolve()), "checkpoint": str(checkpoint.resolve()),
         "optimizer": args.optimizer, "constraints": args.constraints,
+        "levels": getattr(res, "levels", None),
     })
     write_json(summary_path, summary)
     if not args.quiet:

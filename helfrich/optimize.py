@@ -42,7 +42,7 @@ from .gradient import energy_and_gradient
 from .remesh import quality, redistribute_tangentially
 from .solvers import SPDSolver
 
-__all__ = ["RelaxResult", "relax", "STATUSES", "OPTIMIZERS"]
+__all__ = ["RelaxResult", "relax", "relax_coarse_to_fine", "STATUSES", "OPTIMIZERS"]
 
 STATUSES = ("converged", "max_iterations", "line_search_failed", "non_finite", "mesh_degenerate", "interrupted")
 OPTIMIZERS = ("lbfgs", "gradient")
@@ -436,3 +436,44 @@ def _two_loop(g, z, s_list, y_list, metric) -> np.ndarray:
         b = rho * np.sum(y * r)
         r += (a - b) * s
     return r
+
+
+def relax_coarse_to_fine(mesh, *, levels: int = 2, accuracy: float | None = None, log=print, **kwargs):
+    """Relax ``mesh``, then Loop-subdivide and relax again, up to ``levels`` refinements.
+
+    The energy converges at second order in h, so the error of level L is estimated from
+    two levels as |e_L - e_(L-1)| / 3 (Richardson). With ``accuracy`` (relative, e.g. 0.01
+    for 1 %) refinement stops as soon as that estimate is below it: a user asking for 1 %
+    gets the coarsest mesh that delivers it. Targets (area, volume, reduced volume, ...) are
+    resolved once on the input so every level solves the same problem.
+
+    Returns the last level's :class:`RelaxResult`, with ``levels`` (list of per-level dicts:
+    vertices, e, iterations, seconds, error_estimate) attached.
+    """
+    from .remesh import loop_subdivide
+
+    if levels < 0:
+        raise ValueError(f"levels must be >= 0, got {levels}")
+    if accuracy is not None and not accuracy > 0:
+        raise ValueError(f"accuracy must be > 0, got {accuracy}")
+    t = resolve_targets(mesh, area=kwargs.pop("area", None), volume=kwargs.pop("volume", None),
+                        reduced_volume=kwargs.pop("reduced_volume", None),
+                        area_fraction=kwargs.pop("area_fraction", None), volume_fraction=kwargs.pop("volume_fraction", None))
+    per_level = []
+    res = None
+    current = mesh
+    for level in range(levels + 1):
+        res = relax(current, area=t.area, volume=t.volume, **kwargs)
+        est = abs(res.e - per_level[-1]["e"]) / 3.0 / res.e if per_level else math.nan
+        per_level.append({"level": level, "vertices": res.mesh.n_vertices, "e": res.e, "status": res.status,
+                          "iterations": res.iterations, "seconds": res.wall_time_s, "error_estimate": est})
+        if log:
+            log(f"level {level}: {res.mesh.n_vertices} vertices, e = {res.e:.6f}, {res.status}, "
+                f"{res.iterations} iterations, {res.wall_time_s:.1f} s" + (f", error ~ {est:.1e}" if per_level[1:] else ""))
+        if res.status not in ("converged", "max_iterations") or level == levels:
+            break
+        if accuracy is not None and est < accuracy:
+            break
+        current = loop_subdivide(res.mesh)
+    res.levels = per_level
+    return res

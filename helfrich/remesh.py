@@ -44,3 +44,30 @@ def redistribute_tangentially(mesh, sweeps: int = 3, rate: float = 0.5):
         u -= np.einsum("ij,ij->i", u, nv)[:, None] * nv
         V += rate * u
     return mesh.with_vertices(V)
+
+
+def loop_subdivide(mesh):
+    """One step of Loop subdivision: every face split 1-to-4, new edge points at
+    3/8 (x_i + x_j) + 1/8 (x_k + x_l), old vertices moved to (1 - n beta) x + beta sum(neighbours)
+    with Warren's beta = 3/16 (valence 3) or 3/(8 n). The result approximates a smooth surface,
+    a better start for a finer relaxation than flat midpoints. Vertices 0..n-1 keep their
+    numbers; edge e becomes vertex n + e."""
+    from .mesh import Mesh
+
+    t = mesh.topology
+    V, F, E = mesh.vertices, t.faces, t.edges
+    n = V.shape[0]
+    k, l = t.edge_opposite[:, 0], t.edge_opposite[:, 1]
+    edge_pts = 0.375 * (V[E[:, 0]] + V[E[:, 1]]) + 0.125 * (V[k] + V[l])
+    valence = np.bincount(E.ravel(), minlength=n).astype(float)
+    nb = np.stack([np.bincount(E[:, 0], V[E[:, 1], d], n) + np.bincount(E[:, 1], V[E[:, 0], d], n) for d in range(3)], 1)
+    beta = np.where(valence == 3, 3.0 / 16.0, 3.0 / (8.0 * valence))
+    old = (1.0 - valence * beta)[:, None] * V + beta[:, None] * nb
+    e = t.face_edges + n  # local edge k is opposite corner k
+    c0, c1, c2 = F[:, 0], F[:, 1], F[:, 2]
+    m01, m12, m20 = e[:, 2], e[:, 0], e[:, 1]
+    F2 = np.concatenate([
+        np.stack([c0, m01, m20], 1), np.stack([c1, m12, m01], 1),
+        np.stack([c2, m20, m12], 1), np.stack([m01, m12, m20], 1),
+    ])
+    return Mesh(np.concatenate([old, edge_pts]), F2)

@@ -149,3 +149,14 @@ def test_sigterm_saves_state(tmp_path):
     assert s["status"] == "interrupted" and s["iterations"] > 0
     assert out.with_suffix(".checkpoint.npz").exists()
     assert helfrich.read(out).n_vertices == 2562
+
+
+def test_refine_with_accuracy(tmp_path, capsys):
+    out = tmp_path / "c2f.vtu"
+    code = main(["--generate", "ellipsoid", "--axes", "1,1,2", "--resolution", "1", "--reduced-volume", "0.8",
+                 "--refine", "4", "--accuracy", "1e-3", "-o", str(out)])
+    assert code == 0
+    s = json.loads(out.with_suffix(".json").read_text())
+    assert s["levels"][-1]["error_estimate"] < 1e-3 and s["n_vertices"] == s["levels"][-1]["vertices"]
+    assert "level 1:" in capsys.readouterr().out
+    assert helfrich.read(out).n_vertices == s["n_vertices"]

@@ -168,3 +168,27 @@ def test_prolate_2562_vertices_stays_smooth():
     assert abs(r.e / 1.387 - 1) < 5e-3
     assert abs(r.e_check / r.e - 1) < 2e-3
     assert r.H.min() > 0.3  # a prolate is convex everywhere
+
+
+def test_loop_subdivision():
+    from helfrich.remesh import loop_subdivide
+
+    m = helfrich.icosphere(2)
+    m2 = loop_subdivide(m)
+    assert m2.n_vertices == m.n_vertices + m.topology.n_edges and m2.n_faces == 4 * m.n_faces
+    assert m2.topology.euler_characteristic == 2 and m2.volume > 0
+    r = np.linalg.norm(m2.vertices, axis=1)  # Loop shrinks the sphere a little, and evenly
+    assert r.max() - r.min() < 0.02 and 0.95 < r.mean() < 1.0
+    t = loop_subdivide(helfrich.torus(3, 1, 8))
+    assert t.topology.euler_characteristic == 0
+
+
+def test_coarse_to_fine_meets_the_accuracy_target_at_lowest_cost():
+    start = helfrich.ellipsoid(1, 1, 2.0, resolution=1)
+    r = helfrich.relax_coarse_to_fine(start, levels=4, accuracy=1e-3, reduced_volume=0.8, log=None)
+    lv = r.levels
+    assert lv[-1]["error_estimate"] < 1e-3 and all(x["error_estimate"] >= 1e-3 for x in lv[1:-1])
+    assert len(lv) < 5  # stopped before the finest level
+    for a, b in zip(lv, lv[1:]):  # genus 0: V' = V + E = 4 V - 6
+        assert b["vertices"] == 4 * a["vertices"] - 6
+    assert abs(r.e / 1.387 - 1) < 0.01 and abs(r.reduced_volume - 0.8) < 1e-9
