@@ -51,7 +51,6 @@ def helfrich_job(mesh, method):
 
 def igl_job(mesh):
     import igl
-    import scipy.sparse as sp
 
     V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
 

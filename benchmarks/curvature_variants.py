@@ -14,7 +14,6 @@ import math
 import time
 from pathlib import Path
 
-import numpy as np
 
 import helfrich
 from helfrich.generators import icosphere_subdivisions_for

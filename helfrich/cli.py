@@ -10,10 +10,8 @@ import argparse
 import hashlib
 import json
 import math
-import os
 import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -23,7 +21,7 @@ from . import __version__
 from .curvature import DEFAULT_SMOOTHING, METHODS, curvature_state
 from .energy import check_parameters, energy
 from .errors import HelfrichError, MeshError
-from .io import SUPPORTED_READ, read, write
+from .io import SUPPORTED_READ, read, write, write_text_atomic
 
 __all__ = ["main", "build_parser", "write_json"]
 
@@ -141,19 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def write_json(path, obj) -> Path:
     """Write ``obj`` as JSON atomically (temporary file + rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".json", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(obj, fh, indent=2, sort_keys=True, allow_nan=True)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=True, allow_nan=True) + "\n")
 
 
 def _sha256(path: Path) -> str:
@@ -217,12 +203,7 @@ def _summary_common(args, mesh, source, out, terms, status, message, iterations,
 
 
 def _write_history(path: Path, history: list) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as fh:
-        for rec in history:
-            fh.write(json.dumps(rec) + "\n")
-    os.replace(tmp, path)
+    write_text_atomic(path, "".join(json.dumps(rec) + "\n" for rec in history))
 
 
 class _Series:
@@ -240,10 +221,7 @@ class _Series:
             body = "".join(f'    <DataSet timestep="{i}" file="{n}"/>\n' for i, n in self.frames)
             text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
                     f"{body}  </Collection>\n</VTKFile>\n")
-            fd, tmp = tempfile.mkstemp(dir=self.folder, suffix=".pvd")
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, self.folder / "series.pvd")
+            write_text_atomic(self.folder / "series.pvd", text)
         return False
 
 

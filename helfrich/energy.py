@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-import numpy as np
 
 from .curvature import DEFAULT_SMOOTHING, CurvatureState, curvature_state
 from .geometry import enclosed_volume, reduced_volume

@@ -213,7 +213,7 @@ def _cotan_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float, D: np.n
     """W = 2 kappa_b sum_i A_i (H_i - H0)^2, H_i = n_i . (K X)_i / (2 A_i), n_i = N_i/|N_i|."""
     V, F = mesh.vertices, mesh.faces
     n = V.shape[0]
-    H, A_v, K = st.kappa, st.vertex_areas, st.K
+    H, K = st.kappa, st.K
     nv = st.extra["vertex_normals"]
     KX = K @ V
     w = 2.0 * kappa_b * (H - H0)  # dW = sum w [dn.(KX) + n.(dK X) + n.(K dX)] + area terms

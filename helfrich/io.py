@@ -18,11 +18,35 @@ import numpy as np
 from .errors import MeshError
 from .mesh import Mesh
 
-__all__ = ["read", "write", "SUPPORTED_READ", "SUPPORTED_WRITE"]
+__all__ = ["read", "write", "atomic_path", "write_text_atomic", "SUPPORTED_READ", "SUPPORTED_WRITE"]
 
 SUPPORTED_READ = {".vtu": "vtu", ".vtk": "vtk", ".ply": "ply", ".obj": "obj", ".stl": "stl", ".off": "off"}
 SUPPORTED_WRITE = {".vtu": "vtu", ".vtk": "vtk", ".ply": "ply", ".obj": "obj", ".stl": "stl", ".off": "off"}
 _WITH_POINT_DATA = {"vtu", "vtk", "ply"}
+
+
+@contextlib.contextmanager
+def atomic_path(path, suffix: str | None = None):
+    """Yield a temporary path beside ``path``; on success it replaces ``path`` (atomic on one
+    file system), on any exception it is removed and ``path`` keeps its old content."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_text_atomic(path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically."""
+    with atomic_path(path) as tmp, open(tmp, "w") as fh:
+        fh.write(text)
+    return Path(path)
 
 
 def _format_of(path: Path, table: dict, verb: str) -> str:
@@ -148,17 +172,8 @@ def write(path, mesh: Mesh, point_data: dict | None = None, cell_data: dict | No
         pdata = pdata if fmt in _WITH_POINT_DATA else {}
         cdata = cdata if fmt in ("vtu", "vtk") else {}
     out = meshio.Mesh(np.asarray(mesh.vertices), [("triangle", np.asarray(mesh.faces))], point_data=pdata, cell_data=cdata)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            kwargs = {"binary": True} if fmt in ("ply", "stl", "vtk") else {}
-            meshio.write(tmp, out, file_format=fmt, **kwargs)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        kwargs = {"binary": True} if fmt in ("ply", "stl", "vtk") else {}
+        meshio.write(tmp, out, file_format=fmt, **kwargs)
     return path

@@ -149,7 +149,6 @@ class Topology:
         lo, hi = np.minimum(src, dst), np.maximum(src, dst)
         keys, he_edge, counts = np.unique(lo * np.int64(n) + hi, return_inverse=True, return_counts=True)
         he_edge = he_edge.ravel()
-        ne = keys.size
 
         bad = np.flatnonzero(counts > 2)
         if bad.size:

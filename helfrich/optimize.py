@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +37,7 @@ from .energy import EnergyTerms, check_parameters, energy
 from .errors import MeshError
 from .geometry import face_normals_and_areas, vertex_normals
 from .gradient import energy_and_gradient
+from .io import atomic_path
 from .remesh import quality, redistribute_tangentially
 from .solvers import SPDSolver
 
@@ -134,16 +133,8 @@ def _folded(V_old, V_new, F, min_cos=0.5, min_area_ratio=0.05) -> bool:
 
 
 def _atomic_save_npz(path: Path, **arrays) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".npz") as tmp:  # np.savez appends .npz to other names
         np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=None, area_fraction=None,
@@ -285,7 +276,6 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
     cur = evaluate(X)
     s_list: list = []
     y_list: list = []
-    prev_gc = None
     step = None  # gradient optimizer's adaptive step / first L-BFGS scaling
     gnorm = rel_change = math.nan
     lam = (math.nan, math.nan)
@@ -307,7 +297,6 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
                     break
                 X, cur = Xn, evaluate(Xn)
                 s_list.clear(), y_list.clear()
-                prev_gc = None
             W, g = (cur.total, cur.gradient) if penalty else (cur.terms.bending, cur.bending_gradient)
             if not (np.isfinite(W) and np.all(np.isfinite(g))):
                 status, message = "non_finite", "energy or gradient is not finite"
