@@ -230,7 +230,12 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             raise ValueError("constraints='penalty' needs c_A > 0 and/or c_V > 0")
     history: list = []
     X = mesh
-    A_t, V_t = X.area, X.volume  # homotopy state: current constraint values
+    if not penalty and not math.isclose(X.area, targets.area, rel_tol=1e-12):
+        # reach the target area by a uniform scaling (exact, keeps the shape and v); a homotopy
+        # in area and volume together can drive v past 1 and empty the constraint set
+        c = X.vertices.mean(axis=0)
+        X = X.with_vertices(c + math.sqrt(targets.area / X.area) * (X.vertices - c))
+    A_t, V_t = targets.area if not penalty else X.area, X.volume  # homotopy state: current constraint values
     it0 = 0
     if resume is not None:
         ck = np.load(resume, allow_pickle=False)

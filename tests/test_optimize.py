@@ -192,3 +192,38 @@ def test_coarse_to_fine_meets_the_accuracy_target_at_lowest_cost():
     for a, b in zip(lv, lv[1:]):  # genus 0: V' = V + E = 4 V - 6
         assert b["vertices"] == 4 * a["vertices"] - 6
     assert abs(r.e / 1.387 - 1) < 0.01 and abs(r.reduced_volume - 0.8) < 1e-9
+
+
+@pytest.mark.parametrize("H0, v, axes, e_ref", [(1.2, 0.9, (1, 1, 1.6), 0.109), (1.2, 0.8, (1, 1, 2.0), 0.123),
+                                               (1.5, 0.85, (1, 1, 1.8), 0.283)])
+def test_spontaneous_curvature_prolate_branches(H0, v, axes, e_ref):
+    """The seed's H0 = 1.2 / 1.5 with A0 = 4 pi are Seifert's c0 = 2.4 / 3.0; the references are
+    read off a figure to about +-0.01 in e, which is the tolerance."""
+    r = helfrich.relax(helfrich.ellipsoid(*axes, resolution=3), H0=H0, area=4 * np.pi, reduced_volume=v)
+    assert r.status == "converged", r.message
+    assert abs(r.e - e_ref) <= 0.01
+    assert r.mesh.area == pytest.approx(4 * np.pi, rel=1e-10) and abs(r.reduced_volume - v) < 1e-8
+    a = principal_axis_ratios(r.mesh)
+    assert abs(a[0] - a[1]) < 0.01 and a[1] < 0.65  # prolate
+    assert abs(r.e_check / r.e - 1) < 0.02
+
+
+def test_stomatocyte_below_the_oblate_branch():
+    """From a sphere with its top cap mirrored inwards, v = 0.55 relaxes to a stomatocyte:
+    near-spherical outside, an invagination (a large region of negative H), up-down asymmetric,
+    with e ~ 1.98 (references.md; Bian et al. 1.97-1.99), well below the oblate branch (2.089)."""
+    m = helfrich.icosphere(3)
+    X = m.vertices.copy()
+    top = X[:, 2] > 0.2
+    X[top, 2] = 0.4 - X[top, 2]
+    X[top, :2] *= 0.85
+    r = helfrich.relax(helfrich.Mesh(X, m.faces), reduced_volume=0.55, max_iter=1500)
+    assert r.status in ("converged", "max_iterations")  # slow in the neck; see the relax notes
+    assert abs(r.e / 1.98 - 1) <= 0.015 and r.e < 2.089
+    assert abs(r.reduced_volume - 0.55) < 1e-8
+    a = principal_axis_ratios(r.mesh)
+    assert a[0] > 0.85  # outer shape close to a sphere
+    A_v = helfrich.geometry.vertex_areas(r.mesh.vertices, r.mesh.faces)
+    assert A_v[r.H < 0].sum() / A_v.sum() > 0.2  # the inner cavity
+    Z = r.mesh.vertices[:, 2] - r.mesh.vertices[:, 2].mean()
+    assert abs(np.mean(Z**3)) / np.mean(Z**2) ** 1.5 > 0.3
