@@ -20,6 +20,7 @@ from .gradient import EnergyGradient, area_gradient, energy_and_gradient, shape_
 from .io import read, write
 from .mesh import Mesh
 from .optimize import RelaxResult, relax, relax_coarse_to_fine
+from .viz import RenderError, snapshot
 
 __version__ = "0.1.0"
 
@@ -30,6 +31,6 @@ __all__ = [
     "mean_curvature", "curvature_state", "METHODS",
     "bending_energy", "energy", "EnergyTerms",
     "energy_and_gradient", "shape_gradient", "area_gradient", "volume_gradient", "EnergyGradient",
-    "relax", "relax_coarse_to_fine", "RelaxResult",
+    "relax", "relax_coarse_to_fine", "RelaxResult", "snapshot", "RenderError",
     "__version__",
 ]

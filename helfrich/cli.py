@@ -125,6 +125,10 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("-o", "--output", help="mesh with point data H, H-H0, vertex_area (VTU recommended; "
                      "default <input stem>-helfrich.vtu in the current folder)")
     out.add_argument("--summary", help="JSON summary (default: output path with .json)")
+    out.add_argument("--snapshot", help="PNG picture of the result coloured by H (off-screen; needs a GL library, "
+                     "see docs/getting-started.md)")
+    out.add_argument("--views", default="iso,side", help="snapshot panels: comma-separated iso, top, side, end (default iso,side)")
+    out.add_argument("--chart", help="PNG chart of the energy, reduced volume and gradient-norm history")
     out.add_argument("--history", help="per-iteration history as JSON lines (default: output path with .history.jsonl)")
     out.add_argument("--series", help="folder for a VTU time series with a .pvd index (off by default)")
     out.add_argument("--series-every", type=int, default=10, help="iterations between time-series frames (default 10)")
@@ -247,6 +251,7 @@ def run(args) -> int:
         summary["mean_curvature"] = {"min": float(st.kappa.min()), "max": float(st.kappa.max()),
                                      "mean": float(np.mean(st.kappa))}
         write_json(summary_path, summary)
+        _pictures(args, mesh, None, f"e = {terms.e:.4f}, v = {terms.reduced_volume:.4f}", H0=args.H0)
         if not args.quiet:
             print(f"{mesh.n_vertices} vertices, {mesh.n_faces} faces: W = {terms.bending:.10g}, e = {terms.e:.8f}, "
                   f"A = {terms.area:.8g}, V = {terms.volume:.8g}, v = {terms.reduced_volume:.6f}")
@@ -303,6 +308,7 @@ def run(args) -> int:
         "levels": getattr(res, "levels", None),
     })
     write_json(summary_path, summary)
+    _pictures(args, m, res.history, f"e = {res.e:.4f}, v = {res.reduced_volume:.4f}", H0=args.H0)
     if not args.quiet:
         print(f"{res.status}: {res.message}")
         print(f"e = {res.e:.6f} (check {res.e_check:.6f}), v = {res.reduced_volume:.8f}, "
@@ -313,6 +319,26 @@ def run(args) -> int:
     print(f"helfrich-relax: {res.status}: {res.message} (last good mesh in {out}; resume with --resume {checkpoint})",
           file=sys.stderr)
     return EXIT_INTERRUPTED if res.status == "interrupted" else EXIT_FAILED
+
+
+def _pictures(args, mesh, history, title, H0=0.0):
+    """--snapshot and --chart. A picture that cannot be made is reported, not fatal: the
+    numbers are already on disk."""
+    if args.snapshot:
+        from .viz import RenderError, snapshot
+
+        try:
+            snapshot(mesh, args.snapshot, views=tuple(v.strip() for v in args.views.split(",")), title=title, H0=H0)
+            if not args.quiet:
+                print(f"wrote {args.snapshot}")
+        except RenderError as exc:
+            print(f"helfrich-relax: warning: no snapshot: {exc}", file=sys.stderr)
+    if args.chart and history:
+        from .charts import history_chart
+
+        history_chart(history, args.chart, title=title)
+        if not args.quiet:
+            print(f"wrote {args.chart}")
 
 
 def _raise_interrupt(signum, frame):

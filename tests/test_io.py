@@ -123,3 +123,12 @@ def test_atomic_write_leaves_no_temporary_and_keeps_old_file_on_failure(tmp_path
 def test_wrong_point_data_length(tmp_path, mesh):
     with pytest.raises(MeshError, match=r"point_data\['H'\] has 3 rows, mesh has"):
         helfrich.write(tmp_path / "m.vtu", mesh, point_data={"H": np.zeros(3)})
+
+
+def test_outputs_get_the_usual_permissions(tmp_path, mesh):
+    mask = os.umask(0o022)
+    try:
+        p = helfrich.write(tmp_path / "m.vtu", mesh)
+    finally:
+        os.umask(mask)
+    assert (p.stat().st_mode & 0o777) == 0o644
