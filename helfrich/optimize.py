@@ -35,10 +35,11 @@ from .constraints import Targets, resolve_targets, retract
 from .curvature import DEFAULT_SMOOTHING
 from .energy import EnergyTerms, check_parameters, energy
 from .errors import MeshError
+from .mesh import Mesh
 from .geometry import face_normals_and_areas, vertex_normals
 from .gradient import energy_and_gradient
 from .io import atomic_path
-from .remesh import quality, redistribute_tangentially
+from .remesh import delaunay_flips, quality, redistribute_tangentially
 from .solvers import SPDSolver
 
 __all__ = ["RelaxResult", "relax", "relax_coarse_to_fine", "STATUSES", "OPTIMIZERS"]
@@ -143,7 +144,7 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
           normal_motion: bool = True, redistribute_every: int = 25, volume_rate: float = 0.01,
           memory: int = 10, callback=None, checkpoint=None, checkpoint_every: int = 50, resume=None,
           progress_every: int = 0, log=print, constraints: str = "exact", c_A: float = 0.0,
-          c_V: float = 0.0) -> RelaxResult:
+          c_V: float = 0.0, remesh: bool = True) -> RelaxResult:
     """Relax ``mesh`` to an equilibrium of W = 2 kappa_b int (H - H0)^2 at fixed area and volume.
 
     Parameters
@@ -198,6 +199,12 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         added to W instead (targets met only approximately, the more so the stiffer c).
     c_A, c_V : float
         Penalty stiffnesses for ``constraints="penalty"``.
+    remesh : bool
+        Delaunay edge flips (vertices kept, connectivity changed): three rounds of flips and
+        redistribution before starting for inputs with angles below 20 degrees (and flips with
+        every later redistribution for them), and flips for other meshes whenever their smallest
+        angle has fallen below 15 degrees.
+        The returned mesh then has new faces on the same vertex numbering.
 
     Returns
     -------
@@ -235,13 +242,23 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         # in area and volume together can drive v past 1 and empty the constraint set
         c = X.vertices.mean(axis=0)
         X = X.with_vertices(c + math.sqrt(targets.area / X.area) * (X.vertices - c))
+    irregular_input = remesh and resume is None and quality(X)["min_angle_deg"] < 20.0
+    if irregular_input:
+        # poor input triangles (slivers, caps): Delaunay flips and tangential redistribution,
+        # which keep the vertices on the input surface to first order
+        for _ in range(3):
+            X, _ = delaunay_flips(X)
+            X = redistribute_tangentially(X, sweeps=3)
+        X, _ = delaunay_flips(X)
     A_t, V_t = targets.area if not penalty else X.area, X.volume  # homotopy state: current constraint values
     it0 = 0
     if resume is not None:
         ck = np.load(resume, allow_pickle=False)
-        if ck["faces"].shape != mesh.faces.shape or not np.array_equal(ck["faces"], mesh.faces):
-            raise MeshError(f"checkpoint '{resume}' belongs to a mesh with other connectivity")
-        X = mesh.with_vertices(ck["vertices"])
+        if ck["vertices"].shape != mesh.vertices.shape or ck["faces"].shape != mesh.faces.shape:
+            raise MeshError(f"checkpoint '{resume}' belongs to a mesh with other connectivity "
+                            f"({ck['vertices'].shape[0]} vertices, {ck['faces'].shape[0]} faces)")
+        # edge flips may have changed the connectivity on the same vertices
+        X = mesh.with_vertices(ck["vertices"]) if np.array_equal(ck["faces"], mesh.faces) else Mesh(ck["vertices"], ck["faces"])
         A_t, V_t = float(ck["A_t"]), float(ck["V_t"])
         it0 = int(ck["iteration"])
         history = json.loads(str(ck["history"]))
@@ -265,10 +282,13 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
     def place(m):  # onto the constraints (exact mode); penalties need no retraction
         return (m, 0.0) if penalty else retract(m, A_t, V_t, directions=directions)
 
+    step_scale = [1.0]  # shrinks when a homotopy step folds the mesh
+
     def advance_homotopy():
         nonlocal A_t, V_t
-        A_t = targets.area if abs(A_t - targets.area) <= volume_rate * A_t else A_t + math.copysign(volume_rate * A_t, targets.area - A_t)
-        V_t = targets.volume if abs(V_t - targets.volume) <= volume_rate * V_t else V_t + math.copysign(volume_rate * V_t, targets.volume - V_t)
+        r = volume_rate * step_scale[0]
+        A_t = targets.area if abs(A_t - targets.area) <= r * A_t else A_t + math.copysign(r * A_t, targets.area - A_t)
+        V_t = targets.volume if abs(V_t - targets.volume) <= r * V_t else V_t + math.copysign(r * V_t, targets.volume - V_t)
 
     def save_checkpoint(m, iteration):
         if checkpoint is not None:
@@ -293,12 +313,18 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             elif normal_motion:
                 metric.normals = vertex_normals(X.vertices, X.faces)
             if not at_target():
-                advance_homotopy()
                 ZC = metric.solve(np.concatenate([cur.area_gradient, cur.volume_gradient], axis=1))
                 directions = (ZC[:, 0:3], ZC[:, 3:6])
-                Xn, res = place(X)
-                if _folded(X.vertices, Xn.vertices, X.faces):
-                    status, message = "mesh_degenerate", "constraint homotopy step folded the mesh"
+                A_prev, V_prev = A_t, V_t
+                for _ in range(6):  # a step that folds the mesh is halved, up to 6 times
+                    advance_homotopy()
+                    Xn, res = place(X)
+                    if not _folded(X.vertices, Xn.vertices, X.faces):
+                        break
+                    A_t, V_t = A_prev, V_prev
+                    step_scale[0] *= 0.5
+                else:
+                    status, message = "mesh_degenerate", "constraint homotopy step folded the mesh even when shortened 64x"
                     break
                 X, cur = Xn, evaluate(Xn)
                 s_list.clear(), y_list.clear()
@@ -373,11 +399,21 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             X, cur = Xn, new
             W_before_redistribution = None
             if redistribute_every and it % redistribute_every == 0:
-                Xr, _ = place(redistribute_tangentially(X))
-                if not _folded(X.vertices, Xr.vertices, X.faces):
+                Xr = redistribute_tangentially(X)
+                nflips = 0
+                # flips change the lumped energy by up to ~1e-2 (connectivity dependence) and break
+                # the symmetry of structured meshes: on good inputs only once triangles degrade
+                if remesh and (irregular_input or quality(Xr)["min_angle_deg"] < 15.0):
+                    Xr, nflips = delaunay_flips(Xr, max_passes=3)
+                # compare face normals on the new connectivity: same vertices before and after
+                X_before = X if not nflips else Mesh(X.vertices, Xr.faces)
+                Xr, _ = place(Xr)
+                if not _folded(X_before.vertices, Xr.vertices, Xr.faces):
                     W_before_redistribution = cur.total if penalty else cur.terms.bending
                     X, cur = Xr, evaluate(Xr)
                     s_list.clear(), y_list.clear()
+                    if nflips:  # new connectivity: new metric
+                        metric = None
             rec = {"iteration": it, "energy": cur.total if penalty else cur.terms.bending, "e": cur.terms.e,
                    "reduced_volume": cur.terms.reduced_volume, "area": cur.terms.area, "volume": cur.terms.volume,
                    "gradient_norm": gnorm, "step": t, "at_target": at_target(),

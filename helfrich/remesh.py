@@ -71,3 +71,52 @@ def loop_subdivide(mesh):
         np.stack([c2, m20, m12], 1), np.stack([m01, m12, m20], 1),
     ])
     return Mesh(np.concatenate([old, edge_pts]), F2)
+
+
+def delaunay_flips(mesh, max_passes: int = 20):
+    """Flip edges whose two opposite angles sum to more than pi (intrinsic Delaunay
+    criterion), in passes of independent flips, until none is left or ``max_passes``.
+
+    A flip replaces faces (i, j, k), (j, i, l) by (i, l, k), (l, j, k): the vertices do not
+    move and are not renumbered, only the connectivity changes. Flips that would duplicate an
+    existing edge, or fold the surface (dihedral angle across the edge beyond 60 degrees), are
+    skipped. Returns (new mesh, number of flips).
+    """
+    from .geometry import dihedral_angles
+    from .mesh import Mesh
+
+    V = mesh.vertices
+    F = mesh.faces.copy()
+    total = 0
+    m = mesh
+    for _ in range(max_passes):
+        t = m.topology
+        ang = corner_angles(V, F)
+        i, j = t.edges[:, 0], t.edges[:, 1]
+        k, l = t.edge_opposite[:, 0], t.edge_opposite[:, 1]
+        fl, fr = t.edge_faces[:, 0], t.edge_faces[:, 1]
+        a_k = ang[fl, np.argmax(F[fl] == k[:, None], axis=1)]
+        a_l = ang[fr, np.argmax(F[fr] == l[:, None], axis=1)]
+        excess = a_k + a_l - np.pi
+        cand = np.flatnonzero((excess > 1e-9) & (np.abs(dihedral_angles(V, t)) < np.pi / 3))
+        if cand.size:
+            # the new edge (k, l) must not exist already
+            n = V.shape[0]
+            existing = np.minimum(i, j) * np.int64(n) + np.maximum(i, j)
+            new = np.minimum(k[cand], l[cand]) * np.int64(n) + np.maximum(k[cand], l[cand])
+            cand = cand[~np.isin(new, existing) & (k[cand] != l[cand])]
+        if cand.size == 0:
+            break
+        # independent set: an edge flips when it is the worst candidate of both its faces
+        order = cand[np.argsort(-excess[cand], kind="stable")]
+        rank = np.full(t.n_edges, np.iinfo(np.int64).max)
+        rank[order] = np.arange(order.size)
+        best = np.full(F.shape[0], np.iinfo(np.int64).max)
+        np.minimum.at(best, fl[order], rank[order])
+        np.minimum.at(best, fr[order], rank[order])
+        chosen = order[(best[fl[order]] == rank[order]) & (best[fr[order]] == rank[order])]
+        F[fl[chosen]] = np.stack([i[chosen], l[chosen], k[chosen]], axis=1)
+        F[fr[chosen]] = np.stack([l[chosen], j[chosen], k[chosen]], axis=1)
+        total += chosen.size
+        m = Mesh(V, F)
+    return m, total

@@ -227,3 +227,27 @@ def test_stomatocyte_below_the_oblate_branch():
     assert A_v[r.H < 0].sum() / A_v.sum() > 0.2  # the inner cavity
     Z = r.mesh.vertices[:, 2] - r.mesh.vertices[:, 2].mean()
     assert abs(np.mean(Z**3)) / np.mean(Z**2) ** 1.5 > 0.3
+
+
+def test_delaunay_flips_keep_vertices_and_surface():
+    from helfrich.remesh import delaunay_flips
+
+    start = helfrich.irregular_ellipsoid(1, 1, 2.0, resolution=3, jitter=0.3, seed=1)
+    m, n = delaunay_flips(start)
+    assert n > 0
+    np.testing.assert_array_equal(m.vertices, start.vertices)  # nothing moved or renumbered
+    assert m.topology.euler_characteristic == 2 and m.n_faces == start.n_faces
+    assert m.volume == pytest.approx(start.volume, rel=2e-3)  # same points, nearly the same polyhedron
+    _, n_again = delaunay_flips(m)
+    assert n_again == 0  # converged: no flippable edge left
+
+
+def test_relax_from_an_irregular_sliver_mesh():
+    """Jittered input with angles down to 0.4 degrees: flips and redistribution first, then the
+    same prolate as from a structured start, and the estimators agree on the result."""
+    start = helfrich.irregular_ellipsoid(1, 1, 2.0, resolution=3, jitter=0.3, seed=1)
+    assert helfrich.remesh.quality(start)["min_angle_deg"] < 2
+    r = helfrich.relax(start, reduced_volume=0.8)
+    assert r.status == "converged", r.message
+    assert abs(r.e / 1.387 - 1) < 0.015 and abs(r.e_check / r.e - 1) < 5e-3
+    assert r.quality["min_angle_deg"] > 20 and r.quality["max_aspect_ratio"] < 4
