@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["history_chart"]
+__all__ = ["history_chart", "convergence_study", "convergence_chart", "pareto_chart", "phase_diagram_chart",
+           "phase_diagram_points", "main"]
 
 
 def _pyplot():
@@ -47,3 +48,181 @@ def history_chart(history, path, *, title: str | None = None, e_reference: float
         fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
     return path
+
+
+def convergence_study(family: str = "ellipsoid", irregular: bool = True, methods=("regularized", "consistent", "lumped", "cotan"),
+                      sizes=(2562, 10242, 40962), seed: int = 11) -> list:
+    """Energy error against mesh size for each estimator on a surface with an exact value.
+
+    Returns rows {family, irregular, method, n_vertices, h, rel_error, seconds}.
+    """
+    import math
+    import time
+
+    from . import generators as g
+    from .energy import bending_energy
+    from .reference_data import EXACT_INT_H2
+
+    if family not in EXACT_INT_H2:
+        raise ValueError(f"family must be one of {', '.join(EXACT_INT_H2)}, got {family!r}")
+    rows = []
+    for nv in sizes:
+        s = g.icosphere_subdivisions_for(nv)
+        nt = int(math.ceil(math.sqrt(nv / 3)))
+        mesh = {
+            ("sphere", False): lambda: g.icosphere(s), ("sphere", True): lambda: g.irregular_icosphere(s, seed=seed),
+            ("ellipsoid", False): lambda: g.ellipsoid(1, 1.5, 0.8, s),
+            ("ellipsoid", True): lambda: g.irregular_ellipsoid(1, 1.5, 0.8, s, seed=seed),
+            ("torus", False): lambda: g.torus(3, 1, nt), ("torus", True): lambda: g.irregular_torus(3, 1, nt, seed=seed),
+        }[(family, irregular)]()
+        h = math.sqrt(mesh.area / mesh.n_faces)
+        for method in methods:
+            t = time.perf_counter()
+            W = bending_energy(mesh, method=method)
+            rows.append({"family": family, "irregular": irregular, "method": method, "n_vertices": mesh.n_vertices,
+                         "h": h, "rel_error": W / (2 * EXACT_INT_H2[family]) - 1, "seconds": time.perf_counter() - t})
+    return rows
+
+
+def _fit_rate(h, err):
+    import numpy as np
+
+    return float(np.polyfit(np.log(h), np.log(np.abs(err)), 1)[0])
+
+
+def convergence_chart(rows, path, *, title: str | None = None) -> Path:
+    """|relative energy error| against h (log-log), one line per method, fitted rates in the legend."""
+    from .io import atomic_path
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    for method in dict.fromkeys(r["method"] for r in rows):
+        pts = sorted((r["h"], abs(r["rel_error"])) for r in rows if r["method"] == method)
+        h, err = zip(*pts)
+        ax.loglog(h, err, "o-", label=f"{method} (rate {_fit_rate(h, err):.2f})")
+    ax.set(xlabel="h = sqrt(area / faces)", ylabel="|relative energy error|", title=title or "energy convergence")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path
+
+
+def pareto_chart(rows, path, *, title: str | None = None) -> Path:
+    """Accuracy against wall time: one marker per (method, size), lines per method."""
+    from .io import atomic_path
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    for method in dict.fromkeys(r["method"] for r in rows):
+        pts = sorted((r["seconds"], abs(r["rel_error"]), r["n_vertices"]) for r in rows if r["method"] == method)
+        ax.loglog([p[0] for p in pts], [p[1] for p in pts], "o-", label=method)
+        for t, e, n in pts:
+            ax.annotate(f"{n}", (t, e), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set(xlabel="wall time of curvature + energy (s)", ylabel="|relative energy error|",
+           title=title or "accuracy against time (labels: vertices)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path
+
+
+def phase_diagram_chart(points, path, *, title: str | None = None) -> Path:
+    """e against reduced volume: computed points ``[(v, e, branch), ...]`` over Seifert's
+    prolate and oblate branches (c0 = 0) and the stomatocyte level."""
+    from .io import atomic_path
+    from .reference_data import SEIFERT_OBLATE, SEIFERT_PROLATE, STOMATOCYTE_E
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    for ref, name, style in ((SEIFERT_PROLATE, "Seifert prolate", "-"), (SEIFERT_OBLATE, "Seifert oblate", "--")):
+        v = sorted(ref)
+        ax.plot(v, [ref[x] for x in v], style, color="0.4", lw=1.2, label=name)
+    ax.plot([0.5, 0.59], [STOMATOCYTE_E] * 2, ":", color="0.4", lw=1.2, label="stomatocyte (~1.98)")
+    markers = {"prolate": "o", "oblate": "s", "discocyte": "s", "stomatocyte": "^"}
+    for branch in dict.fromkeys(p[2] for p in points):
+        pv = [(p[0], p[1]) for p in points if p[2] == branch]
+        ax.plot(*zip(*pv), markers.get(branch, "D"), ms=7, label=f"helfrich {branch}")
+    ax.set(xlabel="reduced volume v", ylabel="e = W / (8 pi kappa_b)", title=title or "phase diagram, c0 = 0")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path
+
+
+def phase_diagram_points(volumes=(0.9, 0.8, 0.7, 0.6), resolution: int = 3) -> list:
+    """Relax prolates and discocytes (oblate starts) at the given reduced volumes: [(v, e, branch)]."""
+    from .generators import ellipsoid
+    from .optimize import relax
+
+    pts = []
+    for v in volumes:
+        pts.append((v, relax(ellipsoid(1, 1, 1.0 + 1.3 * (1 - v) / 0.2, resolution=resolution), reduced_volume=v).e, "prolate"))
+        # flat enough that the start stays on the oblate branch (a rounder one can slide to the prolate)
+        pts.append((v, relax(ellipsoid(1, 1, max(0.3, v - 0.35), resolution=resolution), reduced_volume=v).e, "oblate"))
+    return pts
+
+
+def main(argv=None) -> int:
+    """``helfrich-chart``: the charts from the command line."""
+    import argparse
+    import json
+    import sys
+
+    p = argparse.ArgumentParser(prog="helfrich-chart", description="helfrich charts (PNG, headless)")
+    sub = p.add_subparsers(dest="chart", required=True)
+    c = sub.add_parser("convergence", help="energy error against h per estimator, fitted rates")
+    c.add_argument("--family", default="ellipsoid", choices=("sphere", "ellipsoid", "torus"))
+    c.add_argument("--structured", action="store_true", help="structured instead of irregular meshes")
+    c.add_argument("--max-vertices", type=int, default=41_000)
+    c.add_argument("-o", "--output", default="convergence.png")
+    pa = sub.add_parser("pareto", help="accuracy against time per estimator")
+    for a in (pa,):
+        a.add_argument("--family", default="ellipsoid", choices=("sphere", "ellipsoid", "torus"))
+        a.add_argument("--structured", action="store_true")
+        a.add_argument("--max-vertices", type=int, default=41_000)
+        a.add_argument("-o", "--output", default="pareto.png")
+    ph = sub.add_parser("phase", help="e against v for relaxed prolates and discocytes over Seifert's branches")
+    ph.add_argument("--volumes", default="0.9,0.8,0.7,0.6", help="comma-separated reduced volumes")
+    ph.add_argument("--resolution", type=int, default=3, help="icosphere level of the starts (default 3: 642 vertices)")
+    ph.add_argument("-o", "--output", default="phase.png")
+    h = sub.add_parser("history", help="energy / constraint / gradient history of a helfrich-relax run")
+    h.add_argument("history_file", help="the .history.jsonl written by helfrich-relax")
+    h.add_argument("-o", "--output", default="history.png")
+    args = p.parse_args(argv)
+    try:
+        if args.chart in ("convergence", "pareto"):
+            sizes = [n for n in (642, 2562, 10242, 40962, 163842) if n <= args.max_vertices]
+            if len(sizes) > 3:
+                sizes = sizes[1:]  # 642 vertices is pre-asymptotic for some estimators
+            if len(sizes) < 2:
+                raise ValueError("--max-vertices must allow at least two sizes (>= 2562)")
+            rows = convergence_study(args.family, not args.structured, sizes=sizes)
+            kind = "structured" if args.structured else "irregular"
+            if args.chart == "convergence":
+                convergence_chart(rows, args.output, title=f"{kind} {args.family}")
+            else:
+                pareto_chart(rows, args.output, title=f"{kind} {args.family}: accuracy against time")
+        elif args.chart == "phase":
+            vols = [float(x) for x in args.volumes.split(",")]
+            phase_diagram_chart(phase_diagram_points(vols, args.resolution), args.output)
+        else:
+            with open(args.history_file) as fh:
+                hist = [json.loads(line) for line in fh if line.strip()]
+            history_chart(hist, args.output, title=args.history_file)
+    except (ValueError, OSError) as exc:
+        print(f"helfrich-chart: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.output}")
+    return 0

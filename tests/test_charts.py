@@ -1,0 +1,53 @@
+import json
+
+import pytest
+
+from helfrich import charts
+
+
+def png_size(path):
+    import matplotlib.image as mpimg
+
+    return mpimg.imread(path).shape[:2]
+
+
+def test_convergence_study_and_chart(tmp_path):
+    rows = charts.convergence_study("sphere", irregular=True, methods=("regularized", "lumped"), sizes=(642, 2562))
+    assert len(rows) == 4 and {r["method"] for r in rows} == {"regularized", "lumped"}
+    reg = sorted((r["h"], abs(r["rel_error"])) for r in rows if r["method"] == "regularized")
+    assert reg[0][1] < reg[1][1]  # finer mesh, smaller error
+    p = charts.convergence_chart(rows, tmp_path / "c.png")
+    assert png_size(p)[1] > 600
+    assert png_size(charts.pareto_chart(rows, tmp_path / "p.png"))[1] > 600
+    with pytest.raises(ValueError, match="family must be one of"):
+        charts.convergence_study("cube")
+
+
+def test_phase_diagram_points_follow_seifert(tmp_path):
+    from helfrich.reference_data import SEIFERT_OBLATE, SEIFERT_PROLATE
+
+    pts = charts.phase_diagram_points(volumes=(0.8,), resolution=3)
+    e = {b: e for _, e, b in pts}
+    assert abs(e["prolate"] / SEIFERT_PROLATE[0.8] - 1) < 0.015 and abs(e["oblate"] / SEIFERT_OBLATE[0.8] - 1) < 0.015
+    assert png_size(charts.phase_diagram_chart(pts, tmp_path / "ph.png"))[1] > 600
+
+
+@pytest.mark.parametrize("argv", [["convergence", "--family", "torus", "--max-vertices", "2600"],
+                                  ["pareto", "--structured", "--max-vertices", "2600"],
+                                  ["phase", "--volumes", "0.9", "--resolution", "2"]])
+def test_chart_cli(argv, tmp_path, capsys):
+    out = tmp_path / "x.png"
+    assert charts.main(argv + ["-o", str(out)]) == 0
+    assert out.exists() and "wrote" in capsys.readouterr().out
+
+
+def test_history_cli(tmp_path):
+    from helfrich.cli import main
+
+    run = tmp_path / "r.vtu"
+    assert main(["--generate", "ellipsoid", "--axes", "1,1,1.6", "--resolution", "2", "--reduced-volume", "0.9",
+                 "-o", str(run), "-q"]) == 0
+    hist = run.with_suffix(".history.jsonl")
+    assert json.loads(hist.read_text().splitlines()[0])["iteration"] == 1
+    assert charts.main(["history", str(hist), "-o", str(tmp_path / "h.png")]) == 0
+    assert charts.main(["history", str(tmp_path / "missing.jsonl"), "-o", str(tmp_path / "m.png")]) == 2
