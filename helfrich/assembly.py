@@ -18,7 +18,7 @@ _MASS_REF = (np.ones((3, 3)) + np.eye(3)) / 12.0  # consistent P1 mass on a unit
 
 
 def local_mass(areas: np.ndarray) -> np.ndarray:
-    """Consistent P1 mass blocks |T|/12 [[2,1,1],[1,2,1],[1,1,2]]: (m, 3, 3)."""
+    """Consistent P1 mass blocks ``|T|``/12 [[2,1,1],[1,2,1],[1,1,2]]: (m, 3, 3)."""
     return areas[:, None, None] * _MASS_REF
 
 

@@ -91,7 +91,7 @@ def _fit_rate(h, err):
 
 
 def convergence_chart(rows, path, *, title: str | None = None) -> Path:
-    """|relative energy error| against h (log-log), one line per method, fitted rates in the legend."""
+    """``|relative energy error|`` against h (log-log), one line per method, fitted rates in the legend."""
     from .io import atomic_path
 
     plt = _pyplot()

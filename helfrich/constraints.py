@@ -1,5 +1,5 @@
 """Exact area and volume constraints: targets, multipliers and the retraction that puts a
-mesh back on {|S| = A0, |Omega| = V0}."""
+mesh back on {``|S|`` = A0, ``|Omega|`` = V0}."""
 
 from __future__ import annotations
 
@@ -68,15 +68,15 @@ def resolve_targets(mesh, *, area=None, volume=None, reduced_volume=None, area_f
 
 
 def retract(mesh, area: float, volume: float, *, directions=None, tol: float = 1e-12, max_iter: int = 12):
-    """Move ``mesh`` onto |S| = area, |Omega| = volume by Newton steps.
+    """Move ``mesh`` onto ``|S|`` = area, ``|Omega|`` = volume by Newton steps.
 
     Parameters
     ----------
     directions : pair of (n, 3) arrays, optional
         Displacement fields D_A, D_V whose combination corrects the constraints. Use smooth
-        ones: the Riesz representers of d|S| and d|Omega| in the H^1 metric (what
+        ones: the Riesz representers of ``d|S|`` and ``d|Omega|`` in the H^1 metric (what
         :func:`helfrich.relax` passes). The default, the Euclidean gradients themselves,
-        is the smallest correction but d|S| is the discrete mean-curvature vector, and
+        is the smallest correction but ``d|S|`` is the discrete mean-curvature vector, and
         moving *up* it (to restore area after a volume decrease) is backward
         mean-curvature flow, which amplifies mesh-scale noise.
 

@@ -43,13 +43,13 @@ DEFAULT_SMOOTHING = 0.1
 
 
 def jump_rhs(theta: np.ndarray, lengths: np.ndarray, edges: np.ndarray, n: int) -> np.ndarray:
-    """b_i = 1/4 sum over edges E at i of theta_E |E|: (n,)."""
+    """b_i = 1/4 sum over edges E at i of theta_E ``|E|``: (n,)."""
     w = 0.25 * theta * lengths
     return np.bincount(edges.ravel(), weights=np.repeat(w, 2), minlength=n)
 
 
 def smoothing_length2(area: float, n_faces: int, smoothing: float) -> float:
-    """alpha = c h R0 = c |S| / sqrt(4 pi m), an area (length^2), so energies stay scale invariant."""
+    """alpha = c h R0 = c ``|S|`` / sqrt(4 pi m), an area (length^2), so energies stay scale invariant."""
     return smoothing * area / np.sqrt(4.0 * np.pi * n_faces)
 
 

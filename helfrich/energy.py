@@ -2,7 +2,7 @@
 penalties.
 
     W = 2 kappa_b int (H - H0)^2 dA              (bending; e = W / (8 pi kappa_b))
-    J = W + c_A (|S| - A0)^2 + c_V (|Omega| - V0)^2
+    J = W + c_A (``|S|`` - A0)^2 + c_V (``|Omega|`` - V0)^2
 
 H0 is in the same sign convention as H (H0 > 0 favours sphere-like bending); Seifert's
 reduced spontaneous curvature is c0 = 2 H0 R0.

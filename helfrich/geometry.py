@@ -63,7 +63,7 @@ def edge_vectors(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 def edge_lengths(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """|E| for every edge: (ne,)."""
+    """``|E|`` for every edge: (ne,)."""
     d = edge_vectors(V, edges)
     return np.sqrt(np.einsum("ij,ij->i", d, d))
 
@@ -118,7 +118,7 @@ def signed_volume_per_face(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 
 def enclosed_volume(V: np.ndarray, F: np.ndarray) -> float:
-    """|Omega| enclosed by a closed, outward-oriented mesh (positive)."""
+    """``|Omega|`` enclosed by a closed, outward-oriented mesh (positive)."""
     # Shift to the centroid first: the sum is translation invariant but loses digits far from 0.
     c = V.mean(axis=0)
     return float(signed_volume_per_face(V - c, F).sum())
@@ -130,7 +130,7 @@ def reduced_volume(area: float, volume: float) -> float:
 
 
 def vertex_areas(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = None) -> np.ndarray:
-    """Barycentric (lumped-mass) vertex areas A_i = sum_{T ni i} |T| / 3: (n,)."""
+    """Barycentric (lumped-mass) vertex areas A_i = sum_{T ni i} ``|T|`` / 3: (n,)."""
     if areas is None:
         areas = face_areas(V, F)
     return np.bincount(F.ravel(), weights=np.repeat(areas / 3.0, 3), minlength=V.shape[0])

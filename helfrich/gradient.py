@@ -7,12 +7,12 @@ written out in ``docs/gradient.md``; the names here follow it.
 Building blocks (all vectorized, one scatter per call):
 
 * ``d|T|``:  dA_T/dx_a = 1/2 nu_T x (x_c - x_b)               (a, b, c cyclic)
-* ``d|E|``:  d|E|/dx_j = -d|E|/dx_i = e / |e|
-* ``dtheta``: dtheta/dx_k = -|e| / (2 A_L) nu_L, dtheta/dx_l = -|e| / (2 A_R) nu_R, and
-  dtheta/dx_i = -(1 - s_k) dtheta/dx_k - (1 - s_l) dtheta/dx_l,
-  dtheta/dx_j = -s_k dtheta/dx_k - s_l dtheta/dx_l,  s = (x - x_i) . e / |e|^2
+* ``d|E|``:  ``d|E|/dx_j`` = -``d|E|/dx_i`` = e / ``|e|``
+* ``dtheta``: ``dtheta/dx_k = -|e| / (2 A_L) nu_L``, ``dtheta/dx_l = -|e| / (2 A_R) nu_R``, and
+  ``dtheta/dx_i = -(1 - s_k) dtheta/dx_k - (1 - s_l) dtheta/dx_l``,
+  ``dtheta/dx_j = -s_k dtheta/dx_k - s_l dtheta/dx_l``,  ``s = (x - x_i) . e / |e|^2``
 * ``dcot``:  cot_k = (u . w) / (2 A_T) with u, w the sides leaving corner k
-* ``d|Omega|``: d|Omega|/dx_a = 1/6 sum_T x_b x x_c
+* ``d|Omega|``: ``d|Omega|/dx_a`` = 1/6 sum_T x_b x x_c
 
 Bilinear forms of the matrix derivatives reduce to these: ``u^T dM v`` to area weights
 ``(U V + sum_a u_a v_a) / 12`` per face (U = sum over the corners), and
@@ -60,7 +60,7 @@ class Scatter:
 
 
 def face_area_derivatives(V, F, normals) -> np.ndarray:
-    """d|T|/dx_a for every corner a of every face: (3, m, 3), [a, T] = 1/2 nu_T x (x_c - x_b)."""
+    """``d|T|/dx_a`` for every corner a of every face: (3, m, 3), [a, T] = 1/2 nu_T x (x_c - x_b)."""
     D = np.empty((3, F.shape[0], 3))
     x = [V[F[:, k]] for k in range(3)]
     half_n = 0.5 * normals
@@ -71,12 +71,12 @@ def face_area_derivatives(V, F, normals) -> np.ndarray:
 
 
 def add_face_area_terms(S: Scatter, D, w_face) -> None:
-    """Add sum_T w_T d|T|/dX, with D from :func:`face_area_derivatives`."""
+    """Add sum_T w_T ``d|T|/dX``, with D from :func:`face_area_derivatives`."""
     S.corner += w_face[None, :, None] * D
 
 
 def add_edge_length_terms(S: Scatter, V, edges, lengths, w_edge) -> None:
-    """Add sum_E w_E d|E|/dX."""
+    """Add sum_E w_E ``d|E|/dX``."""
     e = V[edges[:, 1]] - V[edges[:, 0]]
     g = (w_edge / lengths)[:, None] * e
     S.edge[1] += g
@@ -102,7 +102,7 @@ def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> 
 
 
 def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner) -> np.ndarray:
-    """Add sum_{T,k} w_Tk dcot_Tk/dX except its d|T| part, which is returned as face
+    """Add sum_{T,k} w_Tk dcot_Tk/dX except its ``d|T|`` part, which is returned as face
     weights (m,) for :func:`add_face_area_terms`; ``w_corner`` (m, 3)."""
     x = [V[F[:, k]] for k in range(3)]
     inv_2A = 1.0 / (2.0 * areas)
@@ -119,7 +119,7 @@ def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner) -> np.ndarray:
 
 
 def add_volume_terms(S: Scatter, V, F, w: float) -> None:
-    """Add w d|Omega|/dX."""
+    """Add w ``d|Omega|/dX``."""
     Vc = V - V.mean(axis=0)  # the gradient is translation invariant; centring keeps digits
     x = [Vc[F[:, k]] for k in range(3)]
     for a in range(3):
@@ -131,7 +131,7 @@ def add_volume_terms(S: Scatter, V, F, w: float) -> None:
 
 
 def mass_form_weights(F, pairs) -> np.ndarray:
-    """Face weights w_T with sum_pairs c u^T dM v = sum_T w_T d|T|; pairs of (c, u, v)."""
+    """Face weights w_T with sum_pairs c u^T dM v = sum_T w_T ``d|T|``; pairs of (c, u, v)."""
     w = np.zeros(F.shape[0])
     for c, u, v in pairs:
         uf, vf = u[F], v[F]
@@ -235,7 +235,7 @@ def _cotan_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float, D: np.n
 
 
 def area_gradient(mesh, D: np.ndarray | None = None) -> np.ndarray:
-    """d|S|/dX (n, 3); D (3, m, 3) from :func:`face_area_derivatives` if already at hand."""
+    """``d|S|/dX`` (n, 3); D (3, m, 3) from :func:`face_area_derivatives` if already at hand."""
     if D is None:
         normals, _ = face_normals_and_areas(mesh.vertices, mesh.faces)
         D = face_area_derivatives(mesh.vertices, mesh.faces, normals)
@@ -243,7 +243,7 @@ def area_gradient(mesh, D: np.ndarray | None = None) -> np.ndarray:
 
 
 def volume_gradient(mesh) -> np.ndarray:
-    """d|Omega|/dX (n, 3)."""
+    """``d|Omega|/dX`` (n, 3)."""
     S = Scatter(mesh.topology)
     add_volume_terms(S, mesh.vertices, mesh.faces, 1.0)
     return S.result()
@@ -262,7 +262,7 @@ class EnergyGradient:
     terms : EnergyTerms
     bending_gradient, area_penalty_gradient, volume_penalty_gradient : (n, 3)
     area_gradient, volume_gradient : (n, 3)
-        d|S|/dX and d|Omega|/dX (for exact constraints).
+        ``d|S|/dX`` and ``d|Omega|/dX`` (for exact constraints).
     sigma : (n,) or None
         Adjoint (energetic conjugate of kappa); None for "cotan", which has no state problem.
     state : CurvatureState
@@ -288,7 +288,7 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
                         solver: str = "auto") -> EnergyGradient:
     """Objective J and its exact shape gradient dJ/dX.
 
-    J = 2 kappa_b int (H - H0)^2 + c_A (|S| - A0)^2 + c_V (|Omega| - V0)^2, with the discrete
+    J = 2 kappa_b int (H - H0)^2 + c_A (``|S|`` - A0)^2 + c_V (``|Omega|`` - V0)^2, with the discrete
     H of ``method`` (see :func:`helfrich.mean_curvature`). The gradient is the derivative of
     exactly the number returned (up to the tolerance of the linear solves, relative 1e-10).
 

@@ -2,7 +2,7 @@
 
 Each iteration:
 
-1. Evaluate W and dW/dX (:func:`helfrich.energy_and_gradient`), and d|S|, d|Omega|.
+1. Evaluate W and dW/dX (:func:`helfrich.energy_and_gradient`), and ``d|S|``, ``d|Omega|``.
 2. Riesz map in the surface H^1 metric B = K + M / R0^2 (per component), and Lagrange
    multipliers (lambda_A, lambda_V) that make the direction tangent to the constraints:
    ``g_c = g - lambda_A dA - lambda_V dV`` with ``<dA, B^-1 g_c> = <dV, B^-1 g_c> = 0``.
@@ -195,7 +195,7 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         Log one line every so many iterations (0: silent).
     constraints : {"exact", "penalty"}
         "exact" (default): area and volume held at their targets by Lagrange multipliers and
-        a Newton retraction. "penalty": the seed's c_A (|S| - A0)^2 + c_V (|Omega| - V0)^2
+        a Newton retraction. "penalty": the seed's c_A (``|S|`` - A0)^2 + c_V (``|Omega|`` - V0)^2
         added to W instead (targets met only approximately, the more so the stiffer c).
     c_A, c_V : float
         Penalty stiffnesses for ``constraints="penalty"``.
@@ -472,7 +472,7 @@ def relax_coarse_to_fine(mesh, *, levels: int = 2, accuracy: float | None = None
     """Relax ``mesh``, then Loop-subdivide and relax again, up to ``levels`` refinements.
 
     The energy converges at second order in h, so the error of level L is estimated from
-    two levels as |e_L - e_(L-1)| / 3 (Richardson). With ``accuracy`` (relative, e.g. 0.01
+    two levels as ``|e_L - e_(L-1)|`` / 3 (Richardson). With ``accuracy`` (relative, e.g. 0.01
     for 1 %) refinement stops as soon as that estimate is below it: a user asking for 1 %
     gets the coarsest mesh that delivers it. Targets (area, volume, reduced volume, ...) are
     resolved once on the input so every level solves the same problem.

@@ -61,7 +61,7 @@ def taylor_test(mesh, direction=None, *, t0: float | None = None, halvings: int 
     direction : (n, 3) array, optional
         Displacement field V; a random nodal field by default.
     t0 : float, optional
-        Largest step; default 0.2 % of the mean edge length (per unit max |V|).
+        Largest step; default 0.2 % of the mean edge length (per unit max ``|V|``).
     halvings : int
         Number of halvings of t (at least 4 to fit a meaningful slope).
     term : {"total", "bending", "area_penalty", "volume_penalty", "area", "volume"}

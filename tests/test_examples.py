@@ -1,0 +1,39 @@
+"""The gallery scripts in docs/examples run, at small size, and produce what they promise."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).parent.parent / "docs" / "examples"
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_discocyte(tmp_path, capsys):
+    res = load("discocyte").main(tmp_path, resolution=3)
+    assert res.status == "converged" and abs(res.e / 1.957 - 1) < 0.015
+    assert (tmp_path / "discocyte.vtu").exists() and (tmp_path / "discocyte-history.png").exists()
+    assert "Seifert 1.957" in capsys.readouterr().out
+
+
+def test_phase_diagram(tmp_path):
+    pts = load("phase_diagram").main(tmp_path, volumes=(0.9,), resolution=2)
+    assert {b for _, _, b in pts} == {"prolate", "oblate"} and (tmp_path / "phase.png").exists()
+
+
+def test_curvature_convergence(tmp_path):
+    rows = load("curvature_convergence").main(tmp_path, sizes=(2562, 10242))  # 642 is pre-asymptotic
+    reg = [abs(r["rel_error"]) for r in rows if r["method"] == "regularized"]
+    assert reg[1] < reg[0]
+    assert (tmp_path / "convergence.png").exists() and (tmp_path / "pareto.png").exists()
+
+
+@pytest.mark.parametrize("page", ["index.md", "getting-started.md", "gallery.md", "api.rst"])
+def test_docs_pages_exist(page):
+    assert (EXAMPLES.parent / page).is_file()
