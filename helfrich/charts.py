@@ -17,13 +17,23 @@ def _pyplot():
     return plt
 
 
+def _save(fig, path) -> Path:
+    """Lay out, write atomically as PNG and close ``fig``."""
+    from .io import atomic_path
+
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    _pyplot().close(fig)
+    return path
+
+
 def history_chart(history, path, *, title: str | None = None, e_reference: float | None = None) -> Path:
     """Energy, reduced volume and gradient norm per iteration of a relaxation, as a PNG.
 
     ``history`` is ``RelaxResult.history`` (or the lines of the CLI's ``.history.jsonl``).
     """
-    from .io import atomic_path
-
     if not history:
         raise ValueError("history is empty: nothing to plot")
     plt = _pyplot()
@@ -42,12 +52,7 @@ def history_chart(history, path, *, title: str | None = None, e_reference: float
         a.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def convergence_study(family: str = "ellipsoid", irregular: bool = True, methods=("regularized", "consistent", "lumped", "cotan"),
@@ -92,8 +97,6 @@ def _fit_rate(h, err):
 
 def convergence_chart(rows, path, *, title: str | None = None) -> Path:
     """``|relative energy error|`` against h (log-log), one line per method, fitted rates in the legend."""
-    from .io import atomic_path
-
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
     for method in dict.fromkeys(r["method"] for r in rows):
@@ -103,18 +106,11 @@ def convergence_chart(rows, path, *, title: str | None = None) -> Path:
     ax.set(xlabel="h = sqrt(area / faces)", ylabel="|relative energy error|", title=title or "energy convergence")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def pareto_chart(rows, path, *, title: str | None = None) -> Path:
     """Accuracy against wall time: one marker per (method, size), lines per method."""
-    from .io import atomic_path
-
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
     for method in dict.fromkeys(r["method"] for r in rows):
@@ -126,18 +122,12 @@ def pareto_chart(rows, path, *, title: str | None = None) -> Path:
            title=title or "accuracy against time (labels: vertices)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def phase_diagram_chart(points, path, *, title: str | None = None) -> Path:
     """e against reduced volume: computed points ``[(v, e, branch), ...]`` over Seifert's
     prolate and oblate branches (c0 = 0) and the stomatocyte level."""
-    from .io import atomic_path
     from .reference_data import SEIFERT_OBLATE, SEIFERT_PROLATE, STOMATOCYTE_E
 
     plt = _pyplot()
@@ -153,12 +143,7 @@ def phase_diagram_chart(points, path, *, title: str | None = None) -> Path:
     ax.set(xlabel="reduced volume v", ylabel="e = W / (8 pi kappa_b)", title=title or "phase diagram, c0 = 0")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def phase_diagram_points(volumes=(0.9, 0.8, 0.7, 0.6), resolution: int = 3) -> list:
