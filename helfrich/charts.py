@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 __all__ = ["history_chart", "convergence_study", "convergence_chart", "pareto_chart", "phase_diagram_chart",
-           "phase_diagram_points", "main"]
+           "phase_diagram_points", "relaxation_study", "main"]
 
 
 def _pyplot():
@@ -109,7 +109,8 @@ def convergence_chart(rows, path, *, title: str | None = None) -> Path:
     return _save(fig, path)
 
 
-def pareto_chart(rows, path, *, title: str | None = None) -> Path:
+def pareto_chart(rows, path, *, title: str | None = None,
+                 xlabel: str = "wall time of curvature + energy (s)") -> Path:
     """Accuracy against wall time: one marker per (method, size), lines per method."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
@@ -118,7 +119,7 @@ def pareto_chart(rows, path, *, title: str | None = None) -> Path:
         ax.loglog([p[0] for p in pts], [p[1] for p in pts], "o-", label=method)
         for t, e, n in pts:
             ax.annotate(f"{n}", (t, e), fontsize=7, xytext=(3, 3), textcoords="offset points")
-    ax.set(xlabel="wall time of curvature + energy (s)", ylabel="|relative energy error|",
+    ax.set(xlabel=xlabel, ylabel="|relative energy error|",
            title=title or "accuracy against time (labels: vertices)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=9)
@@ -144,6 +145,28 @@ def phase_diagram_chart(points, path, *, title: str | None = None) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=9)
     return _save(fig, path)
+
+
+def relaxation_study(resolutions=(2, 3, 4), optimizers=("lbfgs", "gradient"), reduced_volume: float = 0.8,
+                     reference_resolution: int = 5, max_iter: int = 1500) -> list:
+    """Relaxation accuracy against cost for prolate v = 0.8 from the (1, 1, 2) ellipsoid:
+    every optimizer at every icosphere level, plus coarse-to-fine from level 1; errors are
+    relative to a converged run at ``reference_resolution``. Rows as for :func:`pareto_chart`."""
+    from .generators import ellipsoid
+    from .optimize import relax, relax_coarse_to_fine
+
+    e_ref = relax(ellipsoid(1, 1, 2.0, resolution=reference_resolution), reduced_volume=reduced_volume, gtol=1e-5).e
+    rows = []
+    for opt in optimizers:
+        for s in resolutions:
+            r = relax(ellipsoid(1, 1, 2.0, resolution=s), reduced_volume=reduced_volume, optimizer=opt, max_iter=max_iter)
+            rows.append({"method": opt, "n_vertices": r.mesh.n_vertices, "seconds": r.wall_time_s,
+                         "rel_error": r.e / e_ref - 1, "status": r.status})
+    for s in resolutions:
+        r = relax_coarse_to_fine(ellipsoid(1, 1, 2.0, resolution=1), levels=s - 1, reduced_volume=reduced_volume, log=None)
+        rows.append({"method": "lbfgs coarse-to-fine", "n_vertices": r.mesh.n_vertices,
+                     "seconds": sum(x["seconds"] for x in r.levels), "rel_error": r.e / e_ref - 1, "status": r.status})
+    return rows
 
 
 def phase_diagram_points(volumes=(0.9, 0.8, 0.7, 0.6), resolution: int = 3) -> list:
@@ -178,6 +201,9 @@ def main(argv=None) -> int:
         a.add_argument("--structured", action="store_true")
         a.add_argument("--max-vertices", type=int, default=41_000)
         a.add_argument("-o", "--output", default="pareto.png")
+    rp = sub.add_parser("relax-pareto", help="relaxation accuracy against time per optimizer and resolution")
+    rp.add_argument("--max-resolution", type=int, default=4, help="finest icosphere level (default 4: 2562 vertices)")
+    rp.add_argument("-o", "--output", default="relax-pareto.png")
     ph = sub.add_parser("phase", help="e against v for relaxed prolates and discocytes over Seifert's branches")
     ph.add_argument("--volumes", default="0.9,0.8,0.7,0.6", help="comma-separated reduced volumes")
     ph.add_argument("--resolution", type=int, default=3, help="icosphere level of the starts (default 3: 642 vertices)")
@@ -199,6 +225,11 @@ def main(argv=None) -> int:
                 convergence_chart(rows, args.output, title=f"{kind} {args.family}")
             else:
                 pareto_chart(rows, args.output, title=f"{kind} {args.family}: accuracy against time")
+        elif args.chart == "relax-pareto":
+            levels = tuple(range(2, args.max_resolution + 1))
+            rows = relaxation_study(levels, reference_resolution=args.max_resolution + 1)
+            pareto_chart(rows, args.output, title="prolate v = 0.8: relaxation accuracy against time",
+                         xlabel="wall time of the relaxation (s)")
         elif args.chart == "phase":
             vols = [float(x) for x in args.volumes.split(",")]
             phase_diagram_chart(phase_diagram_points(vols, args.resolution), args.output)

@@ -51,3 +51,11 @@ def test_history_cli(tmp_path):
     assert json.loads(hist.read_text().splitlines()[0])["iteration"] == 1
     assert charts.main(["history", str(hist), "-o", str(tmp_path / "h.png")]) == 0
     assert charts.main(["history", str(tmp_path / "missing.jsonl"), "-o", str(tmp_path / "m.png")]) == 2
+
+
+def test_relaxation_study(tmp_path):
+    rows = charts.relaxation_study(resolutions=(2, 3), reference_resolution=3, max_iter=400)
+    assert {r["method"] for r in rows} == {"lbfgs", "gradient", "lbfgs coarse-to-fine"}
+    lb = {r["n_vertices"]: r for r in rows if r["method"] == "lbfgs"}
+    assert abs(lb[642]["rel_error"]) < abs(lb[162]["rel_error"]) < 0.01
+    assert charts.main(["relax-pareto", "--max-resolution", "2", "-o", str(tmp_path / "rp.png")]) == 0
