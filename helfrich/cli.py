@@ -305,7 +305,7 @@ def run(args) -> int:
         "e_check": res.e_check, "quality": res.quality,
         "history": str(history_path.resolve()), "checkpoint": str(checkpoint.resolve()),
         "optimizer": args.optimizer, "constraints": args.constraints,
-        "levels": getattr(res, "levels", None),
+        "levels": getattr(res, "levels", None), "warnings": res.warnings,
     })
     write_json(summary_path, summary)
     _pictures(args, m, res.history, f"e = {res.e:.4f}, v = {res.reduced_volume:.4f}", H0=args.H0)
@@ -314,6 +314,8 @@ def run(args) -> int:
         print(f"e = {res.e:.6f} (check {res.e_check:.6f}), v = {res.reduced_volume:.8f}, "
               f"{res.iterations} iterations, {res.wall_time_s:.1f} s")
         print(f"wrote {out}, {summary_path}, {history_path}")
+    for w in res.warnings:
+        print(f"helfrich-relax: warning: {w}", file=sys.stderr)
     if res.status == "converged":
         return EXIT_OK
     print(f"helfrich-relax: {res.status}: {res.message} (last good mesh in {out}; resume with --resume {checkpoint})",

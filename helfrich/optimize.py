@@ -75,6 +75,8 @@ class RelaxResult:
     e_check: float = math.nan
     """e of the final mesh with the other estimator ("regularized" if ``method`` is not):
     their difference estimates the discretization error."""
+    warnings: list = field(default_factory=list)
+    """Reasons to distrust the result although the status may be ``converged``."""
 
     @property
     def energy(self) -> float:
@@ -442,8 +444,24 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         mesh=X, terms=terms, status=status, message=message, iterations=iterations,
         wall_time_s=time.perf_counter() - t_start, targets=targets, history=history, quality=quality(X),
         gradient_norm=gnorm, relative_energy_change=rel_change, multipliers=lam, sigma=cur.sigma, H=cur.state.kappa,
-        e_check=check.e,
+        e_check=check.e, warnings=_result_warnings(terms.e, check.e, quality(X)),
     )
+
+
+DISAGREEMENT = 0.02
+
+
+def _result_warnings(e, e_check, q) -> list:
+    """Honest flags: estimators that disagree point at a mesh that cannot resolve the shape
+    (creases left from a sharp-edged start, necks narrower than a few triangles)."""
+    out = []
+    if math.isfinite(e_check) and abs(e_check / e - 1) > DISAGREEMENT:
+        out.append(f"the two curvature estimators disagree by {100 * abs(e_check / e - 1):.1f} % on the result "
+                   f"(e {e:.4f}, check {e_check:.4f}): the mesh does not resolve the shape (creases or narrow "
+                   "necks); refine it or start from a smoother shape")
+    if q["min_angle_deg"] < 10.0:
+        out.append(f"smallest triangle angle {q['min_angle_deg']:.1f} degrees: curvature on such triangles is unreliable")
+    return out
 
 
 def _two_loop(g, z, s_list, y_list, metric) -> np.ndarray:

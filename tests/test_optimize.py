@@ -251,3 +251,18 @@ def test_relax_from_an_irregular_sliver_mesh():
     assert r.status == "converged", r.message
     assert abs(r.e / 1.387 - 1) < 0.015 and abs(r.e_check / r.e - 1) < 5e-3
     assert r.quality["min_angle_deg"] > 20 and r.quality["max_aspect_ratio"] < 4
+
+
+def test_creased_start_is_flagged_not_silently_trusted():
+    """A subdivided box keeps creases that the H1 dual norm smooths over: whatever the status,
+    the disagreement of the two estimators must be reported (known failure case)."""
+    import trimesh
+
+    tm = trimesh.creation.box(extents=(1, 1, 3))
+    for _ in range(4):  # 1538 vertices: measured e 3.85 against a check of 3.48
+        tm = trimesh.Trimesh(tm.vertices, tm.faces, process=False).subdivide()
+    r = helfrich.relax(helfrich.Mesh(tm.vertices, tm.faces), max_iter=2000)
+    assert abs(r.e_check / r.e - 1) > 0.02
+    assert any("disagree" in w for w in r.warnings)
+    good = helfrich.relax(helfrich.ellipsoid(1, 1, 2.0, resolution=3), reduced_volume=0.8)
+    assert good.warnings == []
