@@ -1,0 +1,328 @@
+"""Parameter studies: grids over reduced volume, H0, kappa_b and starting shape, run in
+parallel on local processes or on a Dask cluster, durable and resumable.
+
+Layout of a sweep folder::
+
+    OUT/manifest.json                   parameters, versions, input hashes, status per point
+    OUT/points/<point id>/summary.json  written last: its presence marks the point as done
+    OUT/points/<point id>/mesh.vtu, history.jsonl
+
+Points are grouped in *chains* (same shape, H0 and kappa_b); with ``continuation`` a chain
+walks its reduced volumes from the largest down, each point starting from its neighbour's
+converged shape. Chains run in parallel. A killed sweep loses at most the points in flight; a
+rerun skips finished points (and retries failed ones with ``retry_failed``). A failing point
+is recorded with its status and error and never stops the sweep.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+import platform
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["sweep", "sweep_points", "sweep_report", "classify_shape", "SHAPES", "main"]
+
+SHAPES = ("sphere", "prolate", "oblate")
+DONE_STATUSES = ("converged",)
+
+
+def _start_mesh(shape: str, v: float, resolution: int):
+    from .generators import ellipsoid, icosphere
+    from .io import read
+
+    if shape == "sphere":
+        return icosphere(resolution)
+    if shape == "prolate":  # a spheroid a bit rounder than the target, so the homotopy is short
+        return ellipsoid(1, 1, 1.0 + 1.3 * max(1 - v, 0.05) / 0.2, resolution=resolution)
+    if shape == "oblate":  # flat (v ~ 0.6), so that inflating it keeps the oblate symmetry
+        return ellipsoid(1, 1, 0.35, resolution=resolution)
+    return read(shape)  # a user mesh
+
+
+def classify_shape(mesh, H) -> str:
+    """Branch of a relaxed shape from its principal axes (a0 <= a1 <= a2 = 1) and H:
+    "stomatocyte" (a region of negative H covering over 20 % of the area, up-down asymmetric),
+    "sphere", "prolate" (two short axes alike) or "oblate" (two long axes alike)."""
+    from .geometry import vertex_areas
+
+    X = mesh.vertices - mesh.vertices.mean(axis=0)
+    evals, evecs = np.linalg.eigh(X.T @ X)
+    a = np.sqrt(evals / evals.max())
+    A = vertex_areas(mesh.vertices, mesh.faces)
+    z = X @ evecs[:, 0]
+    skew = abs(np.mean(z**3)) / max(np.mean(z**2) ** 1.5, 1e-300)
+    if A[H < 0].sum() > 0.2 * A.sum() and skew > 0.3:
+        return "stomatocyte"
+    if a[0] > 0.97:
+        return "sphere"
+    return "prolate" if a[1] - a[0] < a[2] - a[1] else "oblate"
+
+
+def point_id(shape: str, H0: float, kappa_b: float, v: float) -> str:
+    label = Path(shape).stem if shape not in SHAPES else shape
+    digest = hashlib.sha1(f"{shape}|{H0!r}|{kappa_b!r}|{v!r}".encode()).hexdigest()[:8]
+    return f"{label}_H0={H0:g}_kb={kappa_b:g}_v={v:g}_{digest}"
+
+
+def _run_chain(out_dir: str, chain: list, resolution: int, continuation: bool, relax_kwargs: dict) -> list:
+    """Run the points of one chain in order (a task on a worker). Returns their records."""
+    from . import __version__
+    from .io import read, write
+    from .optimize import relax
+    from .cli import write_json, _write_history
+
+    records = []
+    previous = None
+    for p in chain:
+        folder = Path(out_dir) / "points" / p["id"]
+        summary_path = folder / "summary.json"
+        if summary_path.exists() and not p.get("rerun"):
+            s = json.loads(summary_path.read_text())
+            records.append(s)
+            if continuation and s["status"] in DONE_STATUSES and (folder / "mesh.vtu").exists():
+                previous = read(folder / "mesh.vtu")
+            continue
+        t0 = time.perf_counter()
+        try:
+            start = previous if (continuation and previous is not None) else _start_mesh(p["shape"], p["v"], resolution)
+            r = relax(start, kappa_b=p["kappa_b"], H0=p["H0"], reduced_volume=p["v"], progress_every=0, log=None,
+                      **relax_kwargs)
+            folder.mkdir(parents=True, exist_ok=True)
+            write(folder / "mesh.vtu", r.mesh, point_data={"H": r.H})
+            _write_history(folder / "history.jsonl", r.history)
+            s = {"id": p["id"], "status": r.status, "message": r.message, "e": r.e, "e_check": r.e_check,
+                 "energy": r.energy, "reduced_volume": r.reduced_volume, "iterations": r.iterations,
+                 "wall_time_s": time.perf_counter() - t0, "warnings": r.warnings, "n_vertices": r.mesh.n_vertices,
+                 "warm_start": bool(continuation and previous is not None), "branch": classify_shape(r.mesh, r.H)}
+            previous = r.mesh if r.status in DONE_STATUSES else previous
+        except Exception as exc:  # a failing point is recorded, never fatal for the sweep
+            folder.mkdir(parents=True, exist_ok=True)
+            s = {"id": p["id"], "status": "error", "message": f"{type(exc).__name__}: {exc}",
+                 "traceback": traceback.format_exc(), "wall_time_s": time.perf_counter() - t0}
+        s.update({k: p[k] for k in ("shape", "H0", "kappa_b", "v")})
+        s["version"] = __version__
+        s["host"] = platform.node()
+        write_json(summary_path, s)  # last: marks the point as done
+        records.append(s)
+    return records
+
+
+def sweep_points(reduced_volumes, H0s=(0.0,), kappa_bs=(1.0,), shapes=("prolate", "oblate")) -> list:
+    """The grid as a list of point dicts (shape, H0, kappa_b, v, id), chains in order."""
+    pts = []
+    for shape, H0, kb in itertools.product(shapes, H0s, kappa_bs):
+        for v in sorted(reduced_volumes, reverse=True):
+            pts.append({"shape": shape, "H0": float(H0), "kappa_b": float(kb), "v": float(v),
+                        "id": point_id(shape, float(H0), float(kb), float(v))})
+    return pts
+
+
+def _validate(reduced_volumes, H0s, kappa_bs, shapes):
+    if not reduced_volumes:
+        raise ValueError("give at least one reduced volume")
+    for v in reduced_volumes:
+        if not (isinstance(v, (int, float)) and 0 < v <= 1):
+            raise ValueError(f"reduced volumes must be in (0, 1], got {v!r}")
+    for kb in kappa_bs:
+        if not (isinstance(kb, (int, float)) and math.isfinite(kb) and kb > 0):
+            raise ValueError(f"kappa_b values must be > 0, got {kb!r}")
+    for h in H0s:
+        if not (isinstance(h, (int, float)) and math.isfinite(h)):
+            raise ValueError(f"H0 values must be finite numbers, got {h!r}")
+    for s in shapes:
+        if s not in SHAPES and not Path(s).is_file():
+            raise ValueError(f"shape {s!r} is neither one of {', '.join(SHAPES)} nor a mesh file")
+
+
+class _LocalPool:
+    """Local processes with the interface the sweep needs (submit, as_completed, close)."""
+
+    def __init__(self, workers):
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(max_workers=workers)
+
+    def submit(self, fn, *args):
+        return self.pool.submit(fn, *args)
+
+    def as_completed(self, futures):
+        from concurrent.futures import as_completed
+
+        return as_completed(futures)
+
+    def close(self):
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _DaskPool:
+    def __init__(self, scheduler):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ImportError("the Dask path needs dask.distributed: pip install 'helfrich[dask]'") from None
+        self.client = scheduler if hasattr(scheduler, "submit") else Client(scheduler)
+        self.own = not hasattr(scheduler, "submit")
+
+    def submit(self, fn, *args):
+        return self.client.submit(fn, *args, pure=False)
+
+    def as_completed(self, futures):
+        from distributed import as_completed
+
+        return as_completed(futures)
+
+    def close(self):
+        if self.own:
+            self.client.close()
+
+
+def _write_manifest(out: Path, meta: dict, records: dict) -> None:
+    from .cli import write_json
+
+    status = {pid: {k: r.get(k) for k in ("status", "e", "reduced_volume", "shape", "H0", "kappa_b", "v", "message")}
+              for pid, r in records.items()}
+    counts = {}
+    for r in records.values():
+        counts[r.get("status", "pending")] = counts.get(r.get("status", "pending"), 0) + 1
+    write_json(out / "manifest.json", {**meta, "points": status, "counts": counts})
+
+
+def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("prolate", "oblate"), resolution: int = 3,
+          continuation: bool = True, workers: int | None = None, scheduler=None, retry_failed: bool = False,
+          log=print, **relax_kwargs) -> dict:
+    """Run (or resume) a sweep; returns {point id: summary dict}.
+
+    Parameters
+    ----------
+    out_dir : path
+        Sweep folder (created; an existing one is resumed).
+    reduced_volumes, H0s, kappa_bs : sequences of float
+        Grid values (H0 in 1/length of a unit-radius start; kappa_b > 0).
+    shapes : sequence of {"sphere", "prolate", "oblate"} or mesh paths
+        Initial shape families.
+    resolution : int
+        Icosphere level of the generated starts (3: 642 vertices).
+    continuation : bool
+        Warm-start every point from its chain neighbour (next larger v).
+    workers : int, optional
+        Local processes (default: CPU count). Ignored with ``scheduler``.
+    scheduler : str or distributed.Client, optional
+        Dask scheduler address (``tcp://host:8786``) or client: the same tasks run there.
+    retry_failed : bool
+        Rerun points whose recorded status is not ``converged``.
+    **relax_kwargs
+        Passed to :func:`helfrich.relax` (max_iter, gtol, method, ...).
+    """
+    from . import __version__
+
+    reduced_volumes, H0s, kappa_bs, shapes = list(reduced_volumes), list(H0s), list(kappa_bs), list(shapes)
+    _validate(reduced_volumes, H0s, kappa_bs, shapes)
+    out = Path(out_dir)
+    (out / "points").mkdir(parents=True, exist_ok=True)
+    pts = sweep_points(reduced_volumes, H0s, kappa_bs, shapes)
+    records = {}
+    for p in pts:
+        f = out / "points" / p["id"] / "summary.json"
+        if f.exists():
+            s = json.loads(f.read_text())
+            if retry_failed and s["status"] not in DONE_STATUSES:
+                p["rerun"] = True
+            else:
+                records[p["id"]] = s
+    inputs = {s: hashlib.sha256(Path(s).read_bytes()).hexdigest() for s in shapes if s not in SHAPES}
+    meta = {"version": __version__, "numpy": np.__version__, "python": platform.python_version(),
+            "parameters": {"reduced_volumes": reduced_volumes, "H0s": H0s, "kappa_bs": kappa_bs, "shapes": shapes,
+                           "resolution": resolution, "continuation": continuation, "relax": relax_kwargs},
+            "input_sha256": inputs, "backend": "dask" if scheduler is not None else "processes"}
+    _write_manifest(out, meta, records)
+    chains = {}
+    for p in pts:
+        chains.setdefault((p["shape"], p["H0"], p["kappa_b"]), []).append(p)
+    todo = [c for c in chains.values() if any(p["id"] not in records for p in c)]
+    if not continuation:  # every point is its own task
+        todo = [[p] for c in todo for p in c if p["id"] not in records]
+    if log:
+        n_run = sum(1 for c in todo for p in c if p["id"] not in records)
+        log(f"sweep {out}: {len(pts)} points, {len(records)} done, {n_run} to run in {len(todo)} task(s)")
+    if not todo:
+        return records
+    pool = _DaskPool(scheduler) if scheduler is not None else _LocalPool(workers or os.cpu_count())
+    try:
+        futures = [pool.submit(_run_chain, str(out), c, resolution, continuation, relax_kwargs) for c in todo]
+        for fut in pool.as_completed(futures):
+            for s in fut.result():
+                records[s["id"]] = s
+                if log:
+                    log(f"  {s['id']}: {s['status']}" + (f", e = {s['e']:.4f}" if "e" in s else f" ({s['message']})"))
+            _write_manifest(out, meta, records)
+    finally:
+        pool.close()
+    return records
+
+
+def sweep_report(out_dir, chart: str | None = None) -> str:
+    """Markdown table of a sweep folder (and a phase-diagram PNG with Seifert's branches)."""
+    from .charts import phase_diagram_chart
+
+    out = Path(out_dir)
+    rows = [json.loads(f.read_text()) for f in sorted((out / "points").glob("*/summary.json"))]
+    if not rows:
+        raise ValueError(f"no finished points in '{out}'")
+    rows.sort(key=lambda r: (r["shape"], r["H0"], r["kappa_b"], -r["v"]))
+    lines = ["| start | H0 | kappa_b | v | status | branch found | e | e_check | iterations |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        e = f"{r['e']:.4f}" if "e" in r else "—"
+        ec = f"{r['e_check']:.4f}" if "e_check" in r else "—"
+        lines.append(f"| {Path(r['shape']).stem} | {r['H0']:g} | {r['kappa_b']:g} | {r['v']:g} | {r['status']} | "
+                     f"{r.get('branch', '—')} | {e} | {ec} | "
+                     f"{r.get('iterations', '—')} |")
+    table = "\n".join(lines) + "\n"
+    if chart:
+        pts = [(r["v"], r["e"], r["branch"]) for r in rows if r["status"] in DONE_STATUSES and r["H0"] == 0]
+        if pts:
+            phase_diagram_chart(pts, chart, title=f"sweep {out.name}")
+    return table
+
+
+def main(argv=None) -> int:
+    """``helfrich-sweep``: run, resume or report a parameter study."""
+    import argparse
+    import sys
+
+    def floats(s):
+        return [float(x) for x in s.split(",") if x.strip()]
+
+    p = argparse.ArgumentParser(prog="helfrich-sweep", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("out", help="sweep folder (resumed if it exists)")
+    p.add_argument("--reduced-volume", type=floats, default=[0.9, 0.8, 0.7], help="comma-separated v values")
+    p.add_argument("--H0", type=floats, default=[0.0], help="comma-separated spontaneous curvatures (1/length)")
+    p.add_argument("--kappa-b", type=floats, default=[1.0], help="comma-separated bending moduli")
+    p.add_argument("--shapes", default="prolate,oblate", help="comma-separated: sphere, prolate, oblate or mesh files")
+    p.add_argument("--resolution", type=int, default=3, help="icosphere level of generated starts (default 3)")
+    p.add_argument("--no-continuation", action="store_true", help="start every point from its generated shape")
+    p.add_argument("--workers", type=int, help="local processes (default: CPU count)")
+    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.1:8786 (needs helfrich[dask])")
+    p.add_argument("--retry-failed", action="store_true", help="rerun points whose status is not converged")
+    p.add_argument("--max-iter", type=int, default=2000, help="relaxation iterations per point (default 2000)")
+    p.add_argument("--report", action="store_true", help="only print the table and write OUT/phase.png")
+    args = p.parse_args(argv)
+    try:
+        if not args.report:
+            sweep(args.out, args.reduced_volume, H0s=args.H0, kappa_bs=args.kappa_b, shapes=args.shapes.split(","),
+                  resolution=args.resolution, continuation=not args.no_continuation, workers=args.workers,
+                  scheduler=args.scheduler, retry_failed=args.retry_failed, max_iter=args.max_iter)
+        print(sweep_report(args.out, chart=str(Path(args.out) / "phase.png")))
+    except (ValueError, OSError, ImportError) as exc:
+        print(f"helfrich-sweep: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
