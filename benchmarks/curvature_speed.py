@@ -12,9 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
-import statistics
-import time
 import tracemalloc
 from pathlib import Path
 
@@ -22,15 +19,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 import helfrich
+from common import machine, median_time
 
 
-def median_time(fn, repeat):
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 def peak_mib(fn):
@@ -92,8 +83,7 @@ def main(argv=None):
                 print(row, flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    meta = {"machine": platform.platform(), "processor": platform.processor(), "cpus": __import__("os").cpu_count(),
-            "python": platform.python_version(), "numpy": np.__version__, "blas_threads": 1, "repeat": args.repeat}
+    meta = machine(repeat=args.repeat)
     (out / "curvature_speed.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print()
     print("| mesh | faces | regularized s | s per 1M faces | consistent s | lumped s | peak MiB |"

@@ -10,23 +10,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
-import statistics
-import time
 from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
 import helfrich
+from common import machine, median_time
 
 
-def median_time(fn, repeat):
-    out = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t)
-    return statistics.median(out)
 
 
 def main(argv=None):
@@ -51,8 +42,7 @@ def main(argv=None):
             print(rows[-1], flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    meta = {"machine": platform.platform(), "cpus": __import__("os").cpu_count(), "python": platform.python_version(),
-            "blas_threads": 1, "repeat": args.repeat, "method": args.method}
+    meta = machine(repeat=args.repeat, method=args.method)
     (out / f"gradient_speed_{args.method}.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"\nmethod {args.method}, irregular icospheres\n")
     print("| faces | energy s | energy + gradient s | ratio | (energy + gradient) s per 1M faces |")
