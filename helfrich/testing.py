@@ -13,7 +13,7 @@ import numpy as np
 from .gradient import energy_and_gradient
 from .geometry import edge_lengths
 
-__all__ = ["TaylorResult", "taylor_test", "smooth_direction", "nodal_direction"]
+__all__ = ["TaylorResult", "taylor_test", "smooth_direction", "nodal_direction", "stress_spheres"]
 
 
 @dataclass
@@ -113,3 +113,36 @@ def taylor_test(mesh, direction=None, *, t0: float | None = None, halvings: int 
     if verbose:
         print(res)
     return res
+
+
+def stress_spheres(seed: int = 0) -> dict:
+    """Unit spheres meshed badly on purpose, each exact value int H^2 = 4 pi (e = 1):
+
+    ``"needles"``: UV sphere (48 x 48), needle triangles and valence-48 poles;
+    ``"obtuse"``: icosphere level 4 with jitter 0.45 edge lengths (angles down to ~0.2 degrees);
+    ``"graded"``: triangle sizes varying ~10x from pole to pole;
+    ``"normal_noise"``: icosphere level 4 with radial noise of 2 % of the edge length (the
+    surface itself is rough, so the smooth sphere is only the limit).
+    """
+    import math
+
+    import trimesh
+
+    from .generators import icosphere, irregular_icosphere
+    from .mesh import Mesh
+
+    uv = trimesh.creation.uv_sphere(count=[48, 48])
+    out = {"needles": Mesh(uv.vertices, uv.faces), "obtuse": irregular_icosphere(4, jitter=0.45, seed=seed + 3)}
+    m = icosphere(4)
+    X = m.vertices
+    th = np.arccos(np.clip(X[:, 2], -1, 1))
+    th2 = np.pi * (th / np.pi) ** 1.8
+    s = np.sin(th2) / np.maximum(np.sin(th), 1e-12)
+    Y = np.column_stack([X[:, 0] * s, X[:, 1] * s, np.cos(th2)])
+    pole = np.sin(th) < 1e-12
+    Y[pole] = X[pole]
+    out["graded"] = Mesh(Y, m.faces)
+    h = math.sqrt(m.area / m.n_faces)
+    rng = np.random.default_rng(seed)
+    out["normal_noise"] = m.with_vertices(X * (1 + 0.02 * h * rng.standard_normal((m.n_vertices, 1))))
+    return out
