@@ -34,8 +34,9 @@ def mesh(request):
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("kind", ["smooth", "nodal"])
 @pytest.mark.parametrize("term", ["total", "bending", "area_penalty", "volume_penalty", "area", "volume"])
-def test_taylor_second_order(mesh, method, kind, term):
-    V = (smooth_direction if kind == "smooth" else nodal_direction)(mesh, seed=zlib.crc32(f"{kind}{term}".encode()) % 1000)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_taylor_second_order(mesh, method, kind, term, seed):
+    V = (smooth_direction if kind == "smooth" else nodal_direction)(mesh, seed=zlib.crc32(f"{kind}{term}{seed}".encode()) % 1000)
     # direct solves: CG's 1e-10 residual would show in the smallest remainders
     r = taylor_test(mesh, V, halvings=5, verbose=False, term=term, method=method, solver="direct",
                     **PHYS, **targets(mesh))

@@ -266,3 +266,40 @@ def test_creased_start_is_flagged_not_silently_trusted():
     assert any("disagree" in w for w in r.warnings)
     good = helfrich.relax(helfrich.ellipsoid(1, 1, 2.0, resolution=3), reduced_volume=0.8)
     assert good.warnings == []
+
+
+def test_non_finite_stops_with_status_and_last_good_mesh(monkeypatch):
+    import helfrich.optimize as O
+
+    real = O.energy_and_gradient
+    calls = {"n": 0}
+
+    def poisoned(mesh, **kw):
+        calls["n"] += 1
+        r = real(mesh, **kw)
+        if calls["n"] > 12:
+            r.bending_gradient = r.bending_gradient * np.nan
+        return r
+
+    monkeypatch.setattr(O, "energy_and_gradient", poisoned)
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    r = helfrich.relax(start, reduced_volume=0.9)
+    assert r.status == "non_finite" and "not finite" in r.message
+    assert np.all(np.isfinite(r.mesh.vertices)) and np.isfinite(r.e)
+
+
+def test_step_collapse_is_line_search_failed(monkeypatch):
+    import helfrich.optimize as O
+
+    real = O.energy
+
+    def uphill(mesh, *a, **kw):  # every trial point looks worse than it is
+        t = real(mesh, *a, **kw)
+        return t.__class__(**{**t.as_dict(), "total": t.total + 1.0, "bending": t.bending + 1.0})
+
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    r0 = helfrich.relax(start, max_iter=3)  # at target from the start: no homotopy
+    monkeypatch.setattr(O, "energy", uphill)
+    r = helfrich.relax(r0.mesh)
+    assert r.status == "line_search_failed" and "no step decreased the energy" in r.message
+    np.testing.assert_allclose(r.mesh.vertices, helfrich.relax(r0.mesh, max_iter=0).mesh.vertices)
