@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 __all__ = ["history_chart", "convergence_study", "convergence_chart", "pareto_chart", "phase_diagram_chart",
-           "phase_diagram_points", "relaxation_study", "main"]
+           "phase_diagram_points", "relaxation_study", "peer_bending_energy", "PEERS", "main"]
 
 
 def _pyplot():
@@ -83,10 +85,39 @@ def convergence_study(family: str = "ellipsoid", irregular: bool = True, methods
         h = math.sqrt(mesh.area / mesh.n_faces)
         for method in methods:
             t = time.perf_counter()
-            W = bending_energy(mesh, method=method)
+            W = peer_bending_energy(mesh, method) if method in PEERS else bending_energy(mesh, method=method)
             rows.append({"family": family, "irregular": irregular, "method": method, "n_vertices": mesh.n_vertices,
                          "h": h, "rel_error": W / (2 * EXACT_INT_H2[family]) - 1, "seconds": time.perf_counter() - t})
     return rows
+
+
+PEERS = ("libigl_quadric", "trimesh_ball")
+
+
+def peer_bending_energy(mesh, method: str) -> float:
+    """W = 2 sum_i A_i H_i^2 (barycentric A_i) with a peer's pointwise H, converted to our
+    convention at this boundary: ``"libigl_quadric"``: H = (k1 + k2)/2 from libigl's quadric
+    fitting (``principal_curvature``; positive on outward spheres); ``"trimesh_ball"``: trimesh's
+    ``discrete_mean_curvature_measure`` over a ball of radius r = 2h, an integral, divided by
+    pi r^2. Needs ``pip install libigl`` / ``rtree``."""
+    import math
+
+    from .geometry import vertex_areas
+
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    if method == "libigl_quadric":
+        import igl
+
+        _, _, k1, k2, *_ = igl.principal_curvature(V, F)
+        H = 0.5 * (k1 + k2)
+    elif method == "trimesh_ball":
+        import trimesh
+
+        r = 2.0 * math.sqrt(mesh.area / mesh.n_faces)
+        H = trimesh.curvature.discrete_mean_curvature_measure(trimesh.Trimesh(V, F, process=False), V, r) / (math.pi * r * r)
+    else:
+        raise ValueError(f"unknown peer {method!r}; choose one of {', '.join(PEERS)}")
+    return float(2.0 * np.sum(vertex_areas(V, F) * H * H))
 
 
 def _fit_rate(h, err):
@@ -195,12 +226,14 @@ def main(argv=None) -> int:
     c.add_argument("--structured", action="store_true", help="structured instead of irregular meshes")
     c.add_argument("--max-vertices", type=int, default=41_000)
     c.add_argument("-o", "--output", default="convergence.png")
+    c.add_argument("--peers", action="store_true", help="add libigl's quadric fitting and trimesh's ball measure")
     pa = sub.add_parser("pareto", help="accuracy against time per estimator")
     for a in (pa,):
         a.add_argument("--family", default="ellipsoid", choices=("sphere", "ellipsoid", "torus"))
         a.add_argument("--structured", action="store_true")
         a.add_argument("--max-vertices", type=int, default=41_000)
         a.add_argument("-o", "--output", default="pareto.png")
+        a.add_argument("--peers", action="store_true", help="add libigl's quadric fitting and trimesh's ball measure")
     rp = sub.add_parser("relax-pareto", help="relaxation accuracy against time per optimizer and resolution")
     rp.add_argument("--max-resolution", type=int, default=4, help="finest icosphere level (default 4: 2562 vertices)")
     rp.add_argument("-o", "--output", default="relax-pareto.png")
@@ -219,7 +252,8 @@ def main(argv=None) -> int:
                 sizes = sizes[1:]  # 642 vertices is pre-asymptotic for some estimators
             if len(sizes) < 2:
                 raise ValueError("--max-vertices must allow at least two sizes (>= 2562)")
-            rows = convergence_study(args.family, not args.structured, sizes=sizes)
+            methods = ("regularized", "consistent", "lumped", "cotan") + (PEERS if args.peers else ())
+            rows = convergence_study(args.family, not args.structured, methods=methods, sizes=sizes)
             kind = "structured" if args.structured else "irregular"
             if args.chart == "convergence":
                 convergence_chart(rows, args.output, title=f"{kind} {args.family}")

@@ -111,7 +111,9 @@ class _Metric:
     def __init__(self, mesh, R0: float, normal_motion: bool):
         V, t = mesh.vertices, mesh.topology
         self.B = B = stiffness_matrix(V, t) + mass_matrix(V, t) / R0**2
-        self.solver = SPDSolver(B, "direct" if mesh.n_vertices <= 40_000 else "cg", rtol=1e-8)
+        # direct: CG on this K-dominated matrix needs hundreds of iterations (1.9 s per relax
+        # iteration at 41k vertices against 0.1 s at 10k); a factor is 0.7 s at 41k, 6.5 s at 164k
+        self.solver = SPDSolver(B, "direct" if mesh.n_vertices <= 250_000 else "cg", rtol=1e-8)
         self.normals = vertex_normals(V, mesh.faces) if normal_motion else None
 
     def project(self, G: np.ndarray) -> np.ndarray:

@@ -2,6 +2,8 @@ import json
 
 import pytest
 
+import helfrich
+
 from helfrich import charts
 
 
@@ -59,3 +61,13 @@ def test_relaxation_study(tmp_path):
     lb = {r["n_vertices"]: r for r in rows if r["method"] == "lbfgs"}
     assert abs(lb[642]["rel_error"]) < abs(lb[162]["rel_error"]) < 0.01
     assert charts.main(["relax-pareto", "--max-resolution", "2", "-o", str(tmp_path / "rp.png")]) == 0
+
+
+def test_peers_in_the_accuracy_study(tmp_path):
+    pytest.importorskip("igl")
+    pytest.importorskip("rtree")
+    rows = charts.convergence_study("sphere", irregular=False, methods=charts.PEERS, sizes=(2562,))
+    for r in rows:  # both peers see the sphere (H converted to ours): measured 5.4 % and 10 % here
+        assert abs(r["rel_error"]) < 0.15
+    with pytest.raises(ValueError, match="unknown peer"):
+        charts.peer_bending_energy(helfrich.icosphere(1), "meshlab")
