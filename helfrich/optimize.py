@@ -110,7 +110,7 @@ class _Metric:
 
     def __init__(self, mesh, R0: float, normal_motion: bool):
         V, t = mesh.vertices, mesh.topology
-        self.B = B = stiffness_matrix(V, t) + mass_matrix(V, t) / R0**2
+        B = stiffness_matrix(V, t) + mass_matrix(V, t) / R0**2
         # direct: CG on this K-dominated matrix needs hundreds of iterations (1.9 s per relax
         # iteration at 41k vertices against 0.1 s at 10k); a factor is 0.7 s at 41k, 6.5 s at 164k
         self.solver = SPDSolver(B, "direct" if mesh.n_vertices <= 250_000 else "cg", rtol=1e-8)
@@ -367,7 +367,7 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             pmax = float(np.linalg.norm(p, axis=1).max())
             t_cap = 0.3 * h / pmax
             if optimizer == "lbfgs":
-                t = 1.0 if s_list else min(t_cap, 0.05 * h / pmax * 4)
+                t = 1.0 if s_list else 0.2 * h / pmax
             else:
                 t = step if step is not None else 0.1 * h / pmax
             t = min(t, t_cap)
@@ -441,12 +441,12 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
     save_checkpoint(X, it)
     terms = energy(X, kappa_b, H0, method=method, smoothing=smoothing, **pen)
     check = energy(X, kappa_b, H0, method="regularized" if method != "regularized" else "lumped", smoothing=smoothing)
-    iterations = len(history)
+    q = quality(X)
     return RelaxResult(
-        mesh=X, terms=terms, status=status, message=message, iterations=iterations,
-        wall_time_s=time.perf_counter() - t_start, targets=targets, history=history, quality=quality(X),
+        mesh=X, terms=terms, status=status, message=message, iterations=len(history),
+        wall_time_s=time.perf_counter() - t_start, targets=targets, history=history, quality=q,
         gradient_norm=gnorm, relative_energy_change=rel_change, multipliers=lam, sigma=cur.sigma, H=cur.state.kappa,
-        e_check=check.e, warnings=_result_warnings(terms.e, check.e, quality(X)),
+        e_check=check.e, warnings=_result_warnings(terms.e, check.e, q),
     )
 
 
