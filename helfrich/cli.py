@@ -7,8 +7,6 @@ exits. Errors in the input become one line on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import math
 import signal
 import sys
@@ -21,9 +19,10 @@ from . import __version__
 from .curvature import DEFAULT_SMOOTHING, METHODS, curvature_state
 from .energy import check_parameters, energy
 from .errors import HelfrichError, MeshError
-from .io import SUPPORTED_READ, read, write, write_text_atomic
+from .geometry import vertex_areas
+from .io import SUPPORTED_READ, file_sha256, read, write, write_json, write_jsonl, write_text_atomic
 
-__all__ = ["main", "build_parser", "write_json"]
+__all__ = ["main", "build_parser"]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -141,26 +140,13 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def write_json(path, obj) -> Path:
-    """Write ``obj`` as JSON atomically (temporary file + rename)."""
-    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=True, allow_nan=True) + "\n")
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _load(args):
     from . import generators as g
 
     if args.mesh and args.generate:
         raise MeshError("give either a mesh file or --generate, not both")
     if args.mesh:
-        return read(args.mesh), {"path": str(Path(args.mesh).resolve()), "sha256": _sha256(Path(args.mesh))}
+        return read(args.mesh), {"path": str(Path(args.mesh).resolve()), "sha256": file_sha256(args.mesh)}
     if not args.generate:
         raise MeshError("no input: give a mesh file or --generate KIND (see --help)")
     kind, s = args.generate, args.resolution
@@ -178,8 +164,7 @@ def _load(args):
     return make(), params
 
 
-def _summary_common(args, mesh, source, out, terms, status, message, iterations, t0, method):
-    H_stats = None
+def _summary_common(args, mesh, source, out, terms, status, message, iterations, t0, method, H):
     return {
         "status": status,
         "message": message,
@@ -202,12 +187,8 @@ def _summary_common(args, mesh, source, out, terms, status, message, iterations,
         "reduced_volume": terms.reduced_volume,
         "iterations": iterations,
         "wall_time_s": time.perf_counter() - t0,
-        "mean_curvature": H_stats,
+        "mean_curvature": {"min": float(H.min()), "max": float(H.max()), "mean": float(np.mean(H))},
     }
-
-
-def _write_history(path: Path, history: list) -> None:
-    write_text_atomic(path, "".join(json.dumps(rec) + "\n" for rec in history))
 
 
 class _Series:
@@ -247,9 +228,7 @@ def run(args) -> int:
         terms = energy(mesh, args.kappa_b, args.H0, args.area, args.volume, args.c_A, args.c_V, state=st)
         write(out, mesh, point_data={"H": st.kappa, "H_minus_H0": st.kappa - args.H0, "vertex_area": st.vertex_areas})
         summary = _summary_common(args, mesh, source, out, terms, "evaluated", "curvature and energy evaluated",
-                                  0, t0, method)
-        summary["mean_curvature"] = {"min": float(st.kappa.min()), "max": float(st.kappa.max()),
-                                     "mean": float(np.mean(st.kappa))}
+                                  0, t0, method, st.kappa)
         write_json(summary_path, summary)
         _pictures(args, mesh, None, f"e = {terms.e:.4f}, v = {terms.reduced_volume:.4f}", H0=args.H0)
         if not args.quiet:
@@ -293,11 +272,11 @@ def run(args) -> int:
     write(out, m, point_data={"H": res.H, "H_minus_H0": res.H - args.H0,
                               "sigma": res.sigma if res.sigma is not None else np.full(m.n_vertices, np.nan),
                               "displacement": moved,
-                              "vertex_area": helfrich_vertex_areas(m)})
-    _write_history(history_path, res.history)
-    summary = _summary_common(args, m, source, out, res.terms, res.status, res.message, res.iterations, t0, method)
+                              "vertex_area": vertex_areas(m.vertices, m.faces)})
+    write_jsonl(history_path, res.history)
+    summary = _summary_common(args, m, source, out, res.terms, res.status, res.message, res.iterations, t0, method,
+                              res.H)
     summary.update({
-        "mean_curvature": {"min": float(res.H.min()), "max": float(res.H.max()), "mean": float(np.mean(res.H))},
         "targets": {"area": res.targets.area, "volume": res.targets.volume, "reduced_volume": res.targets.reduced_volume},
         "area_error": res.area_error, "volume_error": res.volume_error,
         "gradient_norm": res.gradient_norm, "relative_energy_change": res.relative_energy_change,
@@ -345,12 +324,6 @@ def _pictures(args, mesh, history, title, H0=0.0):
 
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
-
-
-def helfrich_vertex_areas(mesh):
-    from .geometry import vertex_areas
-
-    return vertex_areas(mesh.vertices, mesh.faces)
 
 
 def main(argv=None) -> int:

@@ -7,7 +7,9 @@ overwrite the file a mesh was read from.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
+import json
 import os
 import tempfile
 import warnings
@@ -18,7 +20,8 @@ import numpy as np
 from .errors import MeshError
 from .mesh import Mesh
 
-__all__ = ["read", "write", "atomic_path", "write_text_atomic", "SUPPORTED_READ", "SUPPORTED_WRITE"]
+__all__ = ["read", "write", "atomic_path", "write_text_atomic", "write_json", "write_jsonl", "file_sha256",
+           "SUPPORTED_READ", "SUPPORTED_WRITE"]
 
 SUPPORTED_READ = {".vtu": "vtu", ".vtk": "vtk", ".ply": "ply", ".obj": "obj", ".stl": "stl", ".off": "off"}
 SUPPORTED_WRITE = {".vtu": "vtu", ".vtk": "vtk", ".ply": "ply", ".obj": "obj", ".stl": "stl", ".off": "off"}
@@ -54,6 +57,25 @@ def write_text_atomic(path, text: str) -> Path:
     with atomic_path(path) as tmp, open(tmp, "w") as fh:
         fh.write(text)
     return Path(path)
+
+
+def write_json(path, obj) -> Path:
+    """Write ``obj`` as indented JSON atomically."""
+    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=True, allow_nan=True) + "\n")
+
+
+def write_jsonl(path, records) -> Path:
+    """Write one JSON object per line, atomically."""
+    return write_text_atomic(path, "".join(json.dumps(rec) + "\n" for rec in records))
+
+
+def file_sha256(path) -> str:
+    """SHA-256 of a file's bytes (hex), read in 1 MiB chunks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def _format_of(path: Path, table: dict, verb: str) -> str:

@@ -77,7 +77,7 @@ def _run_chain(out_dir: str, chain: list, resolution: int, continuation: bool, r
     from . import __version__
     from .io import read, write
     from .optimize import relax
-    from .cli import write_json, _write_history
+    from .io import write_json, write_jsonl
 
     records = []
     previous = None
@@ -97,7 +97,7 @@ def _run_chain(out_dir: str, chain: list, resolution: int, continuation: bool, r
                       **relax_kwargs)
             folder.mkdir(parents=True, exist_ok=True)
             write(folder / "mesh.vtu", r.mesh, point_data={"H": r.H})
-            _write_history(folder / "history.jsonl", r.history)
+            write_jsonl(folder / "history.jsonl", r.history)
             s = {"id": p["id"], "status": r.status, "message": r.message, "e": r.e, "e_check": r.e_check,
                  "energy": r.energy, "reduced_volume": r.reduced_volume, "iterations": r.iterations,
                  "wall_time_s": time.perf_counter() - t0, "warnings": r.warnings, "n_vertices": r.mesh.n_vertices,
@@ -185,7 +185,7 @@ class _DaskPool:
 
 
 def _write_manifest(out: Path, meta: dict, records: dict) -> None:
-    from .cli import write_json
+    from .io import write_json
 
     status = {pid: {k: r.get(k) for k in ("status", "e", "reduced_volume", "shape", "H0", "kappa_b", "v", "message")}
               for pid, r in records.items()}
@@ -237,7 +237,9 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
                 p["rerun"] = True
             else:
                 records[p["id"]] = s
-    inputs = {s: hashlib.sha256(Path(s).read_bytes()).hexdigest() for s in shapes if s not in SHAPES}
+    from .io import file_sha256
+
+    inputs = {s: file_sha256(s) for s in shapes if s not in SHAPES}
     meta = {"version": __version__, "numpy": np.__version__, "python": platform.python_version(),
             "parameters": {"reduced_volumes": reduced_volumes, "H0s": H0s, "kappa_bs": kappa_bs, "shapes": shapes,
                            "resolution": resolution, "continuation": continuation, "relax": relax_kwargs},
