@@ -202,15 +202,10 @@ def relaxation_study(resolutions=(2, 3, 4), optimizers=("lbfgs", "gradient"), re
 
 def phase_diagram_points(volumes=(0.9, 0.8, 0.7, 0.6), resolution: int = 3) -> list:
     """Relax prolates and discocytes (oblate starts) at the given reduced volumes: [(v, e, branch)]."""
-    from .generators import ellipsoid
+    from .generators import branch_start
     from .optimize import relax
 
-    pts = []
-    for v in volumes:
-        pts.append((v, relax(ellipsoid(1, 1, 1.0 + 1.3 * (1 - v) / 0.2, resolution=resolution), reduced_volume=v).e, "prolate"))
-        # flat enough that the start stays on the oblate branch (a rounder one can slide to the prolate)
-        pts.append((v, relax(ellipsoid(1, 1, max(0.3, v - 0.35), resolution=resolution), reduced_volume=v).e, "oblate"))
-    return pts
+    return [(v, relax(branch_start(b, v, resolution), reduced_volume=v).e, b) for v in volumes for b in ("prolate", "oblate")]
 
 
 def main(argv=None) -> int:

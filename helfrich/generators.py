@@ -21,6 +21,7 @@ __all__ = [
     "irregular_ellipsoid",
     "irregular_torus",
     "icosphere_subdivisions_for",
+    "branch_start",
 ]
 
 
@@ -233,3 +234,20 @@ def irregular_torus(R: float = 3.0, r: float = 1.0, resolution=32, jitter: float
         return g / np.linalg.norm(g, axis=1)[:, None]
 
     return Mesh(_jitter(place, P, step, normal_of, F, rng), F)
+
+
+def branch_start(family: str, reduced_volume: float, resolution: int = 3) -> Mesh:
+    """A starting shape for relaxing to ``reduced_volume`` on a given branch.
+
+    ``"sphere"``: icosphere. ``"prolate"``: spheroid (1, 1, c) a little rounder than the target,
+    so the volume homotopy is short. ``"oblate"``: a flat spheroid (1, 1, max(0.3, v - 0.35)). Measured
+    at v = 0.8: a (1, 1, 0.55) start slid onto the lower prolate branch at 162 vertices, and a
+    (1, 1, 0.35) start at 642 vertices; this one stays oblate there.
+    """
+    if family == "sphere":
+        return icosphere(resolution)
+    if family == "prolate":
+        return ellipsoid(1, 1, 1.0 + 1.3 * max(1 - reduced_volume, 0.05) / 0.2, resolution=resolution)
+    if family == "oblate":
+        return ellipsoid(1, 1, max(0.3, reduced_volume - 0.35), resolution=resolution)
+    raise ValueError(f"unknown shape family {family!r}; use sphere, prolate or oblate")

@@ -35,16 +35,10 @@ DONE_STATUSES = ("converged",)
 
 
 def _start_mesh(shape: str, v: float, resolution: int):
-    from .generators import ellipsoid, icosphere
+    from .generators import branch_start
     from .io import read
 
-    if shape == "sphere":
-        return icosphere(resolution)
-    if shape == "prolate":  # a spheroid a bit rounder than the target, so the homotopy is short
-        return ellipsoid(1, 1, 1.0 + 1.3 * max(1 - v, 0.05) / 0.2, resolution=resolution)
-    if shape == "oblate":  # flat (v ~ 0.6), so that inflating it keeps the oblate symmetry
-        return ellipsoid(1, 1, 0.35, resolution=resolution)
-    return read(shape)  # a user mesh
+    return branch_start(shape, v, resolution) if shape in SHAPES else read(shape)  # else: a user mesh
 
 
 def classify_shape(mesh, H) -> str:

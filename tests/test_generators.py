@@ -83,3 +83,12 @@ def test_generator_argument_errors():
         helfrich.icosphere(-1)
     with pytest.raises(ValueError, match="at least 3 segments"):
         helfrich.torus(3, 1, (2, 8))
+
+
+def test_branch_start():
+    assert helfrich.generators.branch_start("sphere", 0.9, 1).n_vertices == 42
+    p = helfrich.generators.branch_start("prolate", 0.8, 1)
+    o = helfrich.generators.branch_start("oblate", 0.8, 1)
+    assert np.ptp(p.vertices[:, 2]) > np.ptp(p.vertices[:, 0]) > np.ptp(o.vertices[:, 2])
+    with pytest.raises(ValueError, match="unknown shape family 'cube'"):
+        helfrich.generators.branch_start("cube", 0.8)
