@@ -33,7 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .assembly import mass_matrix, stiffness_matrix
-from .geometry import dihedral_angles, edge_lengths, face_normals_and_areas, vertex_areas, vertex_normals
+from .geometry import dihedral_angles, edge_lengths, face_normals_and_areas, vertex_areas, vertex_normal_sums
 from .solvers import SPDSolver
 
 __all__ = ["METHODS", "DEFAULT_SMOOTHING", "CurvatureState", "curvature_state", "mean_curvature", "jump_rhs"]
@@ -127,8 +127,9 @@ def curvature_state(mesh, method: str = "regularized", smoothing: float = DEFAUL
         st.kappa = b / A_v
     elif method == "cotan":
         st.K = stiffness_matrix(V, topo, areas)
-        n_v = vertex_normals(V, F)
-        st.extra["vertex_normals"] = n_v
+        N = vertex_normal_sums(V, F)
+        n_v = N / np.linalg.norm(N, axis=1)[:, None]
+        st.extra["vertex_normals"], st.extra["vertex_normal_sums"] = n_v, N
         st.kappa = np.einsum("ij,ij->i", st.K @ V, n_v) / (2.0 * A_v)
     elif method == "consistent":
         st.M = mass_matrix(V, topo, areas)

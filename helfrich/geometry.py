@@ -22,6 +22,8 @@ __all__ = [
     "reduced_volume",
     "vertex_areas",
     "vertex_normals",
+    "vertex_normal_sums",
+    "sum_at_vertices",
 ]
 
 
@@ -133,12 +135,24 @@ def vertex_areas(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = None) 
     """Barycentric (lumped-mass) vertex areas A_i = sum_{T ni i} ``|T|`` / 3: (n,)."""
     if areas is None:
         areas = face_areas(V, F)
-    return np.bincount(F.ravel(), weights=np.repeat(areas / 3.0, 3), minlength=V.shape[0])
+    return sum_at_vertices(F, areas / 3.0, V.shape[0])
+
+
+def sum_at_vertices(F: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """Add a per-face value (m,) or (m, k) to each of the face's three vertices: (n,) or (n, k)."""
+    idx = F.ravel()
+    if values.ndim == 1:
+        return np.bincount(idx, weights=np.repeat(values, 3), minlength=n)
+    return np.stack([np.bincount(idx, weights=np.repeat(values[:, d], 3), minlength=n)
+                     for d in range(values.shape[1])], axis=1)
+
+
+def vertex_normal_sums(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """N_i = sum over faces at i of (x_b - x_a) x (x_c - x_a) (twice the area-weighted normal): (n, 3)."""
+    return sum_at_vertices(F, _cross_sides(V, F), V.shape[0])
 
 
 def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Area-weighted unit vertex normals (n, 3)."""
-    c = _cross_sides(V, F)
-    n = V.shape[0]
-    acc = np.stack([np.bincount(F.ravel(), weights=np.repeat(c[:, d], 3), minlength=n) for d in range(3)], axis=1)
-    return acc / np.linalg.norm(acc, axis=1)[:, None]
+    N = vertex_normal_sums(V, F)
+    return N / np.linalg.norm(N, axis=1)[:, None]

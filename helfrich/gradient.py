@@ -212,7 +212,6 @@ def _bending_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float, D: np
 def _cotan_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float, D: np.ndarray) -> np.ndarray:
     """W = 2 kappa_b sum_i A_i (H_i - H0)^2, H_i = n_i . (K X)_i / (2 A_i), n_i = N_i/|N_i|."""
     V, F = mesh.vertices, mesh.faces
-    n = V.shape[0]
     H, K = st.kappa, st.K
     nv = st.extra["vertex_normals"]
     KX = K @ V
@@ -223,9 +222,7 @@ def _cotan_gradient(mesh, st: CurvatureState, kappa_b: float, H0: float, D: np.n
     cot = corner_cotangents(V, F, st.areas)
     w_area = add_cotangent_terms(S, V, F, st.areas, cot, stiffness_form_weights(F, [(1.0, p, V)]))
     # n_i = N_i / |N_i|, N_i = sum_T c_T: dn_i = (I - n n^T) dN_i / |N_i|
-    c = cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    N = np.stack([np.bincount(F.ravel(), weights=np.repeat(c[:, d], 3), minlength=n) for d in range(3)], axis=1)
-    Nn = np.linalg.norm(N, axis=1)
+    Nn = np.linalg.norm(st.extra["vertex_normal_sums"], axis=1)
     q = w[:, None] * (KX - np.einsum("ij,ij->i", nv, KX)[:, None] * nv) / Nn[:, None]
     _cross_matrix_terms(S, V, F, q[F].sum(1))
     # A_i terms: 2 kappa_b (H - H0)^2 dA_i - 2 kappa_b 2 (H - H0) H dA_i

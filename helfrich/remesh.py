@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import corner_angles, edge_lengths, face_normals_and_areas, vertex_normals
+from .geometry import corner_angles, edge_lengths, face_normals_and_areas, sum_at_vertices, vertex_normals
 
 __all__ = ["quality", "redistribute_tangentially"]
 
@@ -36,9 +36,7 @@ def redistribute_tangentially(mesh, sweeps: int = 3, rate: float = 0.5):
     n = V.shape[0]
     for _ in range(sweeps):
         _, areas = face_normals_and_areas(V, F)
-        c = V[F].mean(axis=1) * areas[:, None]
-        w = np.bincount(F.ravel(), np.repeat(areas, 3), n)
-        target = np.stack([np.bincount(F.ravel(), np.repeat(c[:, d], 3), n) for d in range(3)], axis=1) / w[:, None]
+        target = sum_at_vertices(F, V[F].mean(axis=1) * areas[:, None], n) / sum_at_vertices(F, areas, n)[:, None]
         u = target - V
         nv = vertex_normals(V, F)
         u -= np.einsum("ij,ij->i", u, nv)[:, None] * nv
