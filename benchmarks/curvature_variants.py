@@ -16,24 +16,13 @@ from pathlib import Path
 
 
 import helfrich
-from helfrich.generators import icosphere_subdivisions_for
 
 INT_H2 = {"sphere": 4 * math.pi, "ellipsoid": 14.5942487477, "torus": 31.4048888984}
 SIZES = (2_500, 10_000, 40_000, 160_000)
 
 
-def torus_n(nv):
-    return int(math.ceil(math.sqrt(nv / 3)))
-
-
 def make(family, kind, nv, seed=11):
-    s = icosphere_subdivisions_for(nv)
-    if kind == "structured":
-        return {"sphere": lambda: helfrich.icosphere(s), "ellipsoid": lambda: helfrich.ellipsoid(1, 1.5, 0.8, s),
-                "torus": lambda: helfrich.torus(3, 1, torus_n(nv))}[family]()
-    return {"sphere": lambda: helfrich.irregular_icosphere(s, seed=seed),
-            "ellipsoid": lambda: helfrich.irregular_ellipsoid(1, 1.5, 0.8, s, seed=seed),
-            "torus": lambda: helfrich.irregular_torus(3, 1, torus_n(nv), seed=seed)}[family]()
+    return helfrich.generators.reference_surface(family, nv, irregular=kind == "irregular", seed=seed)
 
 
 VARIANTS = [("regularized", 0.1), ("regularized", 0.05), ("regularized", 0.2), ("consistent", None),

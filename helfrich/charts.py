@@ -74,14 +74,7 @@ def convergence_study(family: str = "ellipsoid", irregular: bool = True, methods
         raise ValueError(f"family must be one of {', '.join(EXACT_INT_H2)}, got {family!r}")
     rows = []
     for nv in sizes:
-        s = g.icosphere_subdivisions_for(nv)
-        nt = int(math.ceil(math.sqrt(nv / 3)))
-        mesh = {
-            ("sphere", False): lambda: g.icosphere(s), ("sphere", True): lambda: g.irregular_icosphere(s, seed=seed),
-            ("ellipsoid", False): lambda: g.ellipsoid(1, 1.5, 0.8, s),
-            ("ellipsoid", True): lambda: g.irregular_ellipsoid(1, 1.5, 0.8, s, seed=seed),
-            ("torus", False): lambda: g.torus(3, 1, nt), ("torus", True): lambda: g.irregular_torus(3, 1, nt, seed=seed),
-        }[(family, irregular)]()
+        mesh = g.reference_surface(family, nv, irregular, seed)
         h = math.sqrt(mesh.area / mesh.n_faces)
         for method in methods:
             t = time.perf_counter()

@@ -22,6 +22,7 @@ __all__ = [
     "irregular_torus",
     "icosphere_subdivisions_for",
     "branch_start",
+    "reference_surface",
 ]
 
 
@@ -251,3 +252,23 @@ def branch_start(family: str, reduced_volume: float, resolution: int = 3) -> Mes
     if family == "oblate":
         return ellipsoid(1, 1, max(0.3, reduced_volume - 0.35), resolution=resolution)
     raise ValueError(f"unknown shape family {family!r}; use sphere, prolate or oblate")
+
+
+def reference_surface(family: str, n_vertices: int, irregular: bool = False, seed: int = 0) -> Mesh:
+    """The surfaces with exact energies in :mod:`helfrich.reference_data`, with at least about
+    ``n_vertices`` vertices: ``"sphere"`` (unit icosphere), ``"ellipsoid"`` (1, 1.5, 0.8, mapped
+    icosphere) and ``"torus"`` (R = 3, r = 1, ring/tube segments 3:1), structured or with the
+    seeded tangential jitter of the ``irregular_*`` generators."""
+    import math
+
+    s = icosphere_subdivisions_for(n_vertices)
+    nt = int(math.ceil(math.sqrt(n_vertices / 3)))
+    makers = {
+        ("sphere", False): lambda: icosphere(s), ("sphere", True): lambda: irregular_icosphere(s, seed=seed),
+        ("ellipsoid", False): lambda: ellipsoid(1, 1.5, 0.8, s),
+        ("ellipsoid", True): lambda: irregular_ellipsoid(1, 1.5, 0.8, s, seed=seed),
+        ("torus", False): lambda: torus(3, 1, nt), ("torus", True): lambda: irregular_torus(3, 1, nt, seed=seed),
+    }
+    if (family, bool(irregular)) not in makers:
+        raise ValueError(f"family must be one of sphere, ellipsoid, torus, got {family!r}")
+    return makers[(family, bool(irregular))]()
