@@ -129,8 +129,10 @@ class _Metric:
         return self.project(self.solver.solve(self.project(G)))
 
 
-def _folded(V_old, V_new, F, min_cos=0.5, min_area_ratio=0.05) -> bool:
-    n_old, a_old = face_normals_and_areas(V_old, F)
+def _folded(V_old, V_new, F, min_cos=0.5, min_area_ratio=0.05, old=None) -> bool:
+    """A face turned by more than 60 degrees or shrank 20-fold; ``old`` = precomputed
+    (normals, areas) of ``V_old``."""
+    n_old, a_old = face_normals_and_areas(V_old, F) if old is None else old
     n_new, a_new = face_normals_and_areas(V_new, F)
     if not np.all(np.isfinite(n_new)):
         return True
@@ -372,9 +374,10 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
                 t = step if step is not None else 0.1 * h / pmax
             t = min(t, t_cap)
             accepted = False
+            old = face_normals_and_areas(X.vertices, X.faces)  # the same for every trial
             for _ in range(30):
                 Xn, res = place(X.with_vertices(X.vertices + t * p))
-                if not _folded(X.vertices, Xn.vertices, X.faces):
+                if not _folded(X.vertices, Xn.vertices, X.faces, old=old):
                     Wn = objective(Xn)
                     if np.isfinite(Wn) and Wn <= W + 1e-4 * t * slope:
                         accepted = True
