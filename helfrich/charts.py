@@ -90,7 +90,8 @@ PEERS = ("libigl_quadric", "trimesh_ball")
 def peer_bending_energy(mesh, method: str) -> float:
     """W = 2 sum_i A_i H_i^2 (barycentric A_i) with a peer's pointwise H, converted to our
     convention at this boundary: ``"libigl_quadric"``: H = (k1 + k2)/2 from libigl's quadric
-    fitting (``principal_curvature``; positive on outward spheres); ``"trimesh_ball"``: trimesh's
+    fitting (``principal_curvature`` over 2 rings, its smallest and least biased fit; positive on
+    outward spheres); ``"trimesh_ball"``: trimesh's
     ``discrete_mean_curvature_measure`` over a ball of radius r = 2h, an integral, divided by
     pi r^2. Needs ``pip install libigl`` / ``rtree``."""
     import math
@@ -101,7 +102,7 @@ def peer_bending_energy(mesh, method: str) -> float:
     if method == "libigl_quadric":
         import igl
 
-        _, _, k1, k2, *_ = igl.principal_curvature(V, F)
+        _, _, k1, k2, *_ = igl.principal_curvature(V, F, radius=2)
         H = 0.5 * (k1 + k2)
     elif method == "trimesh_ball":
         import trimesh

@@ -12,3 +12,40 @@ STOMATOCYTE_E = 1.98  # nearly flat branch below v ~ 0.59
 
 EXACT_INT_H2 = {"sphere": 4 * 3.141592653589793, "ellipsoid": 14.5942487477, "torus": 31.4048888984}
 """int H^2 dA of the unit sphere, the (1, 1.5, 0.8) ellipsoid and the R = 3, r = 1 torus."""
+
+REFERENCE_GEOMETRY = {"sphere": {"radius": 1.0}, "ellipsoid": {"axes": (1.0, 1.5, 0.8)}, "torus": {"R": 3.0, "r": 1.0}}
+"""Parameters of the surfaces behind :data:`EXACT_INT_H2` (as built by
+:func:`helfrich.generators.reference_surface`)."""
+
+
+def exact_mean_curvature(family: str, points):
+    """Exact H = (k1 + k2)/2 (outward normal, H = 1/R on a sphere) at ``points`` (n, 3) lying on
+    one of the reference surfaces of :data:`REFERENCE_GEOMETRY`.
+
+    Ellipsoid x²/a² + y²/b² + z²/c² = 1: from the implicit form, H = (|g|² tr D − gᵀDg) / (2|g|³)
+    with D = diag(2/a², 2/b², 2/c²), g = D x. Torus (axis z, radii R, r): H = (R + 2 r cos φ) /
+    (2 r (R + r cos φ)), cos φ = (ρ − R)/r, negative on the inner equator when R < 2r.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> float(exact_mean_curvature("torus", np.array([[4.0, 0.0, 0.0]]))[0])  # outer equator: (1/r + 1/(R+r))/2
+    0.625
+    """
+    import numpy as np
+
+    X = np.asarray(points, dtype=np.float64)
+    if X.ndim != 2 or X.shape[1] != 3:
+        raise ValueError(f"points must have shape (n, 3), got {X.shape}")
+    if family == "sphere":
+        return np.full(len(X), 1.0 / REFERENCE_GEOMETRY["sphere"]["radius"])
+    if family == "ellipsoid":
+        d = 2.0 / np.asarray(REFERENCE_GEOMETRY["ellipsoid"]["axes"]) ** 2
+        g = X * d
+        gn = np.linalg.norm(g, axis=1)
+        return (gn**2 * d.sum() - np.einsum("ij,j,ij->i", g, d, g)) / (2 * gn**3)
+    if family == "torus":
+        R, r = REFERENCE_GEOMETRY["torus"]["R"], REFERENCE_GEOMETRY["torus"]["r"]
+        cos_phi = (np.hypot(X[:, 0], X[:, 1]) - R) / r
+        return (R + 2 * r * cos_phi) / (2 * r * (R + r * cos_phi))
+    raise ValueError(f"family must be one of {', '.join(REFERENCE_GEOMETRY)}, got {family!r}")

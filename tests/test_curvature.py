@@ -185,3 +185,17 @@ def test_method_and_smoothing_errors():
         helfrich.mean_curvature(m, "voronoi")
     with pytest.raises(ValueError, match="smoothing must be > 0"):
         helfrich.mean_curvature(m, smoothing=0.0)
+
+
+def test_library_exact_mean_curvature_matches_the_tests_formulas():
+    """helfrich.reference_data.exact_mean_curvature (used by the benchmarks) against this file's
+    own formulas, and the sphere, on the reference meshes' vertices."""
+    from helfrich.reference_data import exact_mean_curvature
+
+    e = helfrich.generators.reference_surface("ellipsoid", 2562, irregular=True)
+    assert np.allclose(exact_mean_curvature("ellipsoid", e.vertices), ellipsoid_H(e.vertices, [1, 1.5, 0.8]), rtol=1e-12)
+    t = helfrich.generators.reference_surface("torus", 2562)
+    assert np.allclose(exact_mean_curvature("torus", t.vertices), torus_H(t.vertices, 3, 1), rtol=1e-12)
+    assert np.all(exact_mean_curvature("sphere", helfrich.icosphere(2).vertices) == 1.0)
+    with pytest.raises(ValueError, match="family"):
+        exact_mean_curvature("cube", e.vertices)

@@ -1,0 +1,202 @@
+"""Curvature accuracy against time: every helfrich estimator and the peers that install here,
+on structured and irregular spheres, ellipsoids and tori from ~1k to >1M faces.
+
+    python benchmarks/accuracy_vs_time.py [--max-faces 1400000] [--repeat 3] [--out benchmarks/results]
+
+For each mesh and method: relative L2 error of the nodal H (area-weighted), max error of H
+(relative to max |H_exact|), relative error of the bending energy (exact values of
+shared/docs/references.md) and the median wall time of ``--repeat`` runs of "mean curvature +
+bending energy" (peers: their curvature + the same energy sum). Everything timed in one run,
+BLAS on one thread. Writes accuracy_vs_time.{json,md} and one Pareto chart per surface family,
+accuracy_vs_time_{sphere,ellipsoid,torus}.png (energy error and L2(H) error against time,
+structured and irregular).
+
+Peers, converted to H = (k1 + k2)/2 with outward normals at this boundary:
+- ``libigl_cotan``: cotmatrix + Voronoi massmatrix, H = -(M^-1 L X) . n / 2 with area-weighted
+  vertex normals (the discrete Laplace-Beltrami of the position is -2 H n);
+- ``libigl_quadric``: igl.principal_curvature with radius=2 (quadric fitting in a 2-ring; its
+  default 5-ring fit is 5-20 % biased on meshes below 10^4 faces), H = (k1 + k2) / 2;
+- ``trimesh_ball``: trimesh.curvature.discrete_mean_curvature_measure over a ball of radius
+  2h (an integral of H over the ball's surface patch), divided by pi r^2; it queries an
+  r-tree per vertex and is timed once (not ``--repeat`` times) above ``--trimesh-repeat-faces``.
+The peer energies use W = 2 sum_i A_i H_i^2 with barycentric vertex areas A_i.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+import helfrich
+from helfrich.geometry import vertex_areas, vertex_normals
+from helfrich.reference_data import EXACT_INT_H2, exact_mean_curvature
+from common import machine
+
+OURS = ("regularized", "consistent", "lumped", "cotan")
+PEERS = ("libigl_cotan", "libigl_quadric", "trimesh_ball")
+TARGET_VERTICES = (642, 2562, 10242, 40962, 163842, 655362)
+
+
+def helfrich_job(mesh, method):
+    def run():
+        st = helfrich.curvature_state(mesh, method)
+        W = helfrich.energy(mesh, state=st).bending
+        return st.kappa, W
+    return run
+
+
+def peer_job(mesh, name):
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+    def energy_of(H):
+        return float(2.0 * np.sum(vertex_areas(V, F) * H * H))
+
+    if name == "libigl_cotan":
+        import igl
+
+        def run():
+            L = igl.cotmatrix(V, F)
+            Mv = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI).diagonal()
+            H = -0.5 * np.einsum("ij,ij->i", (L @ V) / Mv[:, None], vertex_normals(V, F))
+            return H, energy_of(H)
+    elif name == "libigl_quadric":
+        import igl
+
+        def run():
+            _, _, k1, k2, *_ = igl.principal_curvature(V, F, radius=2)
+            H = 0.5 * (k1 + k2)
+            return H, energy_of(H)
+    elif name == "trimesh_ball":
+        import trimesh
+
+        def run():
+            r = 2.0 * math.sqrt(mesh.area / mesh.n_faces)
+            tm = trimesh.Trimesh(V, F, process=False)
+            H = trimesh.curvature.discrete_mean_curvature_measure(tm, V, r) / (math.pi * r * r)
+            return H, energy_of(H)
+    else:
+        raise ValueError(name)
+    return run
+
+
+def available_peers():
+    out = []
+    for name, module in (("libigl_cotan", "igl"), ("libigl_quadric", "igl"), ("trimesh_ball", "rtree")):
+        try:
+            __import__(module)
+            out.append(name)
+        except ImportError:
+            print(f"skipping {name}: {module} is not installed (pip install '.[bench]')")
+    return out
+
+
+def measure(job, repeat):
+    times, out = [], None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = job()
+        times.append(time.perf_counter() - t)
+    return out, statistics.median(times), times
+
+
+def errors(mesh, family, H, W):
+    He = exact_mean_curvature(family, mesh.vertices)
+    A = vertex_areas(mesh.vertices, mesh.faces)
+    return {"l2_H": math.sqrt(np.sum(A * (H - He) ** 2) / np.sum(A * He**2)),
+            "max_H": float(np.abs(H - He).max() / np.abs(He).max()),
+            "energy": W / (2 * EXACT_INT_H2[family]) - 1}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--max-faces", type=int, default=1_400_000)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--trimesh-repeat-faces", type=int, default=100_000,
+                    help="above this many faces trimesh_ball is timed once")
+    ap.add_argument("--families", default="sphere,ellipsoid,torus")
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    peers = available_peers()
+    rows = []
+    with threadpool_limits(1):
+        for family in args.families.split(","):
+            for irregular in (False, True):
+                for nv in TARGET_VERTICES:
+                    if 2 * nv > args.max_faces:
+                        continue
+                    mesh = helfrich.generators.reference_surface(family, nv, irregular=irregular, seed=11)
+                    mesh.topology.pattern  # built once per mesh, as in a relaxation; not timed
+                    for method in OURS + tuple(peers):
+                        job = helfrich_job(mesh, method) if method in OURS else peer_job(mesh, method)
+                        rep = 1 if method == "trimesh_ball" and mesh.n_faces > args.trimesh_repeat_faces else args.repeat
+                        (H, W), t, times = measure(job, rep)
+                        row = {"family": family, "kind": "irregular" if irregular else "structured", "method": method,
+                               "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "seconds": t, "times": times,
+                               "repeats": rep, **errors(mesh, family, H, W)}
+                        rows.append(row)
+                        print(f"{family:9s} {row['kind']:10s} {mesh.n_faces:8d} {method:15s} {t:8.3f} s  "
+                              f"E {row['energy']:+.2e}  L2(H) {row['l2_H']:.2e}  max(H) {row['max_H']:.2e}", flush=True)
+    meta = machine(repeat=args.repeat, peers=peers)
+    (out / "accuracy_vs_time.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    table = markdown(rows)
+    (out / "accuracy_vs_time.md").write_text(table)
+    print("\n" + table)
+    for family in dict.fromkeys(r["family"] for r in rows):
+        chart([r for r in rows if r["family"] == family], family, out / f"accuracy_vs_time_{family}.png")
+
+
+def markdown(rows):
+    lines = ["| surface | faces | method | s (median) | energy error | L2(H) error | max H error |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['kind']} {r['family']} | {r['n_faces']} | {r['method']} | {r['seconds']:.4f} | "
+                     f"{r['energy']:+.1e} | {r['l2_H']:.1e} | {r['max_H']:.1e} |")
+    return "\n".join(lines) + "\n"
+
+
+STYLE = {"regularized": ("C0", "o", 2.6), "consistent": ("C1", "s", 1.2), "lumped": ("C2", "^", 1.2),
+         "cotan": ("C3", "v", 1.2), "libigl_cotan": ("C4", "D", 1.2), "libigl_quadric": ("C5", "P", 1.2),
+         "trimesh_ball": ("C6", "X", 1.2)}
+
+
+def chart(rows, family, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(12, 9), sharex=True)
+    for i, kind in enumerate(("structured", "irregular")):
+        for j, (key, label) in enumerate((("energy", "|relative energy error|"), ("l2_H", "relative L2 error of H"))):
+            ax = axes[j, i]
+            for method in STYLE:
+                pts = sorted((r["seconds"], abs(r[key])) for r in rows if r["kind"] == kind and r["method"] == method)
+                if pts:
+                    color, marker, lw = STYLE[method]
+                    ax.loglog(*zip(*pts), marker=marker, color=color, lw=lw, ms=5,
+                              label=("helfrich " if method in OURS else "") + method + (" (default)" if method == "regularized" else ""))
+            ax.set_title(f"{kind} {family}: {label}")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.set_ylabel(label)
+            if j == 1:
+                ax.set_xlabel("wall time of curvature + energy (s, median)")
+    axes[0, 0].legend(fontsize=8)
+    sizes = sorted({r["n_faces"] for r in rows})
+    fig.suptitle(f"{family}: accuracy against time, {sizes[0]}-{sizes[-1]} faces (one marker per size); "
+                 "lower left is better")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
