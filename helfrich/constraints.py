@@ -80,7 +80,8 @@ def retract(mesh, area: float, volume: float, *, directions=None, tol: float = 1
         moving *up* it (to restore area after a volume decrease) is backward
         mean-curvature flow, which amplifies mesh-scale noise.
 
-    Returns (new mesh, relative residual).
+    Returns (new mesh, relative residual); the residual is inf when the constraint gradients
+    are linearly dependent, and stays large when Newton does not converge in ``max_iter``.
     """
     X = mesh.vertices
     F = mesh.faces
@@ -94,7 +95,10 @@ def retract(mesh, area: float, volume: float, *, directions=None, tol: float = 1
             return m, res
         G = np.stack([area_gradient(m).ravel(), volume_gradient(m).ravel()], axis=1)
         Dk = G if D is None else D
-        lam = np.linalg.solve(G.T @ Dk, -c)
+        try:
+            lam = np.linalg.solve(G.T @ Dk, -c)
+        except np.linalg.LinAlgError:  # dA and dV parallel (degenerate shape): cannot correct
+            return m, np.inf
         X = X + (Dk @ lam).reshape(X.shape)
     m = mesh.with_vertices(X)
     c = np.array([face_areas(X, F).sum() - area, enclosed_volume(X, F) - volume])

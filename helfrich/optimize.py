@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,16 +37,22 @@ from .curvature import DEFAULT_SMOOTHING
 from .energy import EnergyTerms, check_parameters, energy
 from .errors import MeshError
 from .mesh import Mesh
-from .geometry import face_normals_and_areas, vertex_normals
+from .geometry import corner_angles, face_normals_and_areas, vertex_normals
 from .gradient import energy_and_gradient
+from .intersections import self_intersections
 from .io import atomic_path
-from .remesh import delaunay_flips, quality, redistribute_tangentially
+from .remesh import delaunay_flips, fair, max_dihedral_deg, quality, redistribute_tangentially
 from .solvers import SPDSolver
 
 __all__ = ["RelaxResult", "relax", "relax_coarse_to_fine", "STATUSES", "OPTIMIZERS"]
 
-STATUSES = ("converged", "max_iterations", "line_search_failed", "non_finite", "mesh_degenerate", "interrupted")
+STATUSES = ("converged", "max_iterations", "stalled", "line_search_failed", "non_finite", "mesh_degenerate", "interrupted")
+STALL_GNORM = 0.1  # an energy that stops changing with a dual gradient norm above this has stalled
 OPTIMIZERS = ("lbfgs", "gradient")
+CREASE_DEG = 40.0  # inputs with sharper dihedral angles are faired before relaxing ...
+FAIRED_DEG = 30.0  # ... until none exceeds this
+QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribution on demand)
+RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
 
 
@@ -54,8 +61,9 @@ class RelaxResult:
     """Outcome of :func:`relax`.
 
     ``mesh`` is the last accepted mesh and every figure is computed on it. ``status`` is one
-    of ``converged``, ``max_iterations``, ``line_search_failed``, ``non_finite``,
-    ``mesh_degenerate``, ``interrupted``. ``history`` has one dict per iteration.
+    of ``converged``, ``max_iterations``, ``stalled`` (the energy stopped changing while the
+    gradient is still large: a degenerate mesh or a crease), ``line_search_failed``,
+    ``non_finite``, ``mesh_degenerate``, ``interrupted``. ``history`` has one dict per iteration.
     """
 
     mesh: object
@@ -150,7 +158,8 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
           normal_motion: bool = True, redistribute_every: int = 25, volume_rate: float = 0.01,
           memory: int = 10, callback=None, checkpoint=None, checkpoint_every: int = 50, resume=None,
           progress_every: int = 0, log=print, constraints: str = "exact", c_A: float = 0.0,
-          c_V: float = 0.0, remesh: bool = True) -> RelaxResult:
+          c_V: float = 0.0, remesh: bool = True, max_step: float = 0.3,
+          initial_step: float | None = None, _restarted: bool = False) -> RelaxResult:
     """Relax ``mesh`` to an equilibrium of W = 2 kappa_b int (H - H0)^2 at fixed area and volume.
 
     Parameters
@@ -209,8 +218,20 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         Delaunay edge flips (vertices kept, connectivity changed): three rounds of flips and
         redistribution before starting for inputs with angles below 20 degrees (and flips with
         every later redistribution for them), and flips for other meshes whenever their smallest
-        angle has fallen below 15 degrees.
+        angle has fallen below 15 degrees; the smallest angle is checked every 5 iterations so
+        that redistribution and flips run early when triangles collapse. With ``remesh``, a run
+        that *stalls* on an input with creases sharper than 40 degrees (a box, a coarse
+        polyhedron) is restarted once from the input with its creases rounded off by implicit
+        fairing (:func:`helfrich.remesh.fair`; same targets, taken from the input), and says so
+        in its message. Intended sharp features of a start (an invagination) are kept unless
+        they stall the run.
         The returned mesh then has new faces on the same vertex numbering.
+    max_step : float
+        Largest vertex displacement per iteration, in mean edge lengths (> 0). Larger values
+        are safe (steps that fold triangles or raise the energy are halved) but waste trials.
+    initial_step : float, optional
+        First trial step, in mean edge lengths (default 0.2 for L-BFGS, 0.1 for the descent),
+        capped by ``max_step``.
 
     Returns
     -------
@@ -230,6 +251,9 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         raise ValueError(f"unknown optimizer {optimizer!r}; choose one of {', '.join(OPTIMIZERS)}")
     if int(max_iter) != max_iter or max_iter < 0:
         raise ValueError(f"max_iter must be a non-negative integer, got {max_iter!r}")
+    for name, val in (("max_step", max_step), ("initial_step", initial_step)):
+        if val is not None and not (isinstance(val, numbers.Real) and not isinstance(val, bool) and math.isfinite(val) and val > 0):
+            raise ValueError(f"{name} must be a positive number of mean edge lengths, got {val!r}")
     if not (0 < volume_rate <= 0.5):
         raise ValueError(f"volume_rate must be in (0, 0.5], got {volume_rate}")
     targets = resolve_targets(mesh, area=area, volume=volume, reduced_volume=reduced_volume,
@@ -325,7 +349,7 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
                 for _ in range(6):  # a step that folds the mesh is halved, up to 6 times
                     advance_homotopy()
                     Xn, res = place(X)
-                    if not _folded(X.vertices, Xn.vertices, X.faces):
+                    if res <= RETRACTION_TOL and not _folded(X.vertices, Xn.vertices, X.faces):
                         break
                     A_t, V_t = A_prev, V_prev
                     step_scale[0] *= 0.5
@@ -349,6 +373,12 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             gnorm = R0 * math.sqrt(max(np.sum(gc * zc), 0.0)) / scale
             rel_change = (abs(history[-10]["energy"] - W) / max(abs(W), 1e-300)
                           if len(history) >= 10 and history[-10].get("at_target") else math.nan)
+            if at_target() and gnorm >= gtol and rel_change < ftol and gnorm > STALL_GNORM:
+                status = "stalled"
+                message = (f"the energy changed by {rel_change:.1e} over 10 iterations but the dual gradient norm is "
+                           f"{gnorm:.2e}: collapsed triangles or a crease the mesh cannot relax; start from a "
+                           "smoother shape, or refine")
+                break
             if at_target() and (gnorm < gtol or rel_change < ftol):
                 status = "converged"
                 message = (f"dual gradient norm {gnorm:.3e} < gtol {gtol:g}" if gnorm < gtol
@@ -367,17 +397,19 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             # --- step: at most a fraction of the mean edge per iteration
             h = math.sqrt(X.area / X.n_faces)
             pmax = float(np.linalg.norm(p, axis=1).max())
-            t_cap = 0.3 * h / pmax
+            t_cap = max_step * h / pmax
             if optimizer == "lbfgs":
-                t = 1.0 if s_list else 0.2 * h / pmax
+                t = 1.0 if s_list else (initial_step or 0.2) * h / pmax
             else:
-                t = step if step is not None else 0.1 * h / pmax
+                t = step if step is not None else (initial_step or 0.1) * h / pmax
             t = min(t, t_cap)
             accepted = False
             old = face_normals_and_areas(X.vertices, X.faces)  # the same for every trial
             for _ in range(30):
                 Xn, res = place(X.with_vertices(X.vertices + t * p))
-                if not _folded(X.vertices, Xn.vertices, X.faces, old=old):
+                # a trial the Newton retraction cannot bring back onto the constraints (a step
+                # far beyond the linearisation) is rejected like a folding one
+                if res <= RETRACTION_TOL and not _folded(X.vertices, Xn.vertices, X.faces, old=old):
                     Wn = objective(Xn)
                     if np.isfinite(Wn) and Wn <= W + 1e-4 * t * slope:
                         accepted = True
@@ -405,7 +437,9 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
                 step = 1.5 * t
             X, cur = Xn, new
             W_before_redistribution = None
-            if redistribute_every and it % redistribute_every == 0:
+            due = redistribute_every and (it % redistribute_every == 0 or (
+                it % QUALITY_EVERY == 0 and np.degrees(corner_angles(X.vertices, X.faces).min()) < 10.0))
+            if due:  # on schedule, or early when triangles are collapsing
                 Xr = redistribute_tangentially(X)
                 nflips = 0
                 # flips change the lumped energy by up to ~1e-2 (connectivity dependence) and break
@@ -414,8 +448,8 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
                     Xr, nflips = delaunay_flips(Xr, max_passes=3)
                 # compare face normals on the new connectivity: same vertices before and after
                 X_before = X if not nflips else Mesh(X.vertices, Xr.faces)
-                Xr, _ = place(Xr)
-                if not _folded(X_before.vertices, Xr.vertices, Xr.faces):
+                Xr, res = place(Xr)
+                if res <= RETRACTION_TOL and not _folded(X_before.vertices, Xr.vertices, Xr.faces):
                     W_before_redistribution = cur.total if penalty else cur.terms.bending
                     X, cur = Xr, evaluate(Xr)
                     s_list.clear(), y_list.clear()
@@ -442,6 +476,22 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted (Ctrl-C); the last accepted mesh is returned"
     save_checkpoint(X, it)
+    if status == "stalled" and remesh and resume is None and not _restarted and max_dihedral_deg(mesh) > CREASE_DEG:
+        # sharp creases trap the optimizer in creased local minima with collapsing triangles
+        # (measured: a subdivided 1 x 1 x 3 box at 1.5k vertices stalls at e = 3.85 with
+        # 0-degree angles); a start is only a guess and the targets come from the input, so
+        # restart once from the input with its creases rounded off
+        again = relax(fair(mesh, max_dihedral=FAIRED_DEG)[0], kappa_b=kappa_b, H0=H0, area=targets.area,
+                      volume=targets.volume, method=method, smoothing=smoothing, optimizer=optimizer,
+                      max_iter=max_iter, gtol=gtol, ftol=ftol, normal_motion=normal_motion,
+                      redistribute_every=redistribute_every, volume_rate=volume_rate, memory=memory,
+                      callback=callback, checkpoint=checkpoint, checkpoint_every=checkpoint_every,
+                      progress_every=progress_every, log=log, constraints=constraints, c_A=c_A, c_V=c_V,
+                      remesh=remesh, max_step=max_step, initial_step=initial_step, _restarted=True)
+        again.message += (f" (restarted from the input with its creases faired, after the first attempt stalled "
+                          f"at e = {energy(X, kappa_b, H0, method=method, smoothing=smoothing).e:.4f} in {len(history)} iterations)")
+        again.wall_time_s += time.perf_counter() - t_start
+        return again
     terms = energy(X, kappa_b, H0, method=method, smoothing=smoothing, **pen)
     check = energy(X, kappa_b, H0, method="regularized" if method != "regularized" else "lumped", smoothing=smoothing)
     q = quality(X)
@@ -449,17 +499,21 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         mesh=X, terms=terms, status=status, message=message, iterations=len(history),
         wall_time_s=time.perf_counter() - t_start, targets=targets, history=history, quality=q,
         gradient_norm=gnorm, relative_energy_change=rel_change, multipliers=lam, sigma=cur.sigma, H=cur.state.kappa,
-        e_check=check.e, warnings=_result_warnings(terms.e, check.e, q),
+        e_check=check.e, warnings=_result_warnings(terms.e, check.e, q, self_intersections(X).shape[0]),
     )
 
 
 DISAGREEMENT = 0.02
 
 
-def _result_warnings(e, e_check, q) -> list:
+def _result_warnings(e, e_check, q, n_crossing: int = 0) -> list:
     """Honest flags: estimators that disagree point at a mesh that cannot resolve the shape
-    (creases left from a sharp-edged start, necks narrower than a few triangles)."""
+    (creases left from a sharp-edged start, necks narrower than a few triangles); crossing
+    faces mean the membrane passes through itself (the local fold checks cannot see that)."""
     out = []
+    if n_crossing:
+        out.append(f"the surface intersects itself ({n_crossing} pairs of crossing faces, see "
+                   "helfrich.intersections.self_intersections): the result is not an embedded membrane")
     if math.isfinite(e_check) and abs(e_check / e - 1) > DISAGREEMENT:
         out.append(f"the two curvature estimators disagree by {100 * abs(e_check / e - 1):.1f} % on the result "
                    f"(e {e:.4f}, check {e_check:.4f}): the mesh does not resolve the shape (creases or narrow "

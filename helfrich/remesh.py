@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .geometry import corner_angles, edge_lengths, face_normals_and_areas, sum_at_vertices, vertex_normals
 
-__all__ = ["quality", "redistribute_tangentially"]
+__all__ = ["quality", "redistribute_tangentially", "fair", "max_dihedral_deg", "loop_subdivide", "delaunay_flips"]
 
 
 def quality(mesh) -> dict:
@@ -42,6 +44,47 @@ def redistribute_tangentially(mesh, sweeps: int = 3, rate: float = 0.5):
         u -= np.einsum("ij,ij->i", u, nv)[:, None] * nv
         V += rate * u
     return mesh.with_vertices(V)
+
+
+def max_dihedral_deg(mesh) -> float:
+    """Largest |dihedral angle| (degrees) between neighbouring faces: 90 on a box's edges,
+    a few degrees on a smooth, well-resolved surface."""
+    from .geometry import dihedral_angles
+
+    return float(np.degrees(np.abs(dihedral_angles(mesh.vertices, mesh.topology)).max()))
+
+
+def fair(mesh, max_dihedral: float = 30.0, max_rounds: int = 3, length: float | None = None):
+    """Round off creases by implicit fairing: ``(M + tau K) X' = M X`` with tau = length^2
+    (default length 2 h, h = sqrt(area / faces)), repeated until no dihedral angle exceeds
+    ``max_dihedral`` degrees or ``max_rounds`` rounds.
+
+    Each round is one backward-Euler step of mean-curvature flow, which rounds a crease off
+    over about ``length``; the flow's shrinking is undone by rescaling to the input area.
+    Few rounds on purpose: at fixed area the flow thins elongated bodies into necks (measured on
+    a 1 x 1 x 3 box: the largest dihedral angle falls for 4 rounds, then grows again).
+    Connectivity is kept. Returns (new mesh, rounds done).
+    """
+    from .assembly import mass_matrix, stiffness_matrix
+    from .solvers import SPDSolver
+
+    X = mesh.vertices
+    m = mesh
+    area0 = mesh.area
+    for k in range(max_rounds):
+        if max_dihedral_deg(m) <= max_dihedral:
+            return m, k
+        t = m.topology
+        M = mass_matrix(X, t)
+        ell = float(2.0 * np.sqrt(M.sum() / t.n_faces)) if length is None else float(length)
+        A = M + ell**2 * stiffness_matrix(X, t)
+        X = SPDSolver(A, "direct" if X.shape[0] <= 250_000 else "cg").solve(M @ X)
+        # the flow shrinks the surface: rescale to the input area about the centroid, so that
+        # repeated rounds keep smoothing at the same length instead of collapsing it
+        c = X.mean(axis=0)
+        X = c + math.sqrt(area0 / face_normals_and_areas(X, mesh.faces)[1].sum()) * (X - c)
+        m = mesh.with_vertices(X)
+    return m, max_rounds
 
 
 def loop_subdivide(mesh):

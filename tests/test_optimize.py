@@ -253,20 +253,17 @@ def test_relax_from_an_irregular_sliver_mesh():
     assert r.quality["min_angle_deg"] > 20 and r.quality["max_aspect_ratio"] < 4
 
 
-def test_creased_start_is_flagged_not_silently_trusted():
-    """A subdivided box keeps creases that the H1 dual norm smooths over: whatever the status,
-    the disagreement of the two estimators must be reported (known failure case)."""
-    import trimesh
+def test_estimator_disagreement_and_small_angles_are_flagged():
+    """The result's warnings: estimators more than 2 % apart (creases, unresolved necks), angles
+    below 10 degrees, crossing faces; a clean prolate run has none. (The creased box start that
+    used to trigger the first one is now restarted from a faired input: tests/test_stability.py.)"""
+    from helfrich.optimize import _result_warnings
 
-    tm = trimesh.creation.box(extents=(1, 1, 3))
-    for _ in range(4):  # 1538 vertices: measured e 3.85 against a check of 3.48
-        tm = trimesh.Trimesh(tm.vertices, tm.faces, process=False).subdivide()
-    r = helfrich.relax(helfrich.Mesh(tm.vertices, tm.faces), max_iter=2000)
-    assert abs(r.e_check / r.e - 1) > 0.02
-    assert any("disagree" in w for w in r.warnings)
+    w = _result_warnings(1.0, 1.05, {"min_angle_deg": 5.0}, n_crossing=2)
+    assert len(w) == 3 and "disagree by 5.0 %" in w[1] and "5.0 degrees" in w[2] and "2 pairs" in w[0]
+    assert _result_warnings(1.0, 1.01, {"min_angle_deg": 30.0}) == []
     good = helfrich.relax(helfrich.ellipsoid(1, 1, 2.0, resolution=3), reduced_volume=0.8)
-    assert good.warnings == []
-
+    assert good.warnings == [] and "restarted" not in good.message
 
 def test_non_finite_stops_with_status_and_last_good_mesh(monkeypatch):
     import helfrich.optimize as O

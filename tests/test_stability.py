@@ -9,8 +9,8 @@ import helfrich
 from helfrich.testing import stress_spheres
 
 CASES = stress_spheres()
-# default (regularized) energy error bound per case, measured 3.1e-4 / 1.5e-3 / 6.5e-4 / 4.6e-3
-BOUND = {"needles": 1e-3, "obtuse": 3e-3, "graded": 2e-3, "normal_noise": 1e-2}
+# default (regularized) energy error bound per case, measured 3.1e-4 / 1.5e-3 / 6.5e-4 / 4.6e-3 / 6.4e-4
+BOUND = {"needles": 1e-3, "obtuse": 3e-3, "graded": 2e-3, "normal_noise": 1e-2, "high_valence": 2e-3}
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -21,10 +21,11 @@ def test_default_estimator_stays_accurate(name):
     assert abs(helfrich.energy(m).e - 1) <= BOUND[name]
 
 
-@pytest.mark.parametrize("name", ["obtuse", "normal_noise"])
+@pytest.mark.parametrize("name", ["obtuse", "normal_noise", "high_valence"])
 @pytest.mark.parametrize("method", ["consistent", "lumped", "cotan"])
 def test_plain_estimators_fail_where_expected(name, method):
-    """Measured: 14-120 % energy errors for the plain liftings and the cotangent formula."""
+    """Measured: 14-120 % energy errors for the plain liftings and the cotangent formula on
+    obtuse and noisy meshes, 380-2400 % next to the valence-3 vertices of the hub mesh."""
     assert abs(helfrich.energy(CASES[name], method=method).e - 1) > 0.1
 
 
@@ -74,3 +75,90 @@ def test_far_from_equilibrium_cube_start():
     assert r.status == "converged" and not r.warnings
     # v = 0.7236: between Seifert's prolate values at 0.70 (1.646) and 0.75 (1.504)
     assert 1.50 < r.e < 1.65 and abs(r.reduced_volume - 0.7236) < 1e-3
+
+
+# --- relaxation: far-from-equilibrium starts, large steps, necks ------------------------------
+
+
+def subdivided_box(extents, times):
+    import trimesh
+
+    tm = trimesh.creation.box(extents=extents)
+    for _ in range(times):
+        tm = trimesh.Trimesh(tm.vertices, tm.faces, process=False).subdivide()
+    return helfrich.Mesh(tm.vertices, tm.faces)
+
+
+def assert_sane(r):
+    """No NaN, no folded or inverted triangles, no self-crossing, and W never increased between
+    two accepted iterations at the constraint targets (the accepting line search), except by
+    the documented tangential redistribution (compared with the energy just before it)."""
+    from helfrich.geometry import dihedral_angles
+    from helfrich.intersections import self_intersections
+
+    assert np.isfinite(r.e) and np.all(np.isfinite(r.mesh.vertices))
+    theta = dihedral_angles(r.mesh.vertices, r.mesh.topology)
+    assert np.degrees(np.abs(theta).max()) < 120.0  # a fold shows as a dihedral angle near 180
+    assert r.quality["min_angle_deg"] > 1.0 and r.mesh.volume > 0
+    assert self_intersections(r.mesh).shape[0] == 0
+    for prev, rec in zip(r.history, r.history[1:]):
+        if prev["at_target"] and rec["at_target"]:
+            before = rec["energy_before_redistribution"]
+            assert (rec["energy"] if before is None else before) <= prev["energy"] * (1 + 1e-12)
+
+
+def test_elongated_box_start_reaches_the_prolate():
+    """A subdivided 1 x 1 x 3 box (1538 vertices, v = 0.609) stalls in a creased local minimum
+    (e = 3.85, angles collapsing to 0); the run notices, restarts from the faired input and
+    says so. Seifert's prolate branch interpolated to v = 0.609: e = 2.025 (+-0.02 read-off,
+    and the 1.5k-vertex mesh sits ~0.5 % low, measured 2.009)."""
+    r = helfrich.relax(subdivided_box((1, 1, 3), 4), log=None)
+    assert r.status == "converged" and not r.warnings
+    assert "restarted from the input with its creases faired" in r.message
+    assert abs(r.reduced_volume - 0.6091) < 1e-3 and abs(r.e - 2.025) < 0.035
+    assert abs(r.e_check / r.e - 1) < 2e-3
+    assert_sane(r)
+
+
+@pytest.mark.parametrize("optimizer", ["lbfgs", "gradient"])
+def test_too_large_initial_steps_are_cut_back(optimizer):
+    """First step and cap 20 mean edge lengths (100x and 67x the defaults). Before the line
+    search rejected trials the retraction could not bring back onto the constraints, L-BFGS
+    accepted such a step and ended 'mesh_degenerate' after 7 iterations; now both optimizers
+    reach the default run's energy."""
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=3)
+    ref = helfrich.relax(start, reduced_volume=0.8, optimizer=optimizer, log=None)
+    r = helfrich.relax(start, reduced_volume=0.8, optimizer=optimizer, initial_step=20, max_step=20, log=None)
+    assert r.status == "converged" and abs(r.reduced_volume - 0.8) < 1e-8
+    assert abs(r.e / ref.e - 1) < 1e-3
+    assert_sane(r)
+
+
+def test_step_parameters_are_checked():
+    m = helfrich.icosphere(1)
+    for bad in (0, -1.0, float("nan"), "big"):
+        with pytest.raises(ValueError, match="max_step must be a positive number"):
+            helfrich.relax(m, max_step=bad, log=None)
+    with pytest.raises(ValueError, match="initial_step"):
+        helfrich.relax(m, initial_step=0.0, log=None)
+
+
+def test_long_run_into_a_stomatocyte_neck():
+    """An invaginated start (top cap mirrored inwards) relaxed for up to 3000
+    iterations at v = 0.55: the neck narrows for hundreds of iterations; the run must stay
+    embedded and honest, and end on the stomatocyte level (~1.98, below the oblate 2.089)."""
+    m = helfrich.icosphere(3)
+    X = m.vertices.copy()
+    top = X[:, 2] > 0.2
+    X[top, 2] = 0.4 - X[top, 2]
+    X[top, :2] *= 0.85
+    r = helfrich.relax(helfrich.Mesh(X, m.faces), reduced_volume=0.55, max_iter=3000, log=None)
+    assert r.status in ("converged", "max_iterations")
+    assert r.e < 2.089 and abs(r.e / 1.98 - 1) < 0.02
+    assert_sane(r)
+
+
+def test_default_runs_are_monotone_and_sane():
+    for start, v in ((helfrich.ellipsoid(1, 1, 2.0, resolution=3), 0.8),
+                     (helfrich.generators.branch_start("oblate", 0.6, 3), 0.6)):
+        assert_sane(helfrich.relax(start, reduced_volume=v, log=None))
