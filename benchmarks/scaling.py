@@ -1,54 +1,113 @@
 """Time per relaxation iteration against mesh size (log-log, fitted exponent) and peak memory.
 
-    python benchmarks/scaling.py [--max-level 7] [--iterations 12]
+    python benchmarks/scaling.py [--max-level 7] [--iterations 40] [--repeat 3]
 
 Prolate v = 0.9 from the (1, 1, 1.6) ellipsoid at icosphere levels 3 .. max-level; each run does
 ``--iterations`` L-BFGS iterations at the target (the homotopy is skipped by starting at the
-target volume). Peak memory is tracemalloc's peak during 2 further iterations. BLAS one thread.
+target volume; enough iterations that the periodic metric refactorization is amortized as in a
+real run). Each size runs in a fresh process (median of ``--repeat`` runs) that also reports its
+peak resident memory (ru_maxrss, which includes SuperLU's factors) and tracemalloc's peak of
+NumPy/SciPy arrays. BLAS one thread. Writes scaling.{json,md} and scaling.png.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import tracemalloc
+import multiprocessing as mp
+import statistics
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
-import helfrich
 from common import machine
 
 
+def one_size(level, iterations, queue):
+    import resource
+    import tracemalloc
+
+    from threadpoolctl import threadpool_limits
+
+    import helfrich
+
+    with threadpool_limits(1):
+        start = helfrich.ellipsoid(1, 1, 1.6, resolution=level)
+        tracemalloc.start()
+        r = helfrich.relax(start, max_iter=iterations, gtol=0, ftol=0, redistribute_every=0, log=None)
+        traced = tracemalloc.get_traced_memory()[1] / 2**20
+        tracemalloc.stop()
+        r = helfrich.relax(start, max_iter=iterations, gtol=0, ftol=0, redistribute_every=0, log=None)  # untraced timing
+    queue.put({"faces": start.n_faces, "vertices": start.n_vertices, "s_per_iteration": r.wall_time_s / r.iterations,
+               "iterations": r.iterations, "traced_peak_MiB": traced,
+               "rss_peak_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024})
+
+
+def run_in_child(level, iterations):
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    p = ctx.Process(target=one_size, args=(level, iterations, q))
+    p.start()
+    out = q.get()
+    p.join()
+    return out
+
+
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--max-level", type=int, default=7)
-    ap.add_argument("--iterations", type=int, default=12)
+    ap.add_argument("--iterations", type=int, default=40)
+    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     rows = []
-    with threadpool_limits(1):
-        for s in range(3, args.max_level + 1):
-            start = helfrich.ellipsoid(1, 1, 1.6, resolution=s)
-            r = helfrich.relax(start, max_iter=args.iterations, gtol=0, ftol=0, redistribute_every=0)
-            per_it = r.wall_time_s / max(r.iterations, 1)
-            tracemalloc.start()
-            helfrich.relax(start, max_iter=2, gtol=0, ftol=0, redistribute_every=0)
-            peak = tracemalloc.get_traced_memory()[1] / 2**20
-            tracemalloc.stop()
-            rows.append({"faces": start.n_faces, "vertices": start.n_vertices, "s_per_iteration": per_it,
-                         "iterations": r.iterations, "peak_MiB": peak})
-            print(rows[-1], flush=True)
+    for level in range(3, args.max_level + 1):
+        runs = [run_in_child(level, args.iterations) for _ in range(args.repeat)]
+        row = dict(runs[0])
+        row["s_per_iteration"] = statistics.median(r["s_per_iteration"] for r in runs)
+        row["s_per_iteration_runs"] = [r["s_per_iteration"] for r in runs]
+        row["rss_peak_MiB"] = statistics.median(r["rss_peak_MiB"] for r in runs)
+        rows.append(row)
+        print(row, flush=True)
     f = np.array([r["faces"] for r in rows], float)
     t = np.array([r["s_per_iteration"] for r in rows])
-    fit = np.polyfit(np.log(f[1:]), np.log(t[1:]), 1)[0] if len(rows) > 2 else float("nan")
-    Path(args.out).mkdir(parents=True, exist_ok=True)
-    (Path(args.out) / "scaling.json").write_text(json.dumps({"meta": machine(), "rows": rows, "exponent": fit}, indent=1))
-    print("\n| faces | s per iteration | peak MiB |\n|---|---|---|")
+    fit = float(np.polyfit(np.log(f[1:]), np.log(t[1:]), 1)[0]) if len(rows) > 2 else float("nan")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "scaling.json").write_text(json.dumps({"meta": machine(repeat=args.repeat, iterations=args.iterations),
+                                                  "rows": rows, "exponent": fit}, indent=1))
+    lines = ["| faces | s per iteration (median) | per 1M faces | peak RSS MiB | traced arrays MiB |", "|---|---|---|---|---|"]
     for r in rows:
-        print(f"| {r['faces']} | {r['s_per_iteration']:.3f} | {r['peak_MiB']:.0f} |")
-    print(f"\nfitted exponent (time per iteration ~ faces^p, sizes above the smallest): p = {fit:.2f}")
+        lines.append(f"| {r['faces']} | {r['s_per_iteration']:.4f} | {r['s_per_iteration'] / r['faces'] * 1e6:.2f} | "
+                     f"{r['rss_peak_MiB']:.0f} | {r['traced_peak_MiB']:.0f} |")
+    lines.append(f"\nfitted exponent (time per iteration ~ faces^p, sizes above the smallest): p = {fit:.2f}")
+    table = "\n".join(lines) + "\n"
+    (out / "scaling.md").write_text(table)
+    print("\n" + table)
+    chart(rows, fit, out / "scaling.png")
+
+
+def chart(rows, fit, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    f = np.array([r["faces"] for r in rows], float)
+    t = np.array([r["s_per_iteration"] for r in rows])
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    ax[0].loglog(f, t, "o-", label=f"helfrich relax (fitted p = {fit:.2f})")
+    ax[0].loglog(f, t[1] * f / f[1], "k--", lw=0.8, label="linear")
+    ax[0].set(xlabel="faces", ylabel="s per L-BFGS iteration", title="time per iteration")
+    ax[1].loglog(f, [r["rss_peak_MiB"] for r in rows], "s-", label="peak RSS")
+    ax[1].loglog(f, [max(r["traced_peak_MiB"], 1e-3) for r in rows], "^-", label="NumPy/SciPy arrays (tracemalloc)")
+    ax[1].set(xlabel="faces", ylabel="MiB", title="peak memory")
+    for a in ax:
+        a.grid(True, which="both", alpha=0.3)
+        a.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

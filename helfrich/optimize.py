@@ -336,9 +336,12 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
     lam = (math.nan, math.nan)
     it = it0
     metric, metric_it = None, it0
+    # the sparse factor costs ~n^1.5 against ~n for an iteration: refactor less often on large
+    # meshes so that its share stays the same (every 10 iterations up to 40k vertices, 20 at 160k)
+    metric_every = max(METRIC_EVERY, int(round(METRIC_EVERY * math.sqrt(X.n_vertices / 40_000))))
     try:
         for it in range(it0 + 1, it0 + max_iter + 1):
-            if metric is None or it - metric_it >= METRIC_EVERY:  # any SPD metric is valid: refactor now and then
+            if metric is None or it - metric_it >= metric_every:  # any SPD metric is valid: refactor now and then
                 metric, metric_it = _Metric(X, R0, normal_motion), it
             elif normal_motion:
                 metric.normals = vertex_normals(X.vertices, X.faces)
