@@ -47,7 +47,7 @@ def redistribute_tangentially(mesh, sweeps: int = 3, rate: float = 0.5):
 
 
 def max_dihedral_deg(mesh) -> float:
-    """Largest |dihedral angle| (degrees) between neighbouring faces: 90 on a box's edges,
+    """Largest absolute dihedral angle (degrees) between neighbouring faces: 90 on a box's edges,
     a few degrees on a smooth, well-resolved surface."""
     from .geometry import dihedral_angles
 
