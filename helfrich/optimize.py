@@ -120,8 +120,10 @@ class _Metric:
         V, t = mesh.vertices, mesh.topology
         B = stiffness_matrix(V, t) + mass_matrix(V, t) / R0**2
         # direct: CG on this K-dominated matrix needs hundreds of iterations (1.9 s per relax
-        # iteration at 41k vertices against 0.1 s at 10k); a factor is 0.7 s at 41k, 6.5 s at 164k
-        self.solver = SPDSolver(B, "direct" if mesh.n_vertices <= 250_000 else "cg", rtol=1e-8)
+        # iteration at 41k vertices against 0.1 s at 10k). COLAMD: on these matrices it factors
+        # 1.15-1.7x and solves 1.1-1.4x faster than MMD on A^T A, with less fill (measured
+        # 10k-164k vertices; 164k: 8.0 s against 9.2 s, 37.8M against 45.6M nonzeros)
+        self.solver = SPDSolver(B, "direct" if mesh.n_vertices <= 250_000 else "cg", rtol=1e-8, ordering="COLAMD")
         self.normals = vertex_normals(V, mesh.faces) if normal_motion else None
 
     def project(self, G: np.ndarray) -> np.ndarray:

@@ -36,10 +36,12 @@ class SPDSolver:
     method : {"auto", "direct", "cg"}
         "cg": Jacobi-preconditioned conjugate gradients to ``rtol`` (the default
         for "auto": the mass and regularized-lifting matrices are well conditioned,
-        tens of iterations at any size). "direct": sparse LU (COLAMD ordering), exact to
-        round-off but 10-20x slower beyond 10^4 unknowns.
+        tens of iterations at any size). "direct": sparse LU, exact to round-off but 10-20x
+        slower than CG on those matrices beyond 10^4 unknowns (the relaxation's stiffness-
+        dominated H1 metric is the opposite case).
     ordering : str
-        SuperLU column ordering of the direct method.
+        SuperLU column ordering of the direct method ("MMD_ATA" by default; the H1 metric of
+        the relaxation uses "COLAMD", faster on that matrix).
     rtol : float
         Relative residual of the CG solves.
     """
