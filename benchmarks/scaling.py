@@ -4,8 +4,9 @@
 
 Prolate v = 0.9 from the (1, 1, 1.6) ellipsoid at icosphere levels 3 .. max-level; each run does
 ``--iterations`` L-BFGS iterations at the target (the homotopy is skipped by starting at the
-target volume; enough iterations that the periodic metric refactorization is amortized as in a
-real run). Each size runs in a fresh process (median of ``--repeat`` runs) that also reports its
+target volume; 40 = two refactorization periods of the metric at 164k vertices, four at 41k, so
+the factorization is amortized as in a real run). Time per iteration is the iterations' own
+clock, without the final report (cross-check energy, quality, self-intersection test). Each size runs in a fresh process (median of ``--repeat`` runs) that also reports its
 peak resident memory (ru_maxrss, which includes SuperLU's factors) and tracemalloc's peak of
 NumPy/SciPy arrays. BLAS one thread. Writes scaling.{json,md} and scaling.png.
 """
@@ -33,12 +34,16 @@ def one_size(level, iterations, queue):
 
     with threadpool_limits(1):
         start = helfrich.ellipsoid(1, 1, 1.6, resolution=level)
-        tracemalloc.start()
-        r = helfrich.relax(start, max_iter=iterations, gtol=0, ftol=0, redistribute_every=0, log=None)
+        tracemalloc.start()  # the peak is reached within the first refactorization period
+        helfrich.relax(start, max_iter=5, gtol=0, ftol=0, redistribute_every=0, log=None)
         traced = tracemalloc.get_traced_memory()[1] / 2**20
         tracemalloc.stop()
         r = helfrich.relax(start, max_iter=iterations, gtol=0, ftol=0, redistribute_every=0, log=None)  # untraced timing
-    queue.put({"faces": start.n_faces, "vertices": start.n_vertices, "s_per_iteration": r.wall_time_s / r.iterations,
+    # the iterations' own time (the last record's clock), without the final report (the
+    # cross-check energy, quality figures and the self-intersection test)
+    per_it = r.history[-1]["time_s"] / len(r.history)
+    queue.put({"faces": start.n_faces, "vertices": start.n_vertices, "s_per_iteration": per_it,
+               "s_per_iteration_with_report": r.wall_time_s / r.iterations,
                "iterations": r.iterations, "traced_peak_MiB": traced,
                "rss_peak_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024})
 

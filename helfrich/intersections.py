@@ -44,13 +44,17 @@ def _grid_pairs(lo: np.ndarray, hi: np.ndarray, cell: float) -> np.ndarray:
         return np.empty((0, 2), dtype=np.int64)
     first = np.repeat(np.arange(keys.size), later)
     offset = np.arange(first.size) - np.repeat(np.cumsum(later) - later, later)
+    cell_of = keys[first]
     a, b = faces[first], faces[first + 1 + offset]
-    # boxes that do not overlap cannot intersect: filter before the (costly) deduplication
+    # boxes that do not overlap cannot intersect; an overlapping pair shares every cell of the
+    # overlap box, so keep it only in the cell holding the overlap's lower corner: each pair
+    # is then reported once, with no sort-based deduplication
     keep = np.all((lo[a] <= hi[b]) & (lo[b] <= hi[a]), axis=1)
-    a, b = a[keep], b[keep]
-    i, j = np.minimum(a, b), np.maximum(a, b)
-    key = np.unique(i * np.int64(m) + j)
-    return np.stack([key // m, key % m], axis=1)
+    a, b, cell_of = a[keep], b[keep], cell_of[keep]
+    c = np.floor(np.maximum(lo[a], lo[b]) / cell).astype(np.int64) - origin
+    home = (c[:, 0] * span[1] + c[:, 1]) * span[2] + c[:, 2]
+    a, b = a[home == cell_of], b[home == cell_of]
+    return np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)
 
 
 def _segment_hits_triangle(p, q, a, b, c, eps):
