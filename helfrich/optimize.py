@@ -41,13 +41,17 @@ from .geometry import corner_angles, face_normals_and_areas, vertex_normals
 from .gradient import energy_and_gradient
 from .intersections import self_intersections
 from .io import atomic_path
-from .remesh import delaunay_flips, fair, max_dihedral_deg, quality, redistribute_tangentially
+from .remesh import delaunay_flips, fair, max_dihedral_deg, onto_moment_ellipsoid, quality, redistribute_tangentially
 from .solvers import SPDSolver
 
 __all__ = ["RelaxResult", "relax", "relax_coarse_to_fine", "STATUSES", "OPTIMIZERS"]
 
 STATUSES = ("converged", "max_iterations", "stalled", "line_search_failed", "non_finite", "mesh_degenerate", "interrupted")
-STALL_GNORM = 0.1  # an energy that stops changing with a dual gradient norm above this has stalled
+# an energy that stops changing with a dual gradient norm above STALL_GNORM on triangles that
+# have collapsed below STALL_ANGLE_DEG has stalled (a fine mesh of an irregular start can keep a
+# dual norm near 1 at its converged shape, with good triangles: that is not a stall)
+STALL_GNORM = 0.1
+STALL_ANGLE_DEG = 5.0
 OPTIMIZERS = ("lbfgs", "gradient")
 CREASE_DEG = 40.0  # inputs with sharper dihedral angles are faired before relaxing ...
 FAIRED_DEG = 30.0  # ... until none exceeds this
@@ -149,6 +153,19 @@ def _folded(V_old, V_new, F, min_cos=0.5, min_area_ratio=0.05, old=None) -> bool
     return bool(np.einsum("ij,ij->i", n_old, n_new).min() < min_cos or (a_new / a_old).min() < min_area_ratio)
 
 
+def _inverted(V_old, F_old, V_new, F_new, min_cos=0.5) -> bool:
+    """A face of the new mesh (other connectivity allowed) turned more than 60 degrees away from
+    the old surface's normal at its corners, or degenerate. The remeshing test: comparing face
+    by face with the old mesh rejects every repair of collapsed triangles, whose own normals
+    are meaningless (measured: all redistributions of a 6k-vertex box start refused)."""
+    n_new, a_new = face_normals_and_areas(V_new, F_new)
+    if not (np.all(np.isfinite(n_new)) and a_new.min() > 0):
+        return True
+    nv = vertex_normals(V_old, F_old)[F_new].sum(axis=1)
+    nv /= np.linalg.norm(nv, axis=1)[:, None]
+    return bool(np.einsum("ij,ij->i", nv, n_new).min() < min_cos)
+
+
 def _atomic_save_npz(path: Path, **arrays) -> None:
     with atomic_path(path, suffix=".npz") as tmp:  # np.savez appends .npz to other names
         np.savez(tmp, **arrays)
@@ -223,9 +240,10 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         angle has fallen below 15 degrees; the smallest angle is checked every 5 iterations so
         that redistribution and flips run early when triangles collapse. With ``remesh``, a run
         that *stalls* on an input with creases sharper than 40 degrees (a box, a coarse
-        polyhedron) is restarted once from the input with its creases rounded off by implicit
-        fairing (:func:`helfrich.remesh.fair`; same targets, taken from the input), and says so
-        in its message. Intended sharp features of a start (an invagination) are kept unless
+        polyhedron) is restarted once, with the same targets (taken from the input), from the
+        input projected onto its moment ellipsoid (:func:`helfrich.remesh.onto_moment_ellipsoid`,
+        star-shaped inputs) or with its creases rounded off by implicit fairing
+        (:func:`helfrich.remesh.fair`), and says so in its message. Intended sharp features of a start (an invagination) are kept unless
         they stall the run.
         The returned mesh then has new faces on the same vertex numbering.
     max_step : float
@@ -378,7 +396,8 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
             gnorm = R0 * math.sqrt(max(np.sum(gc * zc), 0.0)) / scale
             rel_change = (abs(history[-10]["energy"] - W) / max(abs(W), 1e-300)
                           if len(history) >= 10 and history[-10].get("at_target") else math.nan)
-            if at_target() and gnorm >= gtol and rel_change < ftol and gnorm > STALL_GNORM:
+            if (at_target() and gnorm >= gtol and rel_change < ftol and gnorm > STALL_GNORM
+                    and np.degrees(corner_angles(X.vertices, X.faces).min()) < STALL_ANGLE_DEG):
                 status = "stalled"
                 message = (f"the energy changed by {rel_change:.1e} over 10 iterations but the dual gradient norm is "
                            f"{gnorm:.2e}: collapsed triangles or a crease the mesh cannot relax; start from a "
@@ -451,10 +470,8 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
                 # the symmetry of structured meshes: on good inputs only once triangles degrade
                 if remesh and (irregular_input or quality(Xr)["min_angle_deg"] < 15.0):
                     Xr, nflips = delaunay_flips(Xr, max_passes=3)
-                # compare face normals on the new connectivity: same vertices before and after
-                X_before = X if not nflips else Mesh(X.vertices, Xr.faces)
                 Xr, res = place(Xr)
-                if res <= RETRACTION_TOL and not _folded(X_before.vertices, Xr.vertices, Xr.faces):
+                if res <= RETRACTION_TOL and not _inverted(X.vertices, X.faces, Xr.vertices, Xr.faces):
                     W_before_redistribution = cur.total if penalty else cur.terms.bending
                     X, cur = Xr, evaluate(Xr)
                     s_list.clear(), y_list.clear()
@@ -486,14 +503,18 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         # (measured: a subdivided 1 x 1 x 3 box at 1.5k vertices stalls at e = 3.85 with
         # 0-degree angles); a start is only a guess and the targets come from the input, so
         # restart once from the input with its creases rounded off
-        again = relax(fair(mesh, max_dihedral=FAIRED_DEG)[0], kappa_b=kappa_b, H0=H0, area=targets.area,
+        # the moment ellipsoid keeps the proportions and is smooth at every resolution (fairing
+        # rounds a box's edges over ~2h only, and stalls again at 6k vertices)
+        smooth, star = onto_moment_ellipsoid(mesh)
+        how = "projected onto its moment ellipsoid" if star else "with its creases faired"
+        again = relax(smooth if star else fair(mesh, max_dihedral=FAIRED_DEG)[0], kappa_b=kappa_b, H0=H0, area=targets.area,
                       volume=targets.volume, method=method, smoothing=smoothing, optimizer=optimizer,
                       max_iter=max_iter, gtol=gtol, ftol=ftol, normal_motion=normal_motion,
                       redistribute_every=redistribute_every, volume_rate=volume_rate, memory=memory,
                       callback=callback, checkpoint=checkpoint, checkpoint_every=checkpoint_every,
                       progress_every=progress_every, log=log, constraints=constraints, c_A=c_A, c_V=c_V,
                       remesh=remesh, max_step=max_step, initial_step=initial_step, _restarted=True)
-        again.message += (f" (restarted from the input with its creases faired, after the first attempt stalled "
+        again.message += (f" (restarted from the input {how}, after the first attempt stalled "
                           f"at e = {energy(X, kappa_b, H0, method=method, smoothing=smoothing).e:.4f} in {len(history)} iterations)")
         again.wall_time_s += time.perf_counter() - t_start
         return again

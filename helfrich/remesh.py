@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 
-from .geometry import corner_angles, edge_lengths, face_normals_and_areas, sum_at_vertices, vertex_normals
+from .geometry import corner_angles, edge_lengths, face_normals_and_areas, sum_at_vertices, vertex_areas, vertex_normals
 
-__all__ = ["quality", "redistribute_tangentially", "fair", "max_dihedral_deg", "loop_subdivide", "delaunay_flips"]
+__all__ = ["quality", "redistribute_tangentially", "fair", "onto_moment_ellipsoid", "max_dihedral_deg", "loop_subdivide",
+           "delaunay_flips"]
 
 
 def quality(mesh) -> dict:
@@ -85,6 +86,29 @@ def fair(mesh, max_dihedral: float = 30.0, max_rounds: int = 3, length: float | 
         X = c + math.sqrt(area0 / face_normals_and_areas(X, mesh.faces)[1].sum()) * (X - c)
         m = mesh.with_vertices(X)
     return m, max_rounds
+
+
+def onto_moment_ellipsoid(mesh):
+    """Radially project the vertices onto the ellipsoid with the surface's second moments
+    (area-weighted, about its area centroid), keeping the connectivity: a smooth stand-in of
+    the same proportions for a creased start such as a box.
+
+    The projection along rays from the centroid is a bijection only for surfaces that are
+    star-shaped from it; returns (new mesh, True) then, and (mesh unchanged, False) when some
+    face turns its back to the centroid.
+    """
+    X, F = mesh.vertices, mesh.faces
+    A = vertex_areas(X, F)
+    c = (A[:, None] * X).sum(axis=0) / A.sum()
+    n, _ = face_normals_and_areas(X, F)
+    if np.any(np.einsum("ij,ij->i", n, X[F].mean(axis=1) - c) <= 0):
+        return mesh, False
+    D = X - c
+    C = np.einsum("i,ij,ik->jk", A, D, D) / A.sum()
+    w, R = np.linalg.eigh(C)
+    Q = R @ np.diag(1.0 / w) @ R.T  # semi-axes proportional to the moments' square roots
+    s = 1.0 / np.sqrt(np.einsum("ij,jk,ik->i", D, Q, D))
+    return mesh.with_vertices(c + s[:, None] * D), True
 
 
 def loop_subdivide(mesh):

@@ -107,17 +107,55 @@ def assert_sane(r):
             assert (rec["energy"] if before is None else before) <= prev["energy"] * (1 + 1e-12)
 
 
-def test_elongated_box_start_reaches_the_prolate():
-    """A subdivided 1 x 1 x 3 box (1538 vertices, v = 0.609) stalls in a creased local minimum
-    (e = 3.85, angles collapsing to 0); the run notices, restarts from the faired input and
-    says so. Seifert's prolate branch interpolated to v = 0.609: e = 2.025 (+-0.02 read-off,
-    and the 1.5k-vertex mesh sits ~0.5 % low, measured 2.009)."""
+def test_elongated_box_start_reaches_a_branch():
+    """A subdivided 1 x 1 x 3 box (1538 vertices, v = 0.609) used to stall in a creased local
+    minimum (e = 3.85, angles collapsing to 0): every tangential redistribution was refused,
+    because its fold test compared faces with the collapsed ones. It now relaxes to the
+    discocyte, the lower branch at this v: Seifert's oblate branch interpolated to v = 0.609,
+    e = 1.934 (+-0.02 read-off; measured 1.926 at 1.5k vertices)."""
     r = helfrich.relax(subdivided_box((1, 1, 3), 4), log=None)
-    assert r.status == "converged" and not r.warnings
-    assert "restarted from the input with its creases faired" in r.message
-    assert abs(r.reduced_volume - 0.6091) < 1e-3 and abs(r.e - 2.025) < 0.035
-    assert abs(r.e_check / r.e - 1) < 2e-3
+    assert r.status == "converged" and not r.warnings and "restarted" not in r.message
+    assert abs(r.reduced_volume - 0.6091) < 1e-3 and abs(r.e - 1.934) < 0.03
+    assert abs(r.e_check / r.e - 1) < 5e-3
     assert_sane(r)
+
+
+def test_stalled_creased_start_restarts_from_a_smooth_stand_in(monkeypatch):
+    """The fallback for a run that stalls on a creased input: one restart from the input
+    projected onto its moment ellipsoid, reported in the message. Forced here by declaring
+    every ftol stop a stall (natural stalls were cured by the redistribution fix)."""
+    import helfrich.optimize as opt
+
+    monkeypatch.setattr(opt, "STALL_GNORM", 0.0)
+    monkeypatch.setattr(opt, "STALL_ANGLE_DEG", 180.0)
+    r = helfrich.relax(subdivided_box((1, 1, 3), 3), log=None, gtol=1e-12)
+    assert "restarted from the input projected onto its moment ellipsoid" in r.message
+    assert r.status == "stalled"  # the restarted run stops the same way, and is not restarted again
+    assert r.message.count("restarted") == 1
+    assert_sane(r)
+
+
+def test_moment_ellipsoid_projection():
+    """Star-shaped input: vertices land on an ellipsoid whose axes have the ratios of the
+    surface's second moments, connectivity kept; a non-star-shaped input is left alone. For the
+    1 x 1 x 3 box surface (area 14): int z^2 = 13.5, int x^2 = 13/6, so the axis ratio is
+    sqrt(13.5 / (13/6)) = 2.496 (vertex-area quadrature: within 0.05)."""
+    from helfrich.remesh import onto_moment_ellipsoid
+
+    box = subdivided_box((1, 1, 3), 3)
+    e, ok = onto_moment_ellipsoid(box)
+    assert ok and np.array_equal(e.faces, box.faces)
+    ext = e.vertices.max(axis=0) - e.vertices.min(axis=0)
+    assert abs(ext[2] / ext[0] - 2.496) < 0.05 and abs(ext[0] / ext[1] - 1) < 1e-6
+    X = e.vertices - e.vertices.mean(axis=0)
+    a = ext / 2
+    assert np.allclose(np.sum((X / a) ** 2, axis=1), 1.0, atol=1e-2)
+    m = helfrich.icosphere(3)
+    X = m.vertices.copy()
+    top = X[:, 2] > 0.2
+    X[top, 2] = 0.4 - X[top, 2]  # invaginated: not star-shaped from its centroid
+    same, ok = onto_moment_ellipsoid(helfrich.Mesh(X, m.faces))
+    assert not ok and np.array_equal(same.vertices, X)
 
 
 @pytest.mark.parametrize("optimizer", ["lbfgs", "gradient"])
