@@ -53,8 +53,8 @@ STATUSES = ("converged", "max_iterations", "stalled", "line_search_failed", "non
 STALL_GNORM = 0.1
 STALL_ANGLE_DEG = 5.0
 OPTIMIZERS = ("lbfgs", "gradient")
-CREASE_DEG = 40.0  # inputs with sharper dihedral angles are faired before relaxing ...
-FAIRED_DEG = 30.0  # ... until none exceeds this
+CREASE_DEG = 40.0  # a stalled run on an input with sharper dihedral angles is restarted once ...
+FAIRED_DEG = 30.0  # ... from a smooth stand-in (fairing, for non-star-shaped inputs, stops below this)
 QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribution on demand)
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
@@ -243,8 +243,8 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         polyhedron) is restarted once, with the same targets (taken from the input), from the
         input projected onto its moment ellipsoid (:func:`helfrich.remesh.onto_moment_ellipsoid`,
         star-shaped inputs) or with its creases rounded off by implicit fairing
-        (:func:`helfrich.remesh.fair`), and says so in its message. Intended sharp features of a start (an invagination) are kept unless
-        they stall the run.
+        (:func:`helfrich.remesh.fair`), and says so in its message. Intended sharp features of
+        a start (an invagination) are kept unless they stall the run.
         The returned mesh then has new faces on the same vertex numbering.
     max_step : float
         Largest vertex displacement per iteration, in mean edge lengths (> 0). Larger values
@@ -499,12 +499,10 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         status, message = "interrupted", "interrupted (Ctrl-C); the last accepted mesh is returned"
     save_checkpoint(X, it)
     if status == "stalled" and remesh and resume is None and not _restarted and max_dihedral_deg(mesh) > CREASE_DEG:
-        # sharp creases trap the optimizer in creased local minima with collapsing triangles
-        # (measured: a subdivided 1 x 1 x 3 box at 1.5k vertices stalls at e = 3.85 with
-        # 0-degree angles); a start is only a guess and the targets come from the input, so
-        # restart once from the input with its creases rounded off
-        # the moment ellipsoid keeps the proportions and is smooth at every resolution (fairing
-        # rounds a box's edges over ~2h only, and stalls again at 6k vertices)
+        # a creased start that still ends in collapsed triangles: a start is only a guess and
+        # the targets come from the input, so restart once from a smooth stand-in. The moment
+        # ellipsoid keeps the proportions and is smooth at every resolution; fairing rounds a
+        # box's edges over ~2h only (measured: not enough at 6k vertices)
         smooth, star = onto_moment_ellipsoid(mesh)
         how = "projected onto its moment ellipsoid" if star else "with its creases faired"
         again = relax(smooth if star else fair(mesh, max_dihedral=FAIRED_DEG)[0], kappa_b=kappa_b, H0=H0, area=targets.area,
