@@ -115,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="with --refine: stop refining once the estimated relative error of e is below (e.g. 0.01)")
     num.add_argument("--optimizer", choices=("lbfgs", "gradient"), default="lbfgs",
                      help="L-BFGS in the H1 metric (default) or the seed's plain H1 gradient descent")
+    num.add_argument("--max-step", type=_finite, default=0.3,
+                     help="largest vertex move per iteration, in mean edge lengths (default 0.3; larger only costs "
+                          "rejected trials)")
     num.add_argument("--gtol", type=_finite, default=1e-4,
                      help="stop when the dual norm of the constrained gradient (dimensionless) is below (default 1e-4)")
     num.add_argument("--ftol", type=_finite, default=1e-9,
@@ -261,7 +264,7 @@ def run(args) -> int:
                     reduced_volume=args.reduced_volume, area_fraction=args.area_fraction,
                     volume_fraction=args.volume_fraction, method=method, smoothing=args.smoothing,
                     optimizer=args.optimizer, max_iter=args.max_iter, gtol=args.gtol, ftol=args.ftol,
-                    constraints=args.constraints, c_A=args.c_A, c_V=args.c_V, callback=series,
+                    max_step=args.max_step, constraints=args.constraints, c_A=args.c_A, c_V=args.c_V, callback=series,
                     checkpoint=checkpoint, checkpoint_every=args.checkpoint_every, resume=args.resume,
                     progress_every=0 if args.quiet else args.progress, **({"log": log} if not args.refine else {}),
                     **extra)

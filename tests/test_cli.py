@@ -43,6 +43,7 @@ def test_generate(tmp_path):
         ([], "no input: give a mesh file or --generate"),
         (["missing.vtu"], "no such file"),
         (["--generate", "torus", "--radii", "1,3"], "0 < r < R"),
+        (["--generate", "icosphere", "--max-step", "0"], "max_step must be a positive number of mean edge lengths"),
     ],
 )
 def test_errors_are_one_line(argv, message, tmp_path, capsys, monkeypatch):
