@@ -16,8 +16,7 @@ __all__ = ["self_intersections", "intersects_itself"]
 
 
 def _grid_pairs(lo: np.ndarray, hi: np.ndarray, cell: float) -> np.ndarray:
-    """Candidate face pairs (k, 2), i < j, sharing a grid cell; lo, hi (m, 3) bounding boxes."""
-    m = lo.shape[0]
+    """Face pairs (k, 2), i < j, whose bounding boxes overlap, each once; lo, hi (m, 3) boxes."""
     c0 = np.floor(lo / cell).astype(np.int64)
     c1 = np.floor(hi / cell).astype(np.int64)
     origin = c0.min(axis=0)
