@@ -11,15 +11,10 @@ BLAS on one thread. Writes accuracy_vs_time.{json,md} and one Pareto chart per s
 accuracy_vs_time_{sphere,ellipsoid,torus}.png (energy error and L2(H) error against time,
 structured and irregular).
 
-Peers, converted to H = (k1 + k2)/2 with outward normals at this boundary:
-- ``libigl_cotan``: cotmatrix + Voronoi massmatrix, H = -(M^-1 L X) . n / 2 with area-weighted
-  vertex normals (the discrete Laplace-Beltrami of the position is -2 H n);
-- ``libigl_quadric``: igl.principal_curvature with radius=2 (quadric fitting in a 2-ring; its
-  default 5-ring fit is 5-20 % biased on meshes below 10^4 faces), H = (k1 + k2) / 2;
-- ``trimesh_ball``: trimesh.curvature.discrete_mean_curvature_measure over a ball of radius
-  2h (an integral of H over the ball's surface patch), divided by pi r^2; it queries an
-  r-tree per vertex and is timed once (not ``--repeat`` times) above ``--trimesh-repeat-faces``.
-The peer energies use W = 2 sum_i A_i H_i^2 with barycentric vertex areas A_i.
+Peers ``libigl_cotan``, ``libigl_quadric`` (2-ring fit) and ``trimesh_ball`` (ball of radius
+2h), converted to H = (k1 + k2)/2 with outward normals by helfrich.charts.peer_mean_curvature;
+their energies use W = 2 sum_i A_i H_i^2 with barycentric vertex areas A_i. trimesh queries an
+r-tree per vertex and is timed once (not ``--repeat`` times) above ``--trimesh-repeat-faces``.
 """
 
 from __future__ import annotations
@@ -35,7 +30,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 import helfrich
-from helfrich.geometry import vertex_areas, vertex_normals
+from helfrich.charts import peer_mean_curvature
+from helfrich.geometry import vertex_areas
 from helfrich.reference_data import EXACT_INT_H2, exact_mean_curvature
 from common import machine
 
@@ -53,36 +49,9 @@ def helfrich_job(mesh, method):
 
 
 def peer_job(mesh, name):
-    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-
-    def energy_of(H):
-        return float(2.0 * np.sum(vertex_areas(V, F) * H * H))
-
-    if name == "libigl_cotan":
-        import igl
-
-        def run():
-            L = igl.cotmatrix(V, F)
-            Mv = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI).diagonal()
-            H = -0.5 * np.einsum("ij,ij->i", (L @ V) / Mv[:, None], vertex_normals(V, F))
-            return H, energy_of(H)
-    elif name == "libigl_quadric":
-        import igl
-
-        def run():
-            _, _, k1, k2, *_ = igl.principal_curvature(V, F, radius=2)
-            H = 0.5 * (k1 + k2)
-            return H, energy_of(H)
-    elif name == "trimesh_ball":
-        import trimesh
-
-        def run():
-            r = 2.0 * math.sqrt(mesh.area / mesh.n_faces)
-            tm = trimesh.Trimesh(V, F, process=False)
-            H = trimesh.curvature.discrete_mean_curvature_measure(tm, V, r) / (math.pi * r * r)
-            return H, energy_of(H)
-    else:
-        raise ValueError(name)
+    def run():
+        H = peer_mean_curvature(mesh, name)
+        return H, float(2.0 * np.sum(vertex_areas(mesh.vertices, mesh.faces) * H * H))
     return run
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["history_chart", "convergence_study", "convergence_chart", "pareto_chart", "phase_diagram_chart",
-           "phase_diagram_points", "relaxation_study", "peer_bending_energy", "PEERS", "main"]
+           "phase_diagram_points", "relaxation_study", "peer_mean_curvature", "peer_bending_energy", "PEERS", "main"]
 
 
 def _pyplot():
@@ -85,33 +85,49 @@ def convergence_study(family: str = "ellipsoid", irregular: bool = True, methods
 
 
 PEERS = ("libigl_quadric", "trimesh_ball")
+"""Peers drawn by ``helfrich-chart --peers``; :func:`peer_mean_curvature` also knows ``"libigl_cotan"``."""
 
 
-def peer_bending_energy(mesh, method: str) -> float:
-    """W = 2 sum_i A_i H_i^2 (barycentric A_i) with a peer's pointwise H, converted to our
-    convention at this boundary: ``"libigl_quadric"``: H = (k1 + k2)/2 from libigl's quadric
-    fitting (``principal_curvature`` over 2 rings, its smallest and least biased fit; positive on
-    outward spheres); ``"trimesh_ball"``: trimesh's
+def peer_mean_curvature(mesh, method: str) -> np.ndarray:
+    """Nodal H (n,) from a peer library, converted to our convention H = (k1 + k2)/2 > 0 on an
+    outward sphere at this boundary. ``"libigl_cotan"``: cotmatrix + Voronoi massmatrix,
+    H = -(M^-1 L X) . n / 2 with area-weighted vertex normals (the discrete Laplace-Beltrami of
+    the position is -2 H n); ``"libigl_quadric"``: quadric fitting (``principal_curvature`` over
+    2 rings, its smallest and least biased fit; its default 5-ring fit is 5-20 % biased below
+    10^4 faces), H = (k1 + k2)/2; ``"trimesh_ball"``: trimesh's
     ``discrete_mean_curvature_measure`` over a ball of radius r = 2h, an integral, divided by
     pi r^2. Needs ``pip install libigl`` / ``rtree``."""
     import math
 
-    from .geometry import vertex_areas
-
     V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    if method == "libigl_cotan":
+        import igl
+
+        from .geometry import vertex_normals
+
+        L = igl.cotmatrix(V, F)
+        Mv = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI).diagonal()
+        return -0.5 * np.einsum("ij,ij->i", (L @ V) / Mv[:, None], vertex_normals(V, F))
     if method == "libigl_quadric":
         import igl
 
         _, _, k1, k2, *_ = igl.principal_curvature(V, F, radius=2)
-        H = 0.5 * (k1 + k2)
-    elif method == "trimesh_ball":
+        return 0.5 * (k1 + k2)
+    if method == "trimesh_ball":
         import trimesh
 
         r = 2.0 * math.sqrt(mesh.area / mesh.n_faces)
-        H = trimesh.curvature.discrete_mean_curvature_measure(trimesh.Trimesh(V, F, process=False), V, r) / (math.pi * r * r)
-    else:
-        raise ValueError(f"unknown peer {method!r}; choose one of {', '.join(PEERS)}")
-    return float(2.0 * np.sum(vertex_areas(V, F) * H * H))
+        return trimesh.curvature.discrete_mean_curvature_measure(trimesh.Trimesh(V, F, process=False), V, r) / (math.pi * r * r)
+    raise ValueError(f"unknown peer {method!r}; choose one of {', '.join(PEERS + ('libigl_cotan',))}")
+
+
+def peer_bending_energy(mesh, method: str) -> float:
+    """W = 2 sum_i A_i H_i^2 (barycentric A_i) with a peer's pointwise H
+    (:func:`peer_mean_curvature`)."""
+    from .geometry import vertex_areas
+
+    H = peer_mean_curvature(mesh, method)
+    return float(2.0 * np.sum(vertex_areas(mesh.vertices, mesh.faces) * H * H))
 
 
 def _fit_rate(h, err):

@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 
 import helfrich
@@ -71,3 +72,15 @@ def test_peers_in_the_accuracy_study(tmp_path):
         assert abs(r["rel_error"]) < 0.15
     with pytest.raises(ValueError, match="unknown peer"):
         charts.peer_bending_energy(helfrich.icosphere(1), "meshlab")
+
+
+def test_peer_mean_curvature_signs_and_unknown_peer():
+    """Every peer returns H > 0 near 1 on the unit sphere in our convention (the cotangent
+    peer's sign comes from the vertex normals, so an inward result would show)."""
+    pytest.importorskip("igl")
+    m = helfrich.icosphere(3)
+    for peer in charts.PEERS + ("libigl_cotan",):
+        H = charts.peer_mean_curvature(m, peer)
+        assert H.shape == (m.n_vertices,) and abs(np.median(H) - 1) < 0.15, peer
+    with pytest.raises(ValueError, match="unknown peer"):
+        charts.peer_mean_curvature(m, "meshlab")
