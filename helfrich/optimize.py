@@ -265,6 +265,7 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
     >>> res.status, round(res.reduced_volume, 4)
     ('converged', 0.9)
     """
+    arguments = dict(locals())  # as given, for the one restart of a stalled creased start
     t_start = time.perf_counter()
     kappa_b, H0, *_ = check_parameters(kappa_b, H0)
     if optimizer not in OPTIMIZERS:
@@ -505,13 +506,9 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
         # box's edges over ~2h only (measured: not enough at 6k vertices)
         smooth, star = onto_moment_ellipsoid(mesh)
         how = "projected onto its moment ellipsoid" if star else "with its creases faired"
-        again = relax(smooth if star else fair(mesh, max_dihedral=FAIRED_DEG)[0], kappa_b=kappa_b, H0=H0, area=targets.area,
-                      volume=targets.volume, method=method, smoothing=smoothing, optimizer=optimizer,
-                      max_iter=max_iter, gtol=gtol, ftol=ftol, normal_motion=normal_motion,
-                      redistribute_every=redistribute_every, volume_rate=volume_rate, memory=memory,
-                      callback=callback, checkpoint=checkpoint, checkpoint_every=checkpoint_every,
-                      progress_every=progress_every, log=log, constraints=constraints, c_A=c_A, c_V=c_V,
-                      remesh=remesh, max_step=max_step, initial_step=initial_step, _restarted=True)
+        again = relax(**{**arguments, "mesh": smooth if star else fair(mesh, max_dihedral=FAIRED_DEG)[0],
+                         "area": targets.area, "volume": targets.volume, "reduced_volume": None,
+                         "area_fraction": None, "volume_fraction": None, "_restarted": True})
         again.message += (f" (restarted from the input {how}, after the first attempt stalled "
                           f"at e = {energy(X, kappa_b, H0, method=method, smoothing=smoothing).e:.4f} in {len(history)} iterations)")
         again.wall_time_s += time.perf_counter() - t_start
