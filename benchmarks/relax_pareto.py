@@ -25,7 +25,7 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 import helfrich
-from common import machine
+from common import machine, time_to_band
 
 SHAPES = {"prolate v=0.8": ("prolate", 0.8, 1.387), "discocyte v=0.6": ("oblate", 0.6, 1.957)}
 
@@ -41,16 +41,9 @@ def median_run(fn, repeat):
     return min(runs, key=lambda r: abs(r[1] - med))[0], med, wall
 
 
-def first_time_within(history, e_ref, band):
-    """Seconds after which every at-target record stays within ``band`` of e_ref (None if never)."""
-    hit = None
-    for h in history:
-        inside = h["at_target"] and abs(h["e"] / e_ref - 1) <= band
-        if inside and hit is None:
-            hit = h["time_s"]
-        elif not inside:
-            hit = None
-    return hit
+def seconds_to_band(history, e_ref, band):
+    hit = time_to_band(history, e_ref, band)
+    return None if hit is None else hit[1]
 
 
 def main(argv=None):
@@ -82,7 +75,7 @@ def main(argv=None):
                     r, t, wall = median_run(run, args.repeat)
                     rows.append(row(name, opt, r.mesh.n_vertices, r.e, e_ref, t, wall, r.status, r.iterations,
                                     [(h["time_s"], h["e"]) for h in r.history if h["at_target"]],
-                                    first_time_within(r.history, e_ref, 1e-2), first_time_within(r.history, e_ref, 2e-3)))
+                                    seconds_to_band(r.history, e_ref, 1e-2), seconds_to_band(r.history, e_ref, 2e-3)))
                     print(rows[-1]["label"], {k: rows[-1][k] for k in ("vertices", "seconds", "rel_error", "status")}, flush=True)
             for lvl in range(3, L + 1):
                 m0 = start(family, v, 2)

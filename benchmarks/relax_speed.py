@@ -20,18 +20,7 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 import helfrich
-
-
-def time_to_band(history, e_ref, band):
-    """First (iteration, seconds) after which every at-target record is within ``band``."""
-    hit = None
-    for h in history:
-        inside = h["at_target"] and abs(h["e"] / e_ref - 1) <= band
-        if inside and hit is None:
-            hit = (h["iteration"], h["time_s"])
-        elif not inside:
-            hit = None
-    return hit
+from common import time_to_band
 
 
 def main(argv=None):
