@@ -27,51 +27,24 @@ from threadpoolctl import threadpool_limits
 import helfrich
 from helfrich.geometry import vertex_areas
 from helfrich.intersections import self_intersections
-from helfrich.testing import stress_spheres
+from helfrich.testing import box_start, energy_monotone, invaginated_start, stress_spheres
 from accuracy_vs_time import OURS, available_peers, helfrich_job, peer_job
 from common import machine
 
 
-def box(extents, times):
-    import trimesh
-
-    tm = trimesh.creation.box(extents=extents)
-    for _ in range(times):
-        tm = trimesh.Trimesh(tm.vertices, tm.faces, process=False).subdivide()
-    return helfrich.Mesh(tm.vertices, tm.faces)
-
-
-def invaginated():
-    m = helfrich.icosphere(3)
-    X = m.vertices.copy()
-    top = X[:, 2] > 0.2
-    X[top, 2] = 0.4 - X[top, 2]
-    X[top, :2] *= 0.85
-    return helfrich.Mesh(X, m.faces)
-
-
 RELAX_CASES = {
-    "cube 386 v (v = 0.72)": (lambda: box((1, 1, 1), 3), {}),
-    "cube 1538 v": (lambda: box((1, 1, 1), 4), {}),
-    "elongated box 1538 v (v = 0.61)": (lambda: box((1, 1, 3), 4), {}),
-    "elongated box 6146 v": (lambda: box((1, 1, 3), 5), {}),
+    "cube 386 v (v = 0.72)": (lambda: box_start((1, 1, 1), 3), {}),
+    "cube 1538 v": (lambda: box_start((1, 1, 1), 4), {}),
+    "elongated box 1538 v (v = 0.61)": (lambda: box_start((1, 1, 3), 4), {}),
+    "elongated box 6146 v": (lambda: box_start((1, 1, 3), 5), {}),
     "steps 20 edges (prolate v = 0.8, 642 v)": (lambda: helfrich.ellipsoid(1, 1, 1.6, resolution=3),
                                                  dict(reduced_volume=0.8, initial_step=20, max_step=20)),
     "penalty c = 1e-3 (too soft)": (lambda: helfrich.ellipsoid(1, 1, 1.6, resolution=2),
                                     dict(reduced_volume=0.9, constraints="penalty", c_A=1e-3, c_V=1e-3)),
     "penalty c = 1e6 (too stiff)": (lambda: helfrich.ellipsoid(1, 1, 1.6, resolution=2),
                                     dict(reduced_volume=0.9, constraints="penalty", c_A=1e6, c_V=1e6)),
-    "stomatocyte neck v = 0.55, 3000 its": (invaginated, dict(reduced_volume=0.55, max_iter=3000)),
+    "stomatocyte neck v = 0.55, 3000 its": (invaginated_start, dict(reduced_volume=0.55, max_iter=3000)),
 }
-
-
-def monotone(history):
-    for prev, rec in zip(history, history[1:]):
-        if prev["at_target"] and rec["at_target"]:
-            before = rec["energy_before_redistribution"]
-            if (rec["energy"] if before is None else before) > prev["energy"] * (1 + 1e-12):
-                return False
-    return True
 
 
 def main(argv=None):
@@ -90,7 +63,7 @@ def main(argv=None):
                 A = vertex_areas(m.vertices, m.faces)
                 curv.append({"mesh": name, "method": method, "energy": W / (8 * math.pi) - 1,
                              "l2_H": float(math.sqrt(np.sum(A * (H - 1) ** 2) / np.sum(A)))})
-        cube = box((2, 2, 2), 2)
+        cube = box_start((2, 2, 2), 2)
         rng = np.random.default_rng(1)
         flat = helfrich.Mesh(cube.vertices + 1e-13 * rng.standard_normal(cube.vertices.shape), cube.faces)
         for method in OURS:
@@ -107,7 +80,7 @@ def main(argv=None):
                 row = {"case": name, "optimizer": opt, "status": r.status, "iterations": r.iterations,
                        "seconds": time.perf_counter() - t, "e": r.e, "e_check": r.e_check,
                        "reduced_volume": r.reduced_volume, "min_angle_deg": r.quality["min_angle_deg"],
-                       "crossing_pairs": int(self_intersections(r.mesh).shape[0]), "monotone": monotone(r.history),
+                       "crossing_pairs": int(self_intersections(r.mesh).shape[0]), "monotone": energy_monotone(r.history),
                        "finite": bool(np.isfinite(r.e) and np.all(np.isfinite(r.mesh.vertices))),
                        "restarted": "restarted" in r.message, "warnings": r.warnings}
                 relax_rows.append(row)

@@ -1,4 +1,5 @@
-"""Checks users can run on their own meshes: Taylor tests of the shape gradient.
+"""Checks users can run on their own meshes: Taylor tests of the shape gradient; and the
+deliberately hard meshes and starts of the stability suite.
 
 If G is the derivative of J, the remainder ``r(t) = |J(X + tV) - J(X) - t <G, V>|`` falls
 like t^2; an error in G leaves a first-order remainder.
@@ -13,7 +14,8 @@ import numpy as np
 from .gradient import energy_and_gradient
 from .geometry import edge_lengths
 
-__all__ = ["TaylorResult", "taylor_test", "smooth_direction", "nodal_direction", "stress_spheres"]
+__all__ = ["TaylorResult", "taylor_test", "smooth_direction", "nodal_direction", "stress_spheres", "box_start",
+           "invaginated_start", "energy_monotone"]
 
 
 @dataclass
@@ -188,3 +190,42 @@ def _hubs(X, F, hubs, rounds):
                 F[fi], F[gi] = [hub, a, w], [hub, w, b]
                 emap = edge_map()
     return np.array(F, dtype=np.int64)
+
+
+def box_start(extents=(1.0, 1.0, 3.0), subdivisions: int = 4):
+    """A box with sharp 90-degree creases, midpoint-subdivided ``subdivisions`` times
+    (4: 1538 vertices): a far-from-equilibrium relaxation start."""
+    import trimesh
+
+    from .mesh import Mesh
+
+    tm = trimesh.creation.box(extents=extents)
+    for _ in range(subdivisions):
+        tm = trimesh.Trimesh(tm.vertices, tm.faces, process=False).subdivide()
+    return Mesh(tm.vertices, tm.faces)
+
+
+def invaginated_start(subdivisions: int = 3):
+    """An icosphere whose cap above z = 0.2 is mirrored inwards (and narrowed by 15 %): a
+    stomatocyte start, not star-shaped from its centroid, with a sharp rim."""
+    from .generators import icosphere
+    from .mesh import Mesh
+
+    m = icosphere(subdivisions)
+    X = m.vertices.copy()
+    top = X[:, 2] > 0.2
+    X[top, 2] = 0.4 - X[top, 2]
+    X[top, :2] *= 0.85
+    return Mesh(X, m.faces)
+
+
+def energy_monotone(history, rtol: float = 1e-12) -> bool:
+    """True if W never rose between two consecutive accepted iterations at the constraint
+    targets of a :func:`helfrich.relax` history, the documented tangential redistribution
+    aside (its record carries the energy just before it, which is compared instead)."""
+    for prev, rec in zip(history, history[1:]):
+        if prev["at_target"] and rec["at_target"]:
+            before = rec["energy_before_redistribution"]
+            if (rec["energy"] if before is None else before) > prev["energy"] * (1 + rtol):
+                return False
+    return True

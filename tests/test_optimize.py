@@ -212,12 +212,9 @@ def test_stomatocyte_below_the_oblate_branch():
     """From a sphere with its top cap mirrored inwards, v = 0.55 relaxes to a stomatocyte:
     near-spherical outside, an invagination (a large region of negative H), up-down asymmetric,
     with e ~ 1.98 (references.md; Bian et al. 1.97-1.99), well below the oblate branch (2.089)."""
-    m = helfrich.icosphere(3)
-    X = m.vertices.copy()
-    top = X[:, 2] > 0.2
-    X[top, 2] = 0.4 - X[top, 2]
-    X[top, :2] *= 0.85
-    r = helfrich.relax(helfrich.Mesh(X, m.faces), reduced_volume=0.55, max_iter=1500)
+    from helfrich.testing import invaginated_start
+
+    r = helfrich.relax(invaginated_start(3), reduced_volume=0.55, max_iter=1500)
     assert r.status in ("converged", "max_iterations")  # slow in the neck; see the relax notes
     assert abs(r.e / 1.98 - 1) <= 0.015 and r.e < 2.089
     assert abs(r.reduced_volume - 0.55) < 1e-8

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import helfrich
-from helfrich.testing import stress_spheres
+from helfrich.testing import box_start, energy_monotone, invaginated_start, stress_spheres
 
 CASES = stress_spheres()
 # default (regularized) energy error bound per case, measured 3.1e-4 / 1.5e-3 / 6.5e-4 / 4.6e-3 / 6.4e-4
@@ -66,27 +66,13 @@ def test_penalties_too_soft_or_too_stiff(c):
 
 
 def test_far_from_equilibrium_cube_start():
-    import trimesh
-
-    tm = trimesh.creation.box(extents=(1, 1, 1))
-    for _ in range(3):
-        tm = trimesh.Trimesh(tm.vertices, tm.faces, process=False).subdivide()
-    r = helfrich.relax(helfrich.Mesh(tm.vertices, tm.faces))
+    r = helfrich.relax(box_start((1, 1, 1), 3))
     assert r.status == "converged" and not r.warnings
     # v = 0.7236: between Seifert's prolate values at 0.70 (1.646) and 0.75 (1.504)
     assert 1.50 < r.e < 1.65 and abs(r.reduced_volume - 0.7236) < 1e-3
 
 
 # --- relaxation: far-from-equilibrium starts, large steps, necks ------------------------------
-
-
-def subdivided_box(extents, times):
-    import trimesh
-
-    tm = trimesh.creation.box(extents=extents)
-    for _ in range(times):
-        tm = trimesh.Trimesh(tm.vertices, tm.faces, process=False).subdivide()
-    return helfrich.Mesh(tm.vertices, tm.faces)
 
 
 def assert_sane(r):
@@ -101,10 +87,7 @@ def assert_sane(r):
     assert np.degrees(np.abs(theta).max()) < 120.0  # a fold shows as a dihedral angle near 180
     assert r.quality["min_angle_deg"] > 1.0 and r.mesh.volume > 0
     assert self_intersections(r.mesh).shape[0] == 0
-    for prev, rec in zip(r.history, r.history[1:]):
-        if prev["at_target"] and rec["at_target"]:
-            before = rec["energy_before_redistribution"]
-            assert (rec["energy"] if before is None else before) <= prev["energy"] * (1 + 1e-12)
+    assert energy_monotone(r.history)
 
 
 def test_elongated_box_start_reaches_a_branch():
@@ -113,7 +96,7 @@ def test_elongated_box_start_reaches_a_branch():
     because its fold test compared faces with the collapsed ones. It now relaxes to the
     discocyte, the lower branch at this v: Seifert's oblate branch interpolated to v = 0.609,
     e = 1.934 (+-0.02 read-off; measured 1.926 at 1.5k vertices)."""
-    r = helfrich.relax(subdivided_box((1, 1, 3), 4), log=None)
+    r = helfrich.relax(box_start((1, 1, 3), 4), log=None)
     assert r.status == "converged" and not r.warnings and "restarted" not in r.message
     assert abs(r.reduced_volume - 0.6091) < 1e-3 and abs(r.e - 1.934) < 0.03
     assert abs(r.e_check / r.e - 1) < 5e-3
@@ -128,7 +111,7 @@ def test_stalled_creased_start_restarts_from_a_smooth_stand_in(monkeypatch):
 
     monkeypatch.setattr(opt, "STALL_GNORM", 0.0)
     monkeypatch.setattr(opt, "STALL_ANGLE_DEG", 180.0)
-    r = helfrich.relax(subdivided_box((1, 1, 3), 3), log=None, gtol=1e-12)
+    r = helfrich.relax(box_start((1, 1, 3), 3), log=None, gtol=1e-12)
     assert "restarted from the input projected onto its moment ellipsoid" in r.message
     assert r.status == "stalled"  # the restarted run stops the same way, and is not restarted again
     assert r.message.count("restarted") == 1
@@ -142,7 +125,7 @@ def test_moment_ellipsoid_projection():
     sqrt(13.5 / (13/6)) = 2.496 (vertex-area quadrature: within 0.05)."""
     from helfrich.remesh import onto_moment_ellipsoid
 
-    box = subdivided_box((1, 1, 3), 3)
+    box = box_start((1, 1, 3), 3)
     e, ok = onto_moment_ellipsoid(box)
     assert ok and np.array_equal(e.faces, box.faces)
     ext = e.vertices.max(axis=0) - e.vertices.min(axis=0)
@@ -185,12 +168,7 @@ def test_long_run_into_a_stomatocyte_neck():
     """An invaginated start (top cap mirrored inwards) relaxed for up to 3000
     iterations at v = 0.55: the neck narrows for hundreds of iterations; the run must stay
     embedded and honest, and end on the stomatocyte level (~1.98, below the oblate 2.089)."""
-    m = helfrich.icosphere(3)
-    X = m.vertices.copy()
-    top = X[:, 2] > 0.2
-    X[top, 2] = 0.4 - X[top, 2]
-    X[top, :2] *= 0.85
-    r = helfrich.relax(helfrich.Mesh(X, m.faces), reduced_volume=0.55, max_iter=3000, log=None)
+    r = helfrich.relax(invaginated_start(3), reduced_volume=0.55, max_iter=3000, log=None)
     assert r.status in ("converged", "max_iterations")
     assert r.e < 2.089 and abs(r.e / 1.98 - 1) < 0.02
     assert_sane(r)
@@ -200,3 +178,11 @@ def test_default_runs_are_monotone_and_sane():
     for start, v in ((helfrich.ellipsoid(1, 1, 2.0, resolution=3), 0.8),
                      (helfrich.generators.branch_start("oblate", 0.6, 3), 0.6)):
         assert_sane(helfrich.relax(start, reduced_volume=v, log=None))
+
+
+def test_energy_monotone_reads_the_history_right():
+    rec = lambda W, at=True, before=None: {"energy": W, "at_target": at, "energy_before_redistribution": before}
+    assert energy_monotone([rec(3.0), rec(2.0), rec(2.5, before=1.9), rec(2.4)])  # redistribution raised W
+    assert not energy_monotone([rec(3.0), rec(3.1)])
+    assert not energy_monotone([rec(3.0), rec(2.9, before=3.2)])  # the step itself rose
+    assert energy_monotone([rec(3.0, at=False), rec(3.5)])  # the homotopy may raise W
