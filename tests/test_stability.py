@@ -186,3 +186,19 @@ def test_energy_monotone_reads_the_history_right():
     assert not energy_monotone([rec(3.0), rec(3.1)])
     assert not energy_monotone([rec(3.0), rec(2.9, before=3.2)])  # the step itself rose
     assert energy_monotone([rec(3.0, at=False), rec(3.5)])  # the homotopy may raise W
+
+
+def test_fairing_rounds_creases_off_at_fixed_area():
+    """The restart's fallback for non-star-shaped creased inputs: a box's 90-degree edges come
+    down to at most 30 degrees within the 3 rounds, the area is restored exactly by the
+    rescaling, the connectivity is kept; a smooth input is returned untouched (0 rounds)."""
+    from helfrich.remesh import fair, max_dihedral_deg
+
+    box = box_start((1, 1, 3), 3)
+    assert max_dihedral_deg(box) == pytest.approx(90.0, abs=1e-6)
+    f, rounds = fair(box, max_dihedral=30.0)
+    assert 1 <= rounds <= 3 and max_dihedral_deg(f) <= 30.0
+    assert f.area == pytest.approx(box.area, rel=1e-12) and np.array_equal(f.faces, box.faces)
+    s = helfrich.icosphere(3)
+    same, rounds = fair(s)
+    assert rounds == 0 and same is s
