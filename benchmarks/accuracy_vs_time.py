@@ -12,7 +12,7 @@ accuracy_vs_time_{sphere,ellipsoid,torus}.png (energy error and L2(H) error agai
 structured and irregular).
 
 Peers ``libigl_cotan``, ``libigl_quadric`` (2-ring fit) and ``trimesh_ball`` (ball of radius
-2h), converted to H = (k1 + k2)/2 with outward normals by helfrich.charts.peer_mean_curvature;
+2h), converted to H = (k1 + k2)/2 with outward normals by helfrich.peers.peer_mean_curvature;
 their energies use W = 2 sum_i A_i H_i^2 with barycentric vertex areas A_i. trimesh queries an
 r-tree per vertex and is timed once (not ``--repeat`` times) above ``--trimesh-repeat-faces``.
 """
@@ -30,7 +30,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 import helfrich
-from helfrich.charts import peer_mean_curvature
+from helfrich.peers import peer_mean_curvature
 from helfrich.geometry import vertex_areas
 from helfrich.reference_data import EXACT_INT_H2, exact_mean_curvature
 from common import machine

@@ -57,7 +57,7 @@ def main(argv=None):
     rows, refs = [], {}
     with threadpool_limits(1):
         for name, (family, v, seifert) in SHAPES.items():
-            conv = {lvl: helfrich.relax(start(family, v, lvl), reduced_volume=v, gtol=1e-6, ftol=1e-13, max_iter=6000, log=None)
+            conv = {lvl: helfrich.relax(start(family, v, lvl), reduced_volume=v, gtol=1e-6, ftol=1e-13, max_iter=6000)
                     for lvl in (L - 1, L)}
             e_ref = conv[L].e + (conv[L].e - conv[L - 1].e) / 3.0
             refs[name] = {"e_reference": e_ref, "seifert": seifert,
@@ -70,7 +70,7 @@ def main(argv=None):
                     m0 = start(family, v, lvl)
 
                     def run():
-                        r = helfrich.relax(m0, reduced_volume=v, optimizer=opt, max_iter=cap, log=None)
+                        r = helfrich.relax(m0, reduced_volume=v, optimizer=opt, max_iter=cap)
                         return r, r.wall_time_s
                     r, t, wall = median_run(run, args.repeat)
                     rows.append(row(name, opt, r.mesh.n_vertices, r.e, e_ref, t, wall, r.status, r.iterations,
@@ -81,7 +81,7 @@ def main(argv=None):
                 m0 = start(family, v, 2)
 
                 def run():
-                    r = helfrich.relax_coarse_to_fine(m0, levels=lvl - 2, reduced_volume=v, log=None)
+                    r = helfrich.relax_coarse_to_fine(m0, levels=lvl - 2, reduced_volume=v)
                     return r, sum(x["seconds"] for x in r.levels)
                 r, t, wall = median_run(run, args.repeat)
                 rows.append(row(name, "coarse-to-fine", r.mesh.n_vertices, r.e, e_ref, t, wall, r.status,

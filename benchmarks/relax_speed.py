@@ -46,13 +46,13 @@ def main(argv=None):
             print(opt, rows[opt], flush=True)
         t = time.perf_counter()
         c2f = helfrich.relax_coarse_to_fine(helfrich.ellipsoid(1, 1, 2.0, resolution=2), levels=s - 2,
-                                            reduced_volume=0.8, log=None)
+                                            reduced_volume=0.8)
         rows["coarse_to_fine"] = {"seconds": time.perf_counter() - t, "e": c2f.e, "levels": c2f.levels,
                                   "within_0.5%": abs(c2f.e / e_ref - 1) <= 5e-3}
         print("coarse_to_fine", rows["coarse_to_fine"], flush=True)
         t = time.perf_counter()
         acc = helfrich.relax_coarse_to_fine(helfrich.ellipsoid(1, 1, 2.0, resolution=1), levels=s - 1,
-                                            accuracy=0.01, reduced_volume=0.8, log=None)
+                                            accuracy=0.01, reduced_volume=0.8)
         rows["accuracy_1%"] = {"seconds": time.perf_counter() - t, "e": acc.e, "vertices": acc.mesh.n_vertices,
                                "error_vs_reference": acc.e / e_ref - 1, "levels": acc.levels}
         print("accuracy_1%", rows["accuracy_1%"], flush=True)

@@ -35,10 +35,10 @@ def one_size(level, iterations, queue):
     with threadpool_limits(1):
         start = helfrich.ellipsoid(1, 1, 1.6, resolution=level)
         tracemalloc.start()  # the peak is reached within the first refactorization period
-        helfrich.relax(start, max_iter=5, gtol=0, ftol=0, redistribute_every=0, log=None)
+        helfrich.relax(start, max_iter=5, gtol=0, ftol=0, redistribute_every=0)
         traced = tracemalloc.get_traced_memory()[1] / 2**20
         tracemalloc.stop()
-        r = helfrich.relax(start, max_iter=iterations, gtol=0, ftol=0, redistribute_every=0, log=None)  # untraced timing
+        r = helfrich.relax(start, max_iter=iterations, gtol=0, ftol=0, redistribute_every=0)  # untraced timing
     # the iterations' own time (the last record's clock), without the final report (the
     # cross-check energy, quality figures and the self-intersection test)
     per_it = r.history[-1]["time_s"] / len(r.history)

@@ -3,7 +3,7 @@ hard relaxation cases for every optimizer.
 
     python benchmarks/stability.py [--out benchmarks/results]
 
-Curvature: unit spheres meshed badly on purpose (helfrich.testing.stress_spheres: needles and
+Curvature: unit spheres meshed badly on purpose (helfrich.stress.stress_spheres: needles and
 valence-48 poles, obtuse/cap triangles, 10x graded sizes, normal noise, valence-14 hubs with
 valence-3 neighbours) plus a near-flat case (a subdivided cube with 1e-13 out-of-plane noise,
 exact Steiner total mean curvature 6 pi); relative energy error and L2 error of H (exact H = 1).
@@ -27,7 +27,8 @@ from threadpoolctl import threadpool_limits
 import helfrich
 from helfrich.geometry import vertex_areas
 from helfrich.intersections import self_intersections
-from helfrich.testing import box_start, energy_monotone, invaginated_start, stress_spheres
+from helfrich.stress import box_start, invaginated_start, stress_spheres
+from helfrich.testing import energy_monotone
 from accuracy_vs_time import OURS, available_peers, helfrich_job, peer_job
 from common import machine
 
@@ -76,7 +77,7 @@ def main(argv=None):
                 if opt == "gradient":
                     kw2["max_iter"] = min(kw2.get("max_iter", 1500), 1500)
                 t = time.perf_counter()
-                r = helfrich.relax(make(), optimizer=opt, log=None, **kw2)
+                r = helfrich.relax(make(), optimizer=opt, **kw2)
                 row = {"case": name, "optimizer": opt, "status": r.status, "iterations": r.iterations,
                        "seconds": time.perf_counter() - t, "e": r.e, "e_check": r.e_check,
                        "reduced_volume": r.reduced_volume, "min_angle_deg": r.quality["min_angle_deg"],

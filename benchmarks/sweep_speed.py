@@ -23,7 +23,7 @@ def noop(x):
 def timed_sweep(**kw):
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
-        S.sweep(d, V, shapes=("prolate", "oblate"), log=None, continuation=False, **kw)
+        S.sweep(d, V, shapes=("prolate", "oblate"), continuation=False, **kw)
         return time.perf_counter() - t
 
 

@@ -5,8 +5,12 @@ outside; H = (k1 + k2)/2 > 0 on an outward sphere (H = 1/R); W = 2 kappa_b int (
 e = W / (8 pi kappa_b); reduced volume v = 6 sqrt(pi) V / A^(3/2).
 """
 
+import logging
+
+from ._version import __version__
 from .curvature import METHODS, curvature_state, mean_curvature
 from .energy import EnergyTerms, bending_energy, energy
+from .estimators import ESTIMATORS, Estimator, get_estimator
 from .errors import HelfrichError, MeshError, MeshOrientationWarning
 from .generators import (
     ellipsoid,
@@ -19,18 +23,20 @@ from .generators import (
 from .gradient import EnergyGradient, area_gradient, energy_and_gradient, shape_gradient, volume_gradient
 from .io import read, write
 from .mesh import Mesh
-from .optimize import RelaxResult, relax, relax_coarse_to_fine
+from .optimize import Relaxation, RelaxResult, relax, relax_coarse_to_fine
+from .options import RelaxOptions
 from .viz import RenderError, snapshot
 
-__version__ = "0.1.0"
+# a library logs, the application decides where it goes (the command line: stdout, -v/-q)
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 __all__ = [
     "Mesh", "MeshError", "MeshOrientationWarning", "HelfrichError",
     "read", "write",
     "icosphere", "ellipsoid", "torus", "irregular_icosphere", "irregular_ellipsoid", "irregular_torus",
-    "mean_curvature", "curvature_state", "METHODS",
+    "mean_curvature", "curvature_state", "METHODS", "ESTIMATORS", "Estimator", "get_estimator",
     "bending_energy", "energy", "EnergyTerms",
     "energy_and_gradient", "shape_gradient", "area_gradient", "volume_gradient", "EnergyGradient",
-    "relax", "relax_coarse_to_fine", "RelaxResult", "snapshot", "RenderError",
+    "relax", "relax_coarse_to_fine", "RelaxOptions", "Relaxation", "RelaxResult", "snapshot", "RenderError",
     "__version__",
 ]

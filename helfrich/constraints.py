@@ -3,20 +3,16 @@ mesh back on {``|S|`` = A0, ``|Omega|`` = V0}."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import enclosed_volume, face_areas
+from .geometry import enclosed_volume, face_areas, max_volume, volume_for_reduced_volume
+from .geometry import reduced_volume as reduced_volume_of
 from .gradient import area_gradient, volume_gradient
+from .validate import finite_number
 
-__all__ = ["Targets", "resolve_targets", "retract", "volume_for_reduced_volume"]
-
-
-def volume_for_reduced_volume(area: float, v: float) -> float:
-    """V with 6 sqrt(pi) V / A^(3/2) = v."""
-    return v * area**1.5 / (6.0 * math.sqrt(math.pi))
+__all__ = ["Targets", "resolve_targets", "retract"]
 
 
 @dataclass(frozen=True)
@@ -28,7 +24,7 @@ class Targets:
 
     @property
     def reduced_volume(self) -> float:
-        return 6.0 * math.sqrt(math.pi) * self.volume / self.area**1.5
+        return reduced_volume_of(self.area, self.volume)
 
 
 def resolve_targets(mesh, *, area=None, volume=None, reduced_volume=None, area_fraction=None,
@@ -47,8 +43,8 @@ def resolve_targets(mesh, *, area=None, volume=None, reduced_volume=None, area_f
         raise ValueError("give at most one of volume, volume_fraction and reduced_volume")
     for name, x in (("area", area), ("area_fraction", area_fraction), ("volume", volume),
                     ("volume_fraction", volume_fraction), ("reduced_volume", reduced_volume)):
-        if x is not None and not (isinstance(x, (int, float, np.floating)) and math.isfinite(x) and x > 0):
-            raise ValueError(f"{name} must be a finite number > 0, got {x!r}")
+        if x is not None:
+            finite_number(name, x, positive=True)
     A0 = float(area) if area is not None else A_in * (float(area_fraction) if area_fraction is not None else 1.0)
     if reduced_volume is not None:
         if reduced_volume > 1.0:
@@ -58,11 +54,11 @@ def resolve_targets(mesh, *, area=None, volume=None, reduced_volume=None, area_f
         V0 = float(volume)
     else:
         V0 = V_in * (float(volume_fraction) if volume_fraction is not None else 1.0)
-    v = 6.0 * math.sqrt(math.pi) * V0 / A0**1.5
+    v = reduced_volume_of(A0, V0)
     if v > 1.0 + 1e-12:
         raise ValueError(
-            f"unreachable targets: area {A0:.6g} and volume {V0:.6g} give reduced volume {v:.6f} > 1; "
-            "no closed surface encloses more volume than the sphere of the same area"
+            f"unreachable targets: no closed surface of area {A0:.6g} encloses volume {V0:.6g} (reduced volume "
+            f"{v:.6f} > 1; the sphere of that area encloses {max_volume(A0):.6g})"
         )
     return Targets(A0, V0)
 

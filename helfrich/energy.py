@@ -14,8 +14,9 @@ import math
 from dataclasses import asdict, dataclass
 
 
-from .curvature import DEFAULT_SMOOTHING, CurvatureState, curvature_state
-from .geometry import enclosed_volume, reduced_volume
+from .estimators import DEFAULT_SMOOTHING, CurvatureState, get_estimator
+from .geometry import enclosed_volume, max_volume, reduced_volume
+from .validate import finite_number
 
 __all__ = ["EnergyTerms", "energy", "bending_energy", "bending_from_state", "check_parameters"]
 
@@ -46,56 +47,35 @@ class EnergyTerms:
         return asdict(self)
 
 
-def _finite_number(name: str, x, *, positive=False, nonnegative=False) -> float:
-    try:
-        val = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {x!r}") from None
-    if not math.isfinite(val):
-        raise ValueError(f"{name} must be finite, got {x!r}")
-    if positive and not val > 0:
-        raise ValueError(f"{name} must be > 0, got {val}")
-    if nonnegative and val < 0:
-        raise ValueError(f"{name} must be >= 0, got {val}")
-    return val
-
-
 def check_parameters(kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0):
     """Validate the physical parameters; returns them as floats (targets may be None).
 
     Raises ``ValueError`` naming the bad parameter.
     """
-    kappa_b = _finite_number("kappa_b (bending modulus)", kappa_b, positive=True)
-    H0 = _finite_number("H0 (spontaneous mean curvature)", H0)
-    c_A = _finite_number("c_A (area penalty)", c_A, nonnegative=True)
-    c_V = _finite_number("c_V (volume penalty)", c_V, nonnegative=True)
+    kappa_b = finite_number("kappa_b (bending modulus)", kappa_b, positive=True)
+    H0 = finite_number("H0 (spontaneous mean curvature)", H0)
+    c_A = finite_number("c_A (area penalty)", c_A, nonnegative=True)
+    c_V = finite_number("c_V (volume penalty)", c_V, nonnegative=True)
     if area is not None:
-        area = _finite_number("area (target A0)", area, positive=True)
+        area = finite_number("area (target A0)", area, positive=True)
     if volume is not None:
-        volume = _finite_number("volume (target V0)", volume, positive=True)
+        volume = finite_number("volume (target V0)", volume, positive=True)
     if c_A > 0 and area is None:
         raise ValueError("c_A > 0 needs a target area (area=A0)")
     if c_V > 0 and volume is None:
         raise ValueError("c_V > 0 needs a target volume (volume=V0)")
-    if area is not None and volume is not None and volume > area**1.5 / (6.0 * math.sqrt(math.pi)) * (1 + 1e-12):
+    if area is not None and volume is not None and volume > max_volume(area) * (1 + 1e-12):
         raise ValueError(
             f"no closed surface of area {area:g} encloses volume {volume:g}: the sphere bound is "
-            f"V0 <= A0^(3/2) / (6 sqrt(pi)) = {area**1.5 / (6 * math.sqrt(math.pi)):g} (reduced volume "
+            f"V0 <= A0^(3/2) / (6 sqrt(pi)) = {max_volume(area):g} (reduced volume "
             f"{reduced_volume(area, volume):.6g} > 1)"
         )
     return kappa_b, H0, area, volume, c_A, c_V
 
 
 def bending_from_state(st: CurvatureState, kappa_b: float = 1.0, H0: float = 0.0) -> float:
-    """W = 2 kappa_b int (H - H0)^2 of the discrete field held by ``st``."""
-    k = st.kappa - H0
-    if st.method in ("lumped", "cotan"):
-        q = k @ (st.vertex_areas * k)
-    else:
-        q = k @ (st.M @ k)
-        if st.method == "regularized":
-            q += 2.0 * st.alpha * (st.kappa2 @ (st.K @ st.kappa2))
-    return float(2.0 * kappa_b * q)
+    """W = 2 kappa_b int (H - H0)^2 of the discrete field held by ``st`` (its estimator's energy)."""
+    return st.estimator.bending(st, kappa_b, H0)
 
 
 def energy(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0, *,
@@ -115,7 +95,8 @@ def energy(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0, 
     c_A, c_V : float
         Penalty stiffnesses (>= 0).
     method, smoothing
-        Curvature variant, see :func:`helfrich.mean_curvature`.
+        Curvature estimator (name or :class:`helfrich.estimators.Estimator`), see
+        :mod:`helfrich.estimators`.
     state : CurvatureState, optional
         Reuse an already solved state of the same mesh and method.
 
@@ -127,7 +108,7 @@ def energy(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0, 
     0.25
     """
     kappa_b, H0, area, volume, c_A, c_V = check_parameters(kappa_b, H0, area, volume, c_A, c_V)
-    st = state if state is not None else curvature_state(mesh, method, smoothing)
+    st = state if state is not None else get_estimator(method, smoothing).state(mesh)
     W = bending_from_state(st, kappa_b, H0)
     A = st.total_area
     Vol = enclosed_volume(mesh.vertices, mesh.faces)
@@ -162,4 +143,5 @@ def bending_energy(mesh, kappa_b=1.0, H0=0.0, *, method: str = "regularized",
     True
     """
     kappa_b, H0, *_ = check_parameters(kappa_b, H0)
-    return bending_from_state(curvature_state(mesh, method, smoothing), kappa_b, H0)
+    est = get_estimator(method, smoothing)
+    return est.bending(est.state(mesh), kappa_b, H0)

@@ -127,8 +127,18 @@ def enclosed_volume(V: np.ndarray, F: np.ndarray) -> float:
 
 
 def reduced_volume(area: float, volume: float) -> float:
-    """v = 6 sqrt(pi) V / A^(3/2); 1 for a sphere, < 1 otherwise."""
+    """v = 6 sqrt(pi) V / A^(3/2); 1 for a sphere, < 1 otherwise (the one place of this formula)."""
     return float(6.0 * np.sqrt(np.pi) * volume / area**1.5)
+
+
+def max_volume(area: float) -> float:
+    """Volume of the sphere of area ``area``, A^(3/2) / (6 sqrt(pi)): the largest any closed surface encloses."""
+    return volume_for_reduced_volume(area, 1.0)
+
+
+def volume_for_reduced_volume(area: float, v: float) -> float:
+    """V with 6 sqrt(pi) V / A^(3/2) = v (inverse of :func:`reduced_volume`)."""
+    return float(v * area**1.5 / (6.0 * np.sqrt(np.pi)))
 
 
 def vertex_areas(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = None) -> np.ndarray:

@@ -7,8 +7,8 @@ Each iteration:
    multipliers (lambda_A, lambda_V) that make the direction tangent to the constraints:
    ``g_c = g - lambda_A dA - lambda_V dV`` with ``<dA, B^-1 g_c> = <dV, B^-1 g_c> = 0``.
    The reported gradient norm is the dual norm ``R0 sqrt(g_c . B^-1 g_c) / (8 pi kappa_b)``.
-3. Direction: L-BFGS in the B metric (``optimizer="lbfgs"``, default) or the seed's plain
-   H^1 descent (``"gradient"``: accept and increase the step, or reject and reduce it).
+3. Direction: L-BFGS in the B metric (``optimizer="lbfgs"``, default) or the plain H^1
+   descent of the original method (``"gradient"``: accept and increase the step, or reject and reduce it).
    With ``normal_motion`` the direction keeps only its component along the vertex
    normals, so vertices do not drift tangentially and triangles do not degenerate.
 4. Backtracking line search on W (Armijo), every trial point retracted onto the exact
@@ -18,13 +18,17 @@ Each iteration:
 Volume targets far from the start are reached by a homotopy: the constraint moves towards
 the target by at most ``volume_rate`` (relative) per iteration; energies are compared only
 at fixed constraints, so the accepted steps decrease W monotonically.
+
+The loop is the object :class:`Relaxation`, one method per step; :func:`relax` builds it
+from a :class:`~helfrich.options.RelaxOptions` and owns the one restart of a stalled creased
+start; :func:`relax_coarse_to_fine` refines.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
-import numbers
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,19 +36,30 @@ from pathlib import Path
 import numpy as np
 
 from .assembly import mass_matrix, stiffness_matrix
-from .constraints import Targets, resolve_targets, retract
-from .curvature import DEFAULT_SMOOTHING
-from .energy import EnergyTerms, check_parameters, energy
+from .constraints import Targets, retract
+from .energy import EnergyTerms, energy
 from .errors import MeshError
-from .mesh import Mesh
 from .geometry import corner_angles, face_normals_and_areas, vertex_normals
 from .gradient import energy_and_gradient
 from .intersections import self_intersections
 from .io import atomic_path
-from .remesh import delaunay_flips, fair, max_dihedral_deg, onto_moment_ellipsoid, quality, redistribute_tangentially
-from .solvers import SPDSolver
+from .mesh import Mesh
+from .options import OPTIMIZERS, RelaxOptions
+from .remesh import (
+    delaunay_flips,
+    fair,
+    loop_subdivide,
+    max_dihedral_deg,
+    onto_moment_ellipsoid,
+    quality,
+    redistribute_tangentially,
+)
+from .solvers import SPDSolver, stiffness_solver_method
+from .validate import finite_number, integer
 
-__all__ = ["RelaxResult", "relax", "relax_coarse_to_fine", "STATUSES", "OPTIMIZERS"]
+__all__ = ["RelaxResult", "Relaxation", "relax", "relax_coarse_to_fine", "STATUSES", "OPTIMIZERS"]
+
+logger = logging.getLogger(__name__)
 
 STATUSES = ("converged", "max_iterations", "stalled", "line_search_failed", "non_finite", "mesh_degenerate", "interrupted")
 # an energy that stops changing with a dual gradient norm above STALL_GNORM on triangles that
@@ -52,7 +67,6 @@ STATUSES = ("converged", "max_iterations", "stalled", "line_search_failed", "non
 # dual norm near 1 at its converged shape, with good triangles: that is not a stall)
 STALL_GNORM = 0.1
 STALL_ANGLE_DEG = 5.0
-OPTIMIZERS = ("lbfgs", "gradient")
 CREASE_DEG = 40.0  # a stalled run on an input with sharper dihedral angles is restarted once ...
 FAIRED_DEG = 30.0  # ... from a smooth stand-in (fairing, for non-star-shaped inputs, stops below this)
 QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribution on demand)
@@ -82,13 +96,25 @@ class RelaxResult:
     gradient_norm: float = math.nan
     relative_energy_change: float = math.nan
     multipliers: tuple = (math.nan, math.nan)
+    """(lambda_A, lambda_V) with dW = lambda_A d|S| + lambda_V d|Omega| at the equilibrium: for
+    W + Sigma |S| - dp |Omega| stationary, the tension is Sigma = -lambda_A and the pressure
+    difference (inside minus outside) is dp = lambda_V (energy/length^2, energy/length^3)."""
     sigma: np.ndarray | None = None
+    """Adjoint of the minimized estimator (n,): dW per unit change of the jump right-hand side
+    b (None for "cotan"). A diagnostic for developers, not a physical field."""
     H: np.ndarray | None = None
+    """Nodal mean curvature (n,) of the minimized estimator (``options.method``)."""
     e_check: float = math.nan
     """e of the final mesh with the other estimator ("regularized" if ``method`` is not):
     their difference estimates the discretization error."""
     warnings: list = field(default_factory=list)
     """Reasons to distrust the result although the status may be ``converged``."""
+    options: RelaxOptions | None = None
+    """The options of the run (``options.to_dict()`` repeats it)."""
+    levels: list | None = None
+    """Per-level figures of :func:`relax_coarse_to_fine` (None otherwise)."""
+    restarted_from: "RelaxResult | None" = None
+    """The stalled first attempt, when the run was restarted from a smooth stand-in."""
 
     @property
     def energy(self) -> float:
@@ -127,7 +153,7 @@ class _Metric:
         # iteration at 41k vertices against 0.1 s at 10k). COLAMD: on these matrices it factors
         # 1.15-1.7x and solves 1.1-1.4x faster than MMD on A^T A, with less fill (measured
         # 10k-164k vertices; 164k: 8.0 s against 9.2 s, 37.8M against 45.6M nonzeros)
-        self.solver = SPDSolver(B, "direct" if mesh.n_vertices <= 250_000 else "cg", rtol=1e-8, ordering="COLAMD")
+        self.solver = SPDSolver(B, stiffness_solver_method(mesh.n_vertices), rtol=1e-8, ordering="COLAMD")
         self.normals = vertex_normals(V, mesh.faces) if normal_motion else None
 
     def project(self, G: np.ndarray) -> np.ndarray:
@@ -171,91 +197,418 @@ def _atomic_save_npz(path: Path, **arrays) -> None:
         np.savez(tmp, **arrays)
 
 
-def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=None, area_fraction=None,
-          volume_fraction=None, method: str = "lumped", smoothing: float = DEFAULT_SMOOTHING,
-          optimizer: str = "lbfgs", max_iter: int = 2000, gtol: float = 1e-4, ftol: float = 1e-9,
-          normal_motion: bool = True, redistribute_every: int = 25, volume_rate: float = 0.01,
-          memory: int = 10, callback=None, checkpoint=None, checkpoint_every: int = 50, resume=None,
-          progress_every: int = 0, log=print, constraints: str = "exact", c_A: float = 0.0,
-          c_V: float = 0.0, remesh: bool = True, max_step: float = 0.3,
-          initial_step: float | None = None, _restarted: bool = False) -> RelaxResult:
+@dataclass
+class ConstrainedGradient:
+    """The gradient of one accepted mesh, made tangent to the constraints.
+
+    ``W`` objective; ``g`` its gradient (n, 3); ``gc = g - lam_A dA - lam_V dV`` and
+    ``zc = B^-1 gc`` its constrained form and Riesz representer; ``norm`` the dual norm
+    ``R0 sqrt(gc . zc) / (8 pi kappa_b)``.
+    """
+
+    W: float
+    g: np.ndarray
+    gc: np.ndarray
+    zc: np.ndarray
+    norm: float
+
+
+@dataclass
+class Trial:
+    """An accepted line-search point: mesh, its curvature state (solved once, reused for
+    the gradient) and the step length."""
+
+    mesh: Mesh
+    state: object
+    t: float
+
+
+class Relaxation:
+    """One relaxation run, as named steps over its state.
+
+    :meth:`iterate` is one iteration: :meth:`refresh_metric`, :meth:`homotopy_step` (while
+    the constraints move towards far targets), :meth:`constrained_gradient`,
+    :meth:`stop_reason`, :meth:`direction`, :meth:`line_search`, :meth:`accept`,
+    :meth:`remesh` and :meth:`record`. :meth:`run` loops, checkpoints and handles Ctrl-C;
+    :meth:`result` packages the outcome. :func:`relax` is the public entry point and owns
+    restarts.
+
+    State (public, for callbacks and subclasses): ``mesh`` and ``current`` (its
+    :class:`~helfrich.gradient.EnergyGradient`), the constraint values ``A_t``, ``V_t`` of
+    the homotopy, ``history``, the L-BFGS pairs, the multipliers ``lam`` and the last
+    ``gradient_norm``.
+    """
+
+    def __init__(self, mesh, options: RelaxOptions, targets: Targets, *, callback=None, checkpoint=None,
+                 resume=None):
+        self.options, self.targets = options, targets
+        self.callback, self.checkpoint = callback, checkpoint
+        self.penalty = options.penalty
+        self.estimator = options.estimator
+        self.started = time.perf_counter()
+        self.history: list = []
+        self.A_t, self.V_t = None, None  # homotopy state: the current constraint values
+        self.it0 = 0
+        self.irregular_input = False
+        X = self._prepare(mesh) if resume is None else self._resume(mesh, resume)
+        self.R0 = math.sqrt(targets.area / (4 * math.pi))
+        self.scale = 8 * math.pi * options.kappa_b
+        self.penalty_terms = (dict(area=targets.area, volume=targets.volume, c_A=options.c_A, c_V=options.c_V)
+                              if self.penalty else {})
+        self.directions = None  # smooth constraint-correction fields (H1 representers of dA, dV)
+        self.step_scale = 1.0  # shrinks when a homotopy step folds the mesh
+        self.s_list: list = []
+        self.y_list: list = []
+        self.step = None  # gradient optimizer's adaptive step
+        self.gradient_norm = self.relative_change = math.nan
+        self.lam = (math.nan, math.nan)
+        self.metric, self.metric_it = None, self.it0
+        # the sparse factor costs ~n^1.5 against ~n for an iteration: refactor less often on large
+        # meshes so that its share stays the same (every 10 iterations up to 40k vertices, 20 at 160k)
+        self.metric_every = max(METRIC_EVERY, int(round(METRIC_EVERY * math.sqrt(X.n_vertices / 40_000))))
+        self.mesh, _ = self.place(X)
+        self.current = self.evaluate(self.mesh)
+
+    # --- setup -----------------------------------------------------------------------------------
+
+    def _prepare(self, mesh):
+        """Scale to the target area; repair poor input triangles."""
+        X, opts, targets = mesh, self.options, self.targets
+        if not self.penalty and not math.isclose(X.area, targets.area, rel_tol=1e-12):
+            # reach the target area by a uniform scaling (exact, keeps the shape and v); a homotopy
+            # in area and volume together can drive v past 1 and empty the constraint set
+            c = X.vertices.mean(axis=0)
+            X = X.with_vertices(c + math.sqrt(targets.area / X.area) * (X.vertices - c))
+        self.irregular_input = opts.remesh and quality(X)["min_angle_deg"] < 20.0
+        if self.irregular_input:
+            # poor input triangles (slivers, caps): Delaunay flips and tangential redistribution,
+            # which keep the vertices on the input surface to first order
+            for _ in range(3):
+                X, _ = delaunay_flips(X)
+                X = redistribute_tangentially(X, sweeps=3)
+            X, _ = delaunay_flips(X)
+        self.A_t, self.V_t = targets.area if not self.penalty else X.area, X.volume
+        return X
+
+    def _resume(self, mesh, path):
+        ck = np.load(path, allow_pickle=False)
+        if ck["vertices"].shape != mesh.vertices.shape or ck["faces"].shape != mesh.faces.shape:
+            raise MeshError(f"checkpoint '{path}' belongs to a mesh with other connectivity "
+                            f"({ck['vertices'].shape[0]} vertices, {ck['faces'].shape[0]} faces)")
+        # edge flips may have changed the connectivity on the same vertices
+        X = mesh.with_vertices(ck["vertices"]) if np.array_equal(ck["faces"], mesh.faces) else Mesh(ck["vertices"], ck["faces"])
+        self.A_t, self.V_t = float(ck["A_t"]), float(ck["V_t"])
+        self.it0 = int(ck["iteration"])
+        self.history = json.loads(str(ck["history"]))
+        return X
+
+    # --- evaluations -----------------------------------------------------------------------------
+
+    def evaluate(self, m, state=None):
+        """Energy and gradient of ``m``, reusing its curvature ``state`` when given."""
+        o = self.options
+        return energy_and_gradient(m, kappa_b=o.kappa_b, H0=o.H0, method=self.estimator, state=state,
+                                   **self.penalty_terms)
+
+    def trial_energy(self, m):
+        """(objective, curvature state) of a trial mesh: one state solve."""
+        o = self.options
+        st = self.estimator.state(m)
+        if self.penalty:
+            return energy(m, o.kappa_b, o.H0, state=st, **self.penalty_terms).total, st
+        return self.estimator.bending(st, o.kappa_b, o.H0), st
+
+    def objective(self, ev) -> float:
+        return ev.total if self.penalty else ev.terms.bending
+
+    def place(self, m):
+        """Onto the current constraints (exact mode); penalties need no retraction."""
+        return (m, 0.0) if self.penalty else retract(m, self.A_t, self.V_t, directions=self.directions)
+
+    def at_target(self) -> bool:
+        return self.penalty or (self.A_t == self.targets.area and self.V_t == self.targets.volume)
+
+    # --- the steps of one iteration --------------------------------------------------------------
+
+    def refresh_metric(self, it: int) -> None:
+        """Refactor the H1 metric now and then (any SPD metric is valid); new normals otherwise."""
+        if self.metric is None or it - self.metric_it >= self.metric_every:
+            self.metric, self.metric_it = _Metric(self.mesh, self.R0, self.options.normal_motion), it
+        elif self.options.normal_motion:
+            self.metric.normals = vertex_normals(self.mesh.vertices, self.mesh.faces)
+
+    def _advance_constraints(self) -> None:
+        r = self.options.volume_rate * self.step_scale
+        A, V, T = self.A_t, self.V_t, self.targets
+        self.A_t = T.area if abs(A - T.area) <= r * A else A + math.copysign(r * A, T.area - A)
+        self.V_t = T.volume if abs(V - T.volume) <= r * V else V + math.copysign(r * V, T.volume - V)
+
+    def homotopy_step(self):
+        """Move the constraints towards the targets by at most ``volume_rate`` and retract;
+        a step that folds the mesh is halved, up to 6 times. Returns a stop reason or None."""
+        cur, X = self.current, self.mesh
+        ZC = self.metric.solve(np.concatenate([cur.area_gradient, cur.volume_gradient], axis=1))
+        self.directions = (ZC[:, 0:3], ZC[:, 3:6])
+        A_prev, V_prev = self.A_t, self.V_t
+        for _ in range(6):
+            self._advance_constraints()
+            Xn, res = self.place(X)
+            if res <= RETRACTION_TOL and not _folded(X.vertices, Xn.vertices, X.faces):
+                break
+            self.A_t, self.V_t = A_prev, V_prev
+            self.step_scale *= 0.5
+        else:
+            return "mesh_degenerate", "constraint homotopy step folded the mesh even when shortened 64x"
+        self.mesh, self.current = Xn, self.evaluate(Xn)
+        self._forget()
+        return None
+
+    def constrained_gradient(self):
+        """Riesz map, multipliers and dual norm of the current gradient (None if not finite)."""
+        cur = self.current
+        W, g = self.objective(cur), (cur.gradient if self.penalty else cur.bending_gradient)
+        if not (np.isfinite(W) and np.all(np.isfinite(g))):
+            return None
+        Z = self.metric.solve(np.concatenate([g, cur.area_gradient, cur.volume_gradient], axis=1))
+        Zg, ZA, ZV = Z[:, 0:3], Z[:, 3:6], Z[:, 6:9]
+        self.directions = (ZA, ZV)
+        gA, gV = cur.area_gradient, cur.volume_gradient
+        gram = np.array([[np.sum(gA * ZA), np.sum(gA * ZV)], [np.sum(gV * ZA), np.sum(gV * ZV)]])
+        lam = (0.0, 0.0) if self.penalty else tuple(np.linalg.solve(gram, [np.sum(gA * Zg), np.sum(gV * Zg)]))
+        self.lam = lam
+        gc = g - lam[0] * gA - lam[1] * gV
+        zc = Zg - lam[0] * ZA - lam[1] * ZV
+        self.gradient_norm = self.R0 * math.sqrt(max(np.sum(gc * zc), 0.0)) / self.scale
+        h = self.history
+        self.relative_change = (abs(h[-10]["energy"] - W) / max(abs(W), 1e-300)
+                                if len(h) >= 10 and h[-10].get("at_target") else math.nan)
+        return ConstrainedGradient(W, g, gc, zc, self.gradient_norm)
+
+    def stop_reason(self, cg: ConstrainedGradient):
+        """("converged" | "stalled", message) once at the targets, else None."""
+        o, gnorm, rel = self.options, cg.norm, self.relative_change
+        if not self.at_target():
+            return None
+        if (gnorm >= o.gtol and rel < o.ftol and gnorm > STALL_GNORM
+                and np.degrees(corner_angles(self.mesh.vertices, self.mesh.faces).min()) < STALL_ANGLE_DEG):
+            return "stalled", (f"the energy changed by {rel:.1e} over 10 iterations but the dual gradient norm is "
+                               f"{gnorm:.2e}: collapsed triangles or a crease the mesh cannot relax; start from a "
+                               "smoother shape, or refine")
+        if gnorm < o.gtol:
+            return "converged", f"dual gradient norm {gnorm:.3e} < gtol {o.gtol:g}"
+        if rel < o.ftol:
+            return "converged", f"relative energy change {rel:.3e} over 10 iterations < ftol {o.ftol:g}"
+        return None
+
+    def direction(self, cg: ConstrainedGradient):
+        """Descent direction p (n, 3) and its slope <gc, p> < 0."""
+        p = -_two_loop(cg.gc, cg.zc, self.s_list, self.y_list, self.metric) if self.options.optimizer == "lbfgs" else -cg.zc
+        slope = float(np.sum(cg.gc * p))
+        if slope >= 0:  # not a descent direction any more: restart from the Riesz gradient
+            self._forget()
+            p = -cg.zc
+            slope = float(np.sum(cg.gc * p))
+        return p, slope
+
+    def line_search(self, cg: ConstrainedGradient, p, slope):
+        """Backtracking (Armijo) from a step of at most ``max_step`` mean edges; every trial is
+        retracted onto the constraints. Returns the accepted :class:`Trial` or None."""
+        o, X = self.options, self.mesh
+        h = math.sqrt(X.area / X.n_faces)
+        pmax = float(np.linalg.norm(p, axis=1).max())
+        t_cap = o.max_step * h / pmax
+        if o.optimizer == "lbfgs":
+            t = 1.0 if self.s_list else (o.initial_step or 0.2) * h / pmax
+        else:
+            t = self.step if self.step is not None else (o.initial_step or 0.1) * h / pmax
+        t = min(t, t_cap)
+        old = face_normals_and_areas(X.vertices, X.faces)  # the same for every trial
+        for _ in range(30):
+            Xn, res = self.place(X.with_vertices(X.vertices + t * p))
+            # a trial the Newton retraction cannot bring back onto the constraints (a step
+            # far beyond the linearisation) is rejected like a folding one
+            if res <= RETRACTION_TOL and not _folded(X.vertices, Xn.vertices, X.faces, old=old):
+                Wn, st = self.trial_energy(Xn)
+                if np.isfinite(Wn) and Wn <= cg.W + 1e-4 * t * slope:
+                    return Trial(Xn, st, t)
+            t *= 0.5
+            if o.optimizer == "gradient":
+                self.step = t
+        return None
+
+    def accept(self, trial: Trial, cg: ConstrainedGradient) -> None:
+        """Move to the trial point (its state reused for the gradient) and update the memory."""
+        new = self.evaluate(trial.mesh, trial.state)
+        if self.options.optimizer == "lbfgs":
+            # pairs in the metric of the constrained gradients; keep only curvature-positive ones
+            lam = self.lam
+            g_new = new.gradient if self.penalty else new.bending_gradient
+            gc_new = g_new - lam[0] * new.area_gradient - lam[1] * new.volume_gradient
+            s, y = trial.mesh.vertices - self.mesh.vertices, gc_new - cg.gc
+            if np.sum(s * y) > 1e-12 * math.sqrt(np.sum(s * s) * np.sum(y * y)):
+                self.s_list.append(s), self.y_list.append(y)
+                if len(self.s_list) > self.options.memory:
+                    self.s_list.pop(0), self.y_list.pop(0)
+        else:
+            self.step = 1.5 * trial.t
+        self.mesh, self.current = trial.mesh, new
+
+    def remesh(self, it: int):
+        """Tangential redistribution (and Delaunay flips where triangles degrade), on schedule or
+        early when triangles collapse. Returns the energy before it, or None if it did not run."""
+        o, X = self.options, self.mesh
+        due = o.redistribute_every and (it % o.redistribute_every == 0 or (
+            it % QUALITY_EVERY == 0 and np.degrees(corner_angles(X.vertices, X.faces).min()) < 10.0))
+        if not due:
+            return None
+        Xr = redistribute_tangentially(X)
+        nflips = 0
+        # flips change the lumped energy by up to ~1e-2 (connectivity dependence) and break
+        # the symmetry of structured meshes: on good inputs only once triangles degrade
+        if o.remesh and (self.irregular_input or quality(Xr)["min_angle_deg"] < 15.0):
+            Xr, nflips = delaunay_flips(Xr, max_passes=3)
+        Xr, res = self.place(Xr)
+        if res > RETRACTION_TOL or _inverted(X.vertices, X.faces, Xr.vertices, Xr.faces):
+            return None
+        before = self.objective(self.current)
+        self.mesh, self.current = Xr, self.evaluate(Xr)
+        self._forget()
+        if nflips:  # new connectivity: new metric
+            self.metric = None
+        return before
+
+    def record(self, it: int, t: float, energy_before_remesh) -> dict:
+        """Append this iteration's figures to the history and return them."""
+        cur = self.current
+        rec = {"iteration": it, "energy": self.objective(cur), "e": cur.terms.e,
+               "reduced_volume": cur.terms.reduced_volume, "area": cur.terms.area, "volume": cur.terms.volume,
+               "gradient_norm": self.gradient_norm, "step": t, "at_target": self.at_target(),
+               "lambda_area": self.lam[0], "lambda_volume": self.lam[1], "time_s": time.perf_counter() - self.started,
+               "energy_before_redistribution": energy_before_remesh}
+        if it % 10 == 0 or it == self.it0 + 1:
+            rec.update(quality(self.mesh))
+        self.history.append(rec)
+        return rec
+
+    def _forget(self) -> None:
+        self.s_list.clear(), self.y_list.clear()
+
+    # --- driving ---------------------------------------------------------------------------------
+
+    def iterate(self, it: int):
+        """One iteration; returns (status, message) to stop, else None."""
+        self.refresh_metric(it)
+        if not self.at_target():
+            stop = self.homotopy_step()
+            if stop:
+                return stop
+        cg = self.constrained_gradient()
+        if cg is None:
+            return "non_finite", "energy or gradient is not finite"
+        stop = self.stop_reason(cg)
+        if stop:
+            return stop
+        p, slope = self.direction(cg)
+        trial = self.line_search(cg, p, slope)
+        if trial is None:
+            if not self.at_target():  # the homotopy's next, smaller constraint step may go through
+                return None
+            return "line_search_failed", "no step decreased the energy (30 halvings)"
+        self.accept(trial, cg)
+        rec = self.record(it, trial.t, self.remesh(it))
+        o = self.options
+        if o.progress_every and it % o.progress_every == 0:
+            logger.info("it %5d  W %.8g  e %.6f  v %.6f  |g| %.2e  step %.2e", it, rec["energy"], rec["e"],
+                        rec["reduced_volume"], self.gradient_norm, trial.t)
+        if self.checkpoint is not None and it % o.checkpoint_every == 0:
+            self.save_checkpoint(it)
+        if self.callback is not None and self.callback(it, self.mesh, rec):
+            return "interrupted", "stopped by the callback"
+        return None
+
+    def run(self) -> "RelaxResult":
+        """Iterate up to ``max_iter`` times; Ctrl-C (KeyboardInterrupt) stops with the last
+        accepted mesh. The checkpoint is written at the end in every case."""
+        n = self.options.max_iter
+        status, message = "max_iterations", f"reached max_iter = {n} iterations"
+        it = self.it0
+        try:
+            for it in range(self.it0 + 1, self.it0 + n + 1):
+                stop = self.iterate(it)
+                if stop:
+                    status, message = stop
+                    break
+        except KeyboardInterrupt:
+            status, message = "interrupted", "interrupted (Ctrl-C); the last accepted mesh is returned"
+        self.save_checkpoint(it)
+        return self.result(status, message)
+
+    def save_checkpoint(self, iteration: int) -> None:
+        if self.checkpoint is not None:
+            _atomic_save_npz(Path(self.checkpoint), vertices=self.mesh.vertices, faces=self.mesh.faces,
+                             A_t=self.A_t, V_t=self.V_t, iteration=iteration, history=json.dumps(self.history),
+                             targets=np.array([self.targets.area, self.targets.volume]),
+                             options=json.dumps(self.options.to_dict()))
+
+    def result(self, status: str, message: str) -> "RelaxResult":
+        o, X = self.options, self.mesh
+        # the loop's last evaluation is of this mesh: its state gives the reported terms
+        terms = energy(X, o.kappa_b, o.H0, state=self.current.state, **self.penalty_terms)
+        check_method = "regularized" if o.method != "regularized" else "lumped"
+        check = energy(X, o.kappa_b, o.H0, method=check_method, smoothing=o.smoothing)
+        q = quality(X)
+        return RelaxResult(
+            mesh=X, terms=terms, status=status, message=message, iterations=len(self.history),
+            wall_time_s=time.perf_counter() - self.started, targets=self.targets, history=self.history, quality=q,
+            gradient_norm=self.gradient_norm, relative_energy_change=self.relative_change, multipliers=self.lam,
+            sigma=self.current.sigma, H=self.current.state.kappa, e_check=check.e,
+            warnings=_result_warnings(terms.e, check.e, q, self_intersections(X).shape[0]), options=o)
+
+
+def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, checkpoint=None, resume=None,
+          **changes) -> RelaxResult:
     """Relax ``mesh`` to an equilibrium of W = 2 kappa_b int (H - H0)^2 at fixed area and volume.
 
     Parameters
     ----------
     mesh : Mesh
-        Closed starting shape. The result keeps its connectivity.
-    kappa_b : float
-        Bending modulus (> 0).
-    H0 : float
-        Spontaneous mean curvature (1/length), sign of H; Seifert's c0 = 2 H0 R0.
-    area, area_fraction : float, optional
-        Target area A0, absolute or as a fraction of the input area (default: input area).
-    volume, volume_fraction, reduced_volume : float, optional
-        Target volume (at most one): absolute, fraction of the input volume, or reduced
-        volume v in (0, 1] at the target area (default: input volume).
-    method, smoothing
-        Curvature discretization minimized (see :func:`helfrich.mean_curvature`). The
-        default ``"lumped"`` (vertex dihedral formula) is *coercive*: mesh-scale wrinkles
-        raise its energy. The regularized estimator smooths such wrinkles away and, when
-        minimized, lets the optimizer create them (measured: e 52 % below Seifert's value for
-        a v = 0.7 discocyte at 2.5k vertices), so it serves as the cross-check
-        ``RelaxResult.e_check`` of the final mesh rather than as the minimized energy.
-    optimizer : {"lbfgs", "gradient"}
-        L-BFGS in the H^1 metric (default) or the seed's plain H^1 descent.
-    max_iter : int
-        Iterations (each one gradient evaluation plus a line search).
-    gtol : float
-        Stop when the dual norm of the constrained gradient, ``R0 |g_c|_{B^-1} / (8 pi kappa_b)``,
-        falls below ``gtol`` ...
-    ftol : float
-        ... or the relative change of W over the last 10 iterations is below ``ftol``, with
-        the constraints at their targets.
-    normal_motion : bool
-        Move vertices along their normals only (tangential motion is left to the
-        redistribution step).
-    redistribute_every : int
-        Iterations between tangential redistributions (0: never).
-    volume_rate : float
-        Largest relative change of the volume constraint per iteration during the homotopy.
+        Closed starting shape. The result keeps its vertex numbering (Delaunay flips may
+        change the faces).
+    options : RelaxOptions or dict, optional
+        Every setting of the run (see :class:`helfrich.RelaxOptions`); defaults if omitted.
+    **changes
+        Options given directly (``reduced_volume=0.8, max_iter=500``), applied on top of
+        ``options``; unknown names raise ``ValueError``.
     callback : callable(iteration, mesh, record) -> bool or None, optional
         Called after every iteration; returning True stops with status ``interrupted``.
     checkpoint : path, optional
-        ``.npz`` file rewritten atomically every ``checkpoint_every`` iterations and at the end;
-        pass it as ``resume`` to continue.
+        ``.npz`` file rewritten atomically every ``checkpoint_every`` iterations and at the end
+        (vertices, faces, homotopy state, history, options); pass it as ``resume`` to continue.
     resume : path, optional
-        Continue from a checkpoint (vertices, homotopy state, history).
-    progress_every : int
-        Log one line every so many iterations (0: silent).
-    constraints : {"exact", "penalty"}
-        "exact" (default): area and volume held at their targets by Lagrange multipliers and
-        a Newton retraction. "penalty": the seed's c_A (``|S|`` - A0)^2 + c_V (``|Omega|`` - V0)^2
-        added to W instead (targets met only approximately, the more so the stiffer c).
-    c_A, c_V : float
-        Penalty stiffnesses for ``constraints="penalty"``.
-    remesh : bool
-        Delaunay edge flips (vertices kept, connectivity changed): three rounds of flips and
-        redistribution before starting for inputs with angles below 20 degrees (and flips with
-        every later redistribution for them), and flips for other meshes whenever their smallest
-        angle has fallen below 15 degrees; the smallest angle is checked every 5 iterations so
-        that redistribution and flips run early when triangles collapse. With ``remesh``, a run
-        that *stalls* on an input with creases sharper than 40 degrees (a box, a coarse
-        polyhedron) is restarted once, with the same targets (taken from the input), from the
-        input projected onto its moment ellipsoid (:func:`helfrich.remesh.onto_moment_ellipsoid`,
-        star-shaped inputs) or with its creases rounded off by implicit fairing
-        (:func:`helfrich.remesh.fair`), and says so in its message. Intended sharp features of
-        a start (an invagination) are kept unless they stall the run.
-        The returned mesh then has new faces on the same vertex numbering.
-    max_step : float
-        Largest vertex displacement per iteration, in mean edge lengths (> 0). Larger values
-        are safe (steps that fold triangles or raise the energy are halved) but waste trials.
-    initial_step : float, optional
-        First trial step, in mean edge lengths (default 0.2 for L-BFGS, 0.1 for the descent),
-        capped by ``max_step``.
+        Continue from a checkpoint of a run on the same start mesh.
 
     Returns
     -------
     RelaxResult
+
+    Notes
+    -----
+    Each iteration (:class:`Relaxation`): the gradient dW/dX is Riesz-mapped in the surface H1
+    metric B = K + M / R0^2, made tangent to the constraints by the multipliers (lambda_A,
+    lambda_V), turned into an L-BFGS (or plain descent) direction, optionally restricted to
+    the vertex normals, and searched along (Armijo backtracking, every trial retracted onto
+    the exact constraints, folding trials rejected). Volume targets far from the start are
+    reached by a homotopy of at most ``volume_rate`` per iteration.
+
+    The default estimator ``"lumped"`` is *coercive*: mesh-scale wrinkles raise its energy.
+    The regularized estimator smooths such wrinkles away and, when minimized, lets the
+    optimizer create them (measured: e 52 % below Seifert's value for a v = 0.7 discocyte at
+    2.5k vertices), so it serves as the cross-check ``RelaxResult.e_check`` of the final mesh.
+
+    With ``remesh``, a run that *stalls* on an input with creases sharper than 40 degrees (a
+    box, a coarse polyhedron) is restarted once, with the same targets, from the input
+    projected onto its moment ellipsoid (star-shaped inputs) or with its creases faired, and
+    says so in its message.
 
     Examples
     --------
@@ -265,264 +618,24 @@ def relax(mesh, *, kappa_b=1.0, H0=0.0, area=None, volume=None, reduced_volume=N
     >>> res.status, round(res.reduced_volume, 4)
     ('converged', 0.9)
     """
-    arguments = dict(locals())  # as given, for the one restart of a stalled creased start
-    t_start = time.perf_counter()
-    kappa_b, H0, *_ = check_parameters(kappa_b, H0)
-    if optimizer not in OPTIMIZERS:
-        raise ValueError(f"unknown optimizer {optimizer!r}; choose one of {', '.join(OPTIMIZERS)}")
-    if int(max_iter) != max_iter or max_iter < 0:
-        raise ValueError(f"max_iter must be a non-negative integer, got {max_iter!r}")
-    for name, val in (("max_step", max_step), ("initial_step", initial_step)):
-        if val is not None and not (isinstance(val, numbers.Real) and not isinstance(val, bool) and math.isfinite(val) and val > 0):
-            raise ValueError(f"{name} must be a positive number of mean edge lengths, got {val!r}")
-    if not (0 < volume_rate <= 0.5):
-        raise ValueError(f"volume_rate must be in (0, 0.5], got {volume_rate}")
-    targets = resolve_targets(mesh, area=area, volume=volume, reduced_volume=reduced_volume,
-                              area_fraction=area_fraction, volume_fraction=volume_fraction)
-    if constraints not in ("exact", "penalty"):
-        raise ValueError(f"constraints must be 'exact' or 'penalty', got {constraints!r}")
-    penalty = constraints == "penalty"
-    if penalty:
-        check_parameters(kappa_b, H0, targets.area, targets.volume, c_A, c_V)
-        if c_A <= 0 and c_V <= 0:
-            raise ValueError("constraints='penalty' needs c_A > 0 and/or c_V > 0")
-    history: list = []
-    X = mesh
-    if not penalty and not math.isclose(X.area, targets.area, rel_tol=1e-12):
-        # reach the target area by a uniform scaling (exact, keeps the shape and v); a homotopy
-        # in area and volume together can drive v past 1 and empty the constraint set
-        c = X.vertices.mean(axis=0)
-        X = X.with_vertices(c + math.sqrt(targets.area / X.area) * (X.vertices - c))
-    irregular_input = remesh and resume is None and quality(X)["min_angle_deg"] < 20.0
-    if irregular_input:
-        # poor input triangles (slivers, caps): Delaunay flips and tangential redistribution,
-        # which keep the vertices on the input surface to first order
-        for _ in range(3):
-            X, _ = delaunay_flips(X)
-            X = redistribute_tangentially(X, sweeps=3)
-        X, _ = delaunay_flips(X)
-    A_t, V_t = targets.area if not penalty else X.area, X.volume  # homotopy state: current constraint values
-    it0 = 0
-    if resume is not None:
-        ck = np.load(resume, allow_pickle=False)
-        if ck["vertices"].shape != mesh.vertices.shape or ck["faces"].shape != mesh.faces.shape:
-            raise MeshError(f"checkpoint '{resume}' belongs to a mesh with other connectivity "
-                            f"({ck['vertices'].shape[0]} vertices, {ck['faces'].shape[0]} faces)")
-        # edge flips may have changed the connectivity on the same vertices
-        X = mesh.with_vertices(ck["vertices"]) if np.array_equal(ck["faces"], mesh.faces) else Mesh(ck["vertices"], ck["faces"])
-        A_t, V_t = float(ck["A_t"]), float(ck["V_t"])
-        it0 = int(ck["iteration"])
-        history = json.loads(str(ck["history"]))
-    R0 = math.sqrt(targets.area / (4 * math.pi))
-    kw = dict(kappa_b=kappa_b, H0=H0, method=method, smoothing=smoothing)
-    scale = 8 * math.pi * kappa_b
-
-    def at_target():
-        return penalty or (A_t == targets.area and V_t == targets.volume)
-
-    pen = dict(area=targets.area, volume=targets.volume, c_A=c_A, c_V=c_V) if penalty else {}
-
-    def evaluate(m):
-        return energy_and_gradient(m, **kw, **pen)
-
-    def objective(m):
-        return energy(m, **kw, **pen).total
-
-    directions = None  # smooth constraint-correction fields (H1 representers of dA, dV)
-
-    def place(m):  # onto the constraints (exact mode); penalties need no retraction
-        return (m, 0.0) if penalty else retract(m, A_t, V_t, directions=directions)
-
-    step_scale = [1.0]  # shrinks when a homotopy step folds the mesh
-
-    def advance_homotopy():
-        nonlocal A_t, V_t
-        r = volume_rate * step_scale[0]
-        A_t = targets.area if abs(A_t - targets.area) <= r * A_t else A_t + math.copysign(r * A_t, targets.area - A_t)
-        V_t = targets.volume if abs(V_t - targets.volume) <= r * V_t else V_t + math.copysign(r * V_t, targets.volume - V_t)
-
-    def save_checkpoint(m, iteration):
-        if checkpoint is not None:
-            _atomic_save_npz(Path(checkpoint), vertices=m.vertices, faces=m.faces, A_t=A_t, V_t=V_t,
-                             iteration=iteration, history=json.dumps(history),
-                             targets=np.array([targets.area, targets.volume]))
-
-    status, message = "max_iterations", f"reached max_iter = {max_iter} iterations"
-    X, _ = place(X)
-    cur = evaluate(X)
-    s_list: list = []
-    y_list: list = []
-    step = None  # gradient optimizer's adaptive step / first L-BFGS scaling
-    gnorm = rel_change = math.nan
-    lam = (math.nan, math.nan)
-    it = it0
-    metric, metric_it = None, it0
-    # the sparse factor costs ~n^1.5 against ~n for an iteration: refactor less often on large
-    # meshes so that its share stays the same (every 10 iterations up to 40k vertices, 20 at 160k)
-    metric_every = max(METRIC_EVERY, int(round(METRIC_EVERY * math.sqrt(X.n_vertices / 40_000))))
-    try:
-        for it in range(it0 + 1, it0 + max_iter + 1):
-            if metric is None or it - metric_it >= metric_every:  # any SPD metric is valid: refactor now and then
-                metric, metric_it = _Metric(X, R0, normal_motion), it
-            elif normal_motion:
-                metric.normals = vertex_normals(X.vertices, X.faces)
-            if not at_target():
-                ZC = metric.solve(np.concatenate([cur.area_gradient, cur.volume_gradient], axis=1))
-                directions = (ZC[:, 0:3], ZC[:, 3:6])
-                A_prev, V_prev = A_t, V_t
-                for _ in range(6):  # a step that folds the mesh is halved, up to 6 times
-                    advance_homotopy()
-                    Xn, res = place(X)
-                    if res <= RETRACTION_TOL and not _folded(X.vertices, Xn.vertices, X.faces):
-                        break
-                    A_t, V_t = A_prev, V_prev
-                    step_scale[0] *= 0.5
-                else:
-                    status, message = "mesh_degenerate", "constraint homotopy step folded the mesh even when shortened 64x"
-                    break
-                X, cur = Xn, evaluate(Xn)
-                s_list.clear(), y_list.clear()
-            W, g = (cur.total, cur.gradient) if penalty else (cur.terms.bending, cur.bending_gradient)
-            if not (np.isfinite(W) and np.all(np.isfinite(g))):
-                status, message = "non_finite", "energy or gradient is not finite"
-                break
-            Z = metric.solve(np.concatenate([g, cur.area_gradient, cur.volume_gradient], axis=1))
-            Zg, ZA, ZV = Z[:, 0:3], Z[:, 3:6], Z[:, 6:9]
-            directions = (ZA, ZV)
-            gA, gV = cur.area_gradient, cur.volume_gradient
-            gram = np.array([[np.sum(gA * ZA), np.sum(gA * ZV)], [np.sum(gV * ZA), np.sum(gV * ZV)]])
-            lam = (0.0, 0.0) if penalty else tuple(np.linalg.solve(gram, [np.sum(gA * Zg), np.sum(gV * Zg)]))
-            gc = g - lam[0] * gA - lam[1] * gV
-            zc = Zg - lam[0] * ZA - lam[1] * ZV
-            gnorm = R0 * math.sqrt(max(np.sum(gc * zc), 0.0)) / scale
-            rel_change = (abs(history[-10]["energy"] - W) / max(abs(W), 1e-300)
-                          if len(history) >= 10 and history[-10].get("at_target") else math.nan)
-            if (at_target() and gnorm >= gtol and rel_change < ftol and gnorm > STALL_GNORM
-                    and np.degrees(corner_angles(X.vertices, X.faces).min()) < STALL_ANGLE_DEG):
-                status = "stalled"
-                message = (f"the energy changed by {rel_change:.1e} over 10 iterations but the dual gradient norm is "
-                           f"{gnorm:.2e}: collapsed triangles or a crease the mesh cannot relax; start from a "
-                           "smoother shape, or refine")
-                break
-            if at_target() and (gnorm < gtol or rel_change < ftol):
-                status = "converged"
-                message = (f"dual gradient norm {gnorm:.3e} < gtol {gtol:g}" if gnorm < gtol
-                           else f"relative energy change {rel_change:.3e} over 10 iterations < ftol {ftol:g}")
-                break
-            # --- direction
-            if optimizer == "lbfgs":
-                p = -_two_loop(gc, zc, s_list, y_list, metric)
-            else:
-                p = -zc
-            slope = float(np.sum(gc * p))
-            if slope >= 0:  # not a descent direction any more: restart from the Riesz gradient
-                s_list.clear(), y_list.clear()
-                p = -zc
-                slope = float(np.sum(gc * p))
-            # --- step: at most a fraction of the mean edge per iteration
-            h = math.sqrt(X.area / X.n_faces)
-            pmax = float(np.linalg.norm(p, axis=1).max())
-            t_cap = max_step * h / pmax
-            if optimizer == "lbfgs":
-                t = 1.0 if s_list else (initial_step or 0.2) * h / pmax
-            else:
-                t = step if step is not None else (initial_step or 0.1) * h / pmax
-            t = min(t, t_cap)
-            accepted = False
-            old = face_normals_and_areas(X.vertices, X.faces)  # the same for every trial
-            for _ in range(30):
-                Xn, res = place(X.with_vertices(X.vertices + t * p))
-                # a trial the Newton retraction cannot bring back onto the constraints (a step
-                # far beyond the linearisation) is rejected like a folding one
-                if res <= RETRACTION_TOL and not _folded(X.vertices, Xn.vertices, X.faces, old=old):
-                    Wn = objective(Xn)
-                    if np.isfinite(Wn) and Wn <= W + 1e-4 * t * slope:
-                        accepted = True
-                        break
-                t *= 0.5
-                if optimizer == "gradient":
-                    step = t
-            if not accepted:
-                if not at_target():
-                    continue
-                status, message = "line_search_failed", "no step decreased the energy (30 halvings)"
-                break
-            new = evaluate(Xn)
-            if optimizer == "lbfgs":
-                # pairs in the metric of the constrained gradients; keep only curvature-positive ones
-                gA2, gV2 = new.area_gradient, new.volume_gradient
-                g_new = new.gradient if penalty else new.bending_gradient
-                gc_new = g_new - lam[0] * gA2 - lam[1] * gV2
-                s, y = Xn.vertices - X.vertices, gc_new - gc
-                if np.sum(s * y) > 1e-12 * math.sqrt(np.sum(s * s) * np.sum(y * y)):
-                    s_list.append(s), y_list.append(y)
-                    if len(s_list) > memory:
-                        s_list.pop(0), y_list.pop(0)
-            else:
-                step = 1.5 * t
-            X, cur = Xn, new
-            W_before_redistribution = None
-            due = redistribute_every and (it % redistribute_every == 0 or (
-                it % QUALITY_EVERY == 0 and np.degrees(corner_angles(X.vertices, X.faces).min()) < 10.0))
-            if due:  # on schedule, or early when triangles are collapsing
-                Xr = redistribute_tangentially(X)
-                nflips = 0
-                # flips change the lumped energy by up to ~1e-2 (connectivity dependence) and break
-                # the symmetry of structured meshes: on good inputs only once triangles degrade
-                if remesh and (irregular_input or quality(Xr)["min_angle_deg"] < 15.0):
-                    Xr, nflips = delaunay_flips(Xr, max_passes=3)
-                Xr, res = place(Xr)
-                if res <= RETRACTION_TOL and not _inverted(X.vertices, X.faces, Xr.vertices, Xr.faces):
-                    W_before_redistribution = cur.total if penalty else cur.terms.bending
-                    X, cur = Xr, evaluate(Xr)
-                    s_list.clear(), y_list.clear()
-                    if nflips:  # new connectivity: new metric
-                        metric = None
-            rec = {"iteration": it, "energy": cur.total if penalty else cur.terms.bending, "e": cur.terms.e,
-                   "reduced_volume": cur.terms.reduced_volume, "area": cur.terms.area, "volume": cur.terms.volume,
-                   "gradient_norm": gnorm, "step": t, "at_target": at_target(),
-                   "lambda_area": lam[0], "lambda_volume": lam[1], "time_s": time.perf_counter() - t_start,
-                   "energy_before_redistribution": W_before_redistribution}
-            if it % 10 == 0 or it == it0 + 1:
-                rec.update(quality(X))
-            history.append(rec)
-            if progress_every and it % progress_every == 0:
-                log(f"it {it:5d}  W {rec['energy']:.8g}  e {rec['e']:.6f}  v {rec['reduced_volume']:.6f}  "
-                    f"|g| {gnorm:.2e}  step {t:.2e}")
-            if checkpoint is not None and it % checkpoint_every == 0:
-                save_checkpoint(X, it)
-            if callback is not None and callback(it, X, rec):
-                status, message = "interrupted", "stopped by the callback"
-                break
-        else:
-            it = it0 + max_iter
-    except KeyboardInterrupt:
-        status, message = "interrupted", "interrupted (Ctrl-C); the last accepted mesh is returned"
-    save_checkpoint(X, it)
-    if status == "stalled" and remesh and resume is None and not _restarted and max_dihedral_deg(mesh) > CREASE_DEG:
-        # a creased start that still ends in collapsed triangles: a start is only a guess and
-        # the targets come from the input, so restart once from a smooth stand-in. The moment
-        # ellipsoid keeps the proportions and is smooth at every resolution; fairing rounds a
-        # box's edges over ~2h only (measured: not enough at 6k vertices)
-        smooth, star = onto_moment_ellipsoid(mesh)
-        how = "projected onto its moment ellipsoid" if star else "with its creases faired"
-        again = relax(**{**arguments, "mesh": smooth if star else fair(mesh, max_dihedral=FAIRED_DEG)[0],
-                         "area": targets.area, "volume": targets.volume, "reduced_volume": None,
-                         "area_fraction": None, "volume_fraction": None, "_restarted": True})
-        again.message += (f" (restarted from the input {how}, after the first attempt stalled "
-                          f"at e = {energy(X, kappa_b, H0, method=method, smoothing=smoothing).e:.4f} in {len(history)} iterations)")
-        again.wall_time_s += time.perf_counter() - t_start
-        return again
-    terms = energy(X, kappa_b, H0, method=method, smoothing=smoothing, **pen)
-    check = energy(X, kappa_b, H0, method="regularized" if method != "regularized" else "lumped", smoothing=smoothing)
-    q = quality(X)
-    return RelaxResult(
-        mesh=X, terms=terms, status=status, message=message, iterations=len(history),
-        wall_time_s=time.perf_counter() - t_start, targets=targets, history=history, quality=q,
-        gradient_norm=gnorm, relative_energy_change=rel_change, multipliers=lam, sigma=cur.sigma, H=cur.state.kappa,
-        e_check=check.e, warnings=_result_warnings(terms.e, check.e, q, self_intersections(X).shape[0]),
-    )
-
+    opts = RelaxOptions.coerce(options, **changes)
+    targets = opts.targets(mesh)
+    first = Relaxation(mesh, opts, targets, callback=callback, checkpoint=checkpoint, resume=resume).run()
+    if not (first.status == "stalled" and opts.remesh and resume is None and max_dihedral_deg(mesh) > CREASE_DEG):
+        return first
+    # a creased start that still ends in collapsed triangles: a start is only a guess and the
+    # targets come from the input, so restart once from a smooth stand-in. The moment ellipsoid
+    # keeps the proportions and is smooth at every resolution; fairing rounds a box's edges over
+    # ~2h only (measured: not enough at 6k vertices)
+    smooth, star = onto_moment_ellipsoid(mesh)
+    how = "projected onto its moment ellipsoid" if star else "with its creases faired"
+    start = smooth if star else fair(mesh, max_dihedral=FAIRED_DEG)[0]
+    again = Relaxation(start, opts, targets, callback=callback, checkpoint=checkpoint).run()
+    again.message += (f" (restarted from the input {how}, after the first attempt stalled "
+                      f"at e = {first.e:.4f} in {first.iterations} iterations)")
+    again.wall_time_s += first.wall_time_s
+    again.restarted_from = first
+    return again
 
 DISAGREEMENT = 0.02
 
@@ -566,38 +679,35 @@ def _two_loop(g, z, s_list, y_list, metric) -> np.ndarray:
     return r
 
 
-def relax_coarse_to_fine(mesh, *, levels: int = 2, accuracy: float | None = None, log=print, **kwargs):
+def relax_coarse_to_fine(mesh, options: RelaxOptions | dict | None = None, *, levels: int = 2,
+                         accuracy: float | None = None, callback=None, checkpoint=None, **changes) -> RelaxResult:
     """Relax ``mesh``, then Loop-subdivide and relax again, up to ``levels`` refinements.
 
     The energy converges at second order in h, so the error of level L is estimated from
     two levels as ``|e_L - e_(L-1)|`` / 3 (Richardson). With ``accuracy`` (relative, e.g. 0.01
     for 1 %) refinement stops as soon as that estimate is below it: a user asking for 1 %
-    gets the coarsest mesh that delivers it. Targets (area, volume, reduced volume, ...) are
-    resolved once on the input so every level solves the same problem.
+    gets the coarsest mesh that delivers it. Targets are resolved once on the input so every
+    level solves the same problem. ``options``, ``changes``, ``callback`` and ``checkpoint``
+    as in :func:`relax` (every level rewrites the checkpoint).
 
     Returns the last level's :class:`RelaxResult`, with ``levels`` (list of per-level dicts:
     vertices, e, iterations, seconds, error_estimate) attached.
     """
-    from .remesh import loop_subdivide
-
-    if levels < 0:
-        raise ValueError(f"levels must be >= 0, got {levels}")
-    if accuracy is not None and not accuracy > 0:
-        raise ValueError(f"accuracy must be > 0, got {accuracy}")
-    t = resolve_targets(mesh, area=kwargs.pop("area", None), volume=kwargs.pop("volume", None),
-                        reduced_volume=kwargs.pop("reduced_volume", None),
-                        area_fraction=kwargs.pop("area_fraction", None), volume_fraction=kwargs.pop("volume_fraction", None))
+    integer("levels", levels)
+    if accuracy is not None:
+        finite_number("accuracy", accuracy, positive=True)
+    opts = RelaxOptions.coerce(options, **changes)
+    opts = opts.with_targets(opts.targets(mesh))
     per_level = []
     res = None
     current = mesh
     for level in range(levels + 1):
-        res = relax(current, area=t.area, volume=t.volume, **kwargs)
+        res = relax(current, opts, callback=callback, checkpoint=checkpoint)
         est = abs(res.e - per_level[-1]["e"]) / 3.0 / res.e if per_level else math.nan
         per_level.append({"level": level, "vertices": res.mesh.n_vertices, "e": res.e, "status": res.status,
                           "iterations": res.iterations, "seconds": res.wall_time_s, "error_estimate": est})
-        if log:
-            log(f"level {level}: {res.mesh.n_vertices} vertices, e = {res.e:.6f}, {res.status}, "
-                f"{res.iterations} iterations, {res.wall_time_s:.1f} s" + (f", error ~ {est:.1e}" if per_level[1:] else ""))
+        logger.info("level %d: %d vertices, e = %.6f, %s, %d iterations, %.1f s%s", level, res.mesh.n_vertices,
+                    res.e, res.status, res.iterations, res.wall_time_s, f", error ~ {est:.1e}" if per_level[1:] else "")
         if res.status not in ("converged", "max_iterations") or level == levels:
             break
         if accuracy is not None and est < accuracy:

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from .geometry import corner_angles, edge_lengths, face_normals_and_areas, sum_at_vertices, vertex_areas, vertex_normals
+from .solvers import SPDSolver, stiffness_solver_method
 
 __all__ = ["quality", "redistribute_tangentially", "fair", "onto_moment_ellipsoid", "max_dihedral_deg", "loop_subdivide",
            "delaunay_flips"]
@@ -67,7 +68,6 @@ def fair(mesh, max_dihedral: float = 30.0, max_rounds: int = 3, length: float | 
     Connectivity is kept. Returns (new mesh, rounds done).
     """
     from .assembly import mass_matrix, stiffness_matrix
-    from .solvers import SPDSolver
 
     X = mesh.vertices
     m = mesh
@@ -79,7 +79,7 @@ def fair(mesh, max_dihedral: float = 30.0, max_rounds: int = 3, length: float | 
         M = mass_matrix(X, t)
         ell = float(2.0 * np.sqrt(M.sum() / t.n_faces)) if length is None else float(length)
         A = M + ell**2 * stiffness_matrix(X, t)
-        X = SPDSolver(A, "direct" if X.shape[0] <= 250_000 else "cg").solve(M @ X)
+        X = SPDSolver(A, stiffness_solver_method(X.shape[0])).solve(M @ X)
         # the flow shrinks the surface: rescale to the input area about the centroid, so that
         # repeated rounds keep smoothing at the same length instead of collapsing it
         c = X.mean(axis=0)

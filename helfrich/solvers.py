@@ -10,7 +10,11 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["SPDSolver"]
+__all__ = ["SPDSolver", "DIRECT_MAX_UNKNOWNS", "stiffness_solver_method"]
+
+DIRECT_MAX_UNKNOWNS = 250_000
+"""Largest stiffness-dominated system (H1 metric, fairing) factored directly; above it the
+sparse factor's fill outgrows a laptop's memory and CG is used instead."""
 
 _CONTROLLER = None
 
@@ -18,13 +22,19 @@ _CONTROLLER = None
 def _one_blas_thread():
     """Context limiting BLAS to one thread: the dot products inside CG are small and
     OpenBLAS's threading makes them many times slower on busy 2-core machines
-    (see shared/docs/platform.md)."""
+    (measured: see benchmarks/RESULTS.md)."""
     global _CONTROLLER
     if _CONTROLLER is None:
         from threadpoolctl import ThreadpoolController
 
         _CONTROLLER = ThreadpoolController()
     return _CONTROLLER.limit(limits=1, user_api="blas")
+
+
+def stiffness_solver_method(n: int) -> str:
+    """"direct" up to :data:`DIRECT_MAX_UNKNOWNS` unknowns, "cg" above: for K-dominated
+    matrices, on which CG needs hundreds of iterations."""
+    return "direct" if n <= DIRECT_MAX_UNKNOWNS else "cg"
 
 
 class SPDSolver:

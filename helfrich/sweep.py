@@ -19,34 +19,48 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import math
+import logging
 import os
 import platform
 import time
 import traceback
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import as_completed as futures_completed
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["sweep", "sweep_points", "sweep_report", "classify_shape", "SHAPES", "main"]
+from ._version import __version__
+from .generators import branch_start
+from .geometry import vertex_areas
+from .io import file_sha256, read, write, write_json, write_jsonl
+from .optimize import relax
+from .options import RelaxOptions
+from .validate import finite_number
+
+__all__ = ["sweep", "sweep_points", "sweep_report", "classify_shape", "SHAPES"]
+
+logger = logging.getLogger(__name__)
 
 SHAPES = ("sphere", "prolate", "oblate")
 DONE_STATUSES = ("converged",)
 
 
 def _start_mesh(shape: str, v: float, resolution: int):
-    from .generators import branch_start
-    from .io import read
-
     return branch_start(shape, v, resolution) if shape in SHAPES else read(shape)  # else: a user mesh
 
 
 def classify_shape(mesh, H) -> str:
     """Branch of a relaxed shape from its principal axes (a0 <= a1 <= a2 = 1) and H:
     "stomatocyte" (a region of negative H covering over 20 % of the area, up-down asymmetric),
-    "sphere", "prolate" (two short axes alike) or "oblate" (two long axes alike)."""
-    from .geometry import vertex_areas
+    "sphere", "prolate" (two short axes alike) or "oblate" (two long axes alike).
 
+    Parameters
+    ----------
+    mesh : Mesh
+    H : (n,) float64
+        Nodal mean curvature (sign convention of :mod:`helfrich`).
+    """
     X = mesh.vertices - mesh.vertices.mean(axis=0)
     evals, evecs = np.linalg.eigh(X.T @ X)
     a = np.sqrt(evals / evals.max())
@@ -66,13 +80,13 @@ def point_id(shape: str, H0: float, kappa_b: float, v: float) -> str:
     return f"{label}_H0={H0:g}_kb={kappa_b:g}_v={v:g}_{digest}"
 
 
-def _run_chain(out_dir: str, chain: list, resolution: int, continuation: bool, relax_kwargs: dict) -> list:
-    """Run the points of one chain in order (a task on a worker). Returns their records."""
-    from . import __version__
-    from .io import read, write
-    from .optimize import relax
-    from .io import write_json, write_jsonl
+def point_options(options: RelaxOptions, point: dict) -> RelaxOptions:
+    """The options of one grid point: the sweep's options with its kappa_b, H0 and v."""
+    return options.replace(kappa_b=point["kappa_b"], H0=point["H0"], reduced_volume=point["v"], progress_every=0)
 
+
+def _run_chain(out_dir: str, chain: list, resolution: int, continuation: bool, options: RelaxOptions) -> list:
+    """Run the points of one chain in order (a task on a worker). Returns their records."""
     records = []
     previous = None
     for p in chain:
@@ -87,8 +101,7 @@ def _run_chain(out_dir: str, chain: list, resolution: int, continuation: bool, r
         t0 = time.perf_counter()
         try:
             start = previous if (continuation and previous is not None) else _start_mesh(p["shape"], p["v"], resolution)
-            r = relax(start, kappa_b=p["kappa_b"], H0=p["H0"], reduced_volume=p["v"], progress_every=0, log=None,
-                      **relax_kwargs)
+            r = relax(start, point_options(options, p))
             folder.mkdir(parents=True, exist_ok=True)
             write(folder / "mesh.vtu", r.mesh, point_data={"H": r.H})
             write_jsonl(folder / "history.jsonl", r.history)
@@ -123,14 +136,12 @@ def _validate(reduced_volumes, H0s, kappa_bs, shapes):
     if not reduced_volumes:
         raise ValueError("give at least one reduced volume")
     for v in reduced_volumes:
-        if not (isinstance(v, (int, float)) and 0 < v <= 1):
+        if not finite_number("reduced volume", v, positive=True) <= 1:
             raise ValueError(f"reduced volumes must be in (0, 1], got {v!r}")
     for kb in kappa_bs:
-        if not (isinstance(kb, (int, float)) and math.isfinite(kb) and kb > 0):
-            raise ValueError(f"kappa_b values must be > 0, got {kb!r}")
+        finite_number("kappa_b", kb, positive=True)
     for h in H0s:
-        if not (isinstance(h, (int, float)) and math.isfinite(h)):
-            raise ValueError(f"H0 values must be finite numbers, got {h!r}")
+        finite_number("H0", h)
     for s in shapes:
         if s not in SHAPES and not Path(s).is_file():
             raise ValueError(f"shape {s!r} is neither one of {', '.join(SHAPES)} nor a mesh file")
@@ -140,17 +151,13 @@ class _LocalPool:
     """Local processes with the interface the sweep needs (submit, as_completed, close)."""
 
     def __init__(self, workers):
-        from concurrent.futures import ProcessPoolExecutor
-
         self.pool = ProcessPoolExecutor(max_workers=workers)
 
     def submit(self, fn, *args):
         return self.pool.submit(fn, *args)
 
     def as_completed(self, futures):
-        from concurrent.futures import as_completed
-
-        return as_completed(futures)
+        return futures_completed(futures)
 
     def close(self):
         self.pool.shutdown(wait=True, cancel_futures=True)
@@ -179,8 +186,6 @@ class _DaskPool:
 
 
 def _write_manifest(out: Path, meta: dict, records: dict) -> None:
-    from .io import write_json
-
     status = {pid: {k: r.get(k) for k in ("status", "e", "reduced_volume", "shape", "H0", "kappa_b", "v", "message")}
               for pid, r in records.items()}
     counts = {}
@@ -191,7 +196,7 @@ def _write_manifest(out: Path, meta: dict, records: dict) -> None:
 
 def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("prolate", "oblate"), resolution: int = 3,
           continuation: bool = True, workers: int | None = None, scheduler=None, retry_failed: bool = False,
-          log=print, **relax_kwargs) -> dict:
+          options: RelaxOptions | dict | None = None, **changes) -> dict:
     """Run (or resume) a sweep; returns {point id: summary dict}.
 
     Parameters
@@ -212,16 +217,21 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
         Dask scheduler address (``tcp://host:8786``) or client: the same tasks run there.
     retry_failed : bool
         Rerun points whose recorded status is not ``converged``.
-    **relax_kwargs
-        Passed to :func:`helfrich.relax` (max_iter, gtol, method, ...).
-    """
-    from . import __version__
+    options : RelaxOptions or dict, optional
+        Relaxation options of every point (kappa_b, H0 and the reduced volume come from the grid).
+    **changes
+        Options given directly (max_iter, gtol, method, ...), as in :func:`helfrich.relax`.
 
+    Progress is logged (logger ``helfrich.sweep``, level INFO).
+    """
     reduced_volumes, H0s, kappa_bs, shapes = list(reduced_volumes), list(H0s), list(kappa_bs), list(shapes)
     _validate(reduced_volumes, H0s, kappa_bs, shapes)
+    options = RelaxOptions.coerce(options, **changes)
+    pts = sweep_points(reduced_volumes, H0s, kappa_bs, shapes)
+    for p in pts:  # conflicting options (a fixed volume, ...) fail here, not in every worker
+        point_options(options, p)
     out = Path(out_dir)
     (out / "points").mkdir(parents=True, exist_ok=True)
-    pts = sweep_points(reduced_volumes, H0s, kappa_bs, shapes)
     records = {}
     for p in pts:
         f = out / "points" / p["id"] / "summary.json"
@@ -231,12 +241,10 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
                 p["rerun"] = True
             else:
                 records[p["id"]] = s
-    from .io import file_sha256
-
     inputs = {s: file_sha256(s) for s in shapes if s not in SHAPES}
     meta = {"version": __version__, "numpy": np.__version__, "python": platform.python_version(),
             "parameters": {"reduced_volumes": reduced_volumes, "H0s": H0s, "kappa_bs": kappa_bs, "shapes": shapes,
-                           "resolution": resolution, "continuation": continuation, "relax": relax_kwargs},
+                           "resolution": resolution, "continuation": continuation, "relax": options.to_dict()},
             "input_sha256": inputs, "backend": "dask" if scheduler is not None else "processes"}
     _write_manifest(out, meta, records)
     chains = {}
@@ -245,19 +253,17 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
     todo = [c for c in chains.values() if any(p["id"] not in records for p in c)]
     if not continuation:  # every point is its own task
         todo = [[p] for c in todo for p in c if p["id"] not in records]
-    if log:
-        n_run = sum(1 for c in todo for p in c if p["id"] not in records)
-        log(f"sweep {out}: {len(pts)} points, {len(records)} done, {n_run} to run in {len(todo)} task(s)")
+    n_run = sum(1 for c in todo for p in c if p["id"] not in records)
+    logger.info("sweep %s: %d points, %d done, %d to run in %d task(s)", out, len(pts), len(records), n_run, len(todo))
     if not todo:
         return records
     pool = _DaskPool(scheduler) if scheduler is not None else _LocalPool(workers or os.cpu_count())
     try:
-        futures = [pool.submit(_run_chain, str(out), c, resolution, continuation, relax_kwargs) for c in todo]
+        futures = [pool.submit(_run_chain, str(out), c, resolution, continuation, options) for c in todo]
         for fut in pool.as_completed(futures):
             for s in fut.result():
                 records[s["id"]] = s
-                if log:
-                    log(f"  {s['id']}: {s['status']}" + (f", e = {s['e']:.4f}" if "e" in s else f" ({s['message']})"))
+                logger.info("  %s: %s%s", s["id"], s["status"], f", e = {s['e']:.4f}" if "e" in s else f" ({s['message']})")
             _write_manifest(out, meta, records)
     finally:
         pool.close()
@@ -265,8 +271,9 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
 
 
 def sweep_report(out_dir, chart: str | None = None) -> str:
-    """Markdown table of a sweep folder (and a phase-diagram PNG with Seifert's branches)."""
-    from .charts import phase_diagram_chart
+    """Markdown table of a sweep folder (and a phase-diagram PNG with Seifert's branches, which
+    needs the ``viz`` extra)."""
+    from .charts import phase_diagram_chart  # matplotlib: optional
 
     out = Path(out_dir)
     rows = [json.loads(f.read_text()) for f in sorted((out / "points").glob("*/summary.json"))]
@@ -287,38 +294,3 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
         if pts:
             phase_diagram_chart(pts, chart, title=f"sweep {out.name}")
     return table
-
-
-def main(argv=None) -> int:
-    """``helfrich-sweep``: run, resume or report a parameter study."""
-    import argparse
-    import sys
-
-    def floats(s):
-        return [float(x) for x in s.split(",") if x.strip()]
-
-    p = argparse.ArgumentParser(prog="helfrich-sweep", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("out", help="sweep folder (resumed if it exists)")
-    p.add_argument("--reduced-volume", type=floats, default=[0.9, 0.8, 0.7], help="comma-separated v values")
-    p.add_argument("--H0", type=floats, default=[0.0], help="comma-separated spontaneous curvatures (1/length)")
-    p.add_argument("--kappa-b", type=floats, default=[1.0], help="comma-separated bending moduli")
-    p.add_argument("--shapes", default="prolate,oblate", help="comma-separated: sphere, prolate, oblate or mesh files")
-    p.add_argument("--resolution", type=int, default=3, help="icosphere level of generated starts (default 3)")
-    p.add_argument("--no-continuation", action="store_true", help="start every point from its generated shape")
-    p.add_argument("--workers", type=int, help="local processes (default: CPU count)")
-    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.1:8786 (needs helfrich[dask])")
-    p.add_argument("--retry-failed", action="store_true", help="rerun points whose status is not converged")
-    p.add_argument("--max-iter", type=int, default=2000, help="relaxation iterations per point (default 2000)")
-    p.add_argument("--report", action="store_true", help="only print the table and write OUT/phase.png")
-    args = p.parse_args(argv)
-    try:
-        if not args.report:
-            sweep(args.out, args.reduced_volume, H0s=args.H0, kappa_bs=args.kappa_b, shapes=args.shapes.split(","),
-                  resolution=args.resolution, continuation=not args.no_continuation, workers=args.workers,
-                  scheduler=args.scheduler, retry_failed=args.retry_failed, max_iter=args.max_iter)
-        print(sweep_report(args.out, chart=str(Path(args.out) / "phase.png")))
-    except (ValueError, OSError, ImportError) as exc:
-        print(f"helfrich-sweep: error: {exc}", file=sys.stderr)
-        return 2
-    return 0

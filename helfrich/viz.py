@@ -133,7 +133,8 @@ print("ok")
 
 
 def snapshot(mesh, path, scalars="mean_curvature", *, views=("iso",), window_size=(1280, 960), show_edges=False,
-             cmap="coolwarm", clim=None, title=None, H0: float = 0.0, timeout: float = 120.0) -> Path:
+             cmap="coolwarm", clim=None, title=None, H0: float = 0.0, timeout: float = 120.0,
+             label: str | None = None) -> Path:
     """Render ``mesh`` off-screen to a PNG.
 
     Parameters
@@ -150,6 +151,8 @@ def snapshot(mesh, path, scalars="mean_curvature", *, views=("iso",), window_siz
     window_size : (width, height) per panel, at least 1024 x 768 by default.
     show_edges, cmap, clim, title
         Rendering options; ``clim`` defaults to a symmetric range for signed fields.
+    label : str, optional
+        Colour-bar title (default "H", "H - H0" or "value" for an array).
 
     Raises
     ------
@@ -174,12 +177,12 @@ def snapshot(mesh, path, scalars="mean_curvature", *, views=("iso",), window_siz
             values = None
         else:
             values = mean_curvature(mesh) - (H0 if scalars == "H_minus_H0" else 0.0)
-            label = "H" if scalars == "mean_curvature" else "H - H0"
+            label = label or ("H" if scalars == "mean_curvature" else "H - H0")
     else:
         values = np.asarray(scalars, dtype=float)
         if values.shape != (mesh.n_vertices,):
             raise ValueError(f"scalars array must have shape ({mesh.n_vertices},), got {values.shape}")
-        label = "value"
+        label = label or "value"
     if values is not None and clim is None:
         lo, hi = float(np.percentile(values, 1)), float(np.percentile(values, 99))
         clim = [lo, hi] if lo > 0 or hi < 0 else [-max(-lo, hi), max(-lo, hi)]

@@ -5,7 +5,8 @@ import pytest
 
 import helfrich
 
-from helfrich import charts
+from helfrich import charts, studies
+from helfrich.cli import chart as chart_cli
 
 
 def png_size(path):
@@ -15,7 +16,7 @@ def png_size(path):
 
 
 def test_convergence_study_and_chart(tmp_path):
-    rows = charts.convergence_study("sphere", irregular=True, methods=("regularized", "lumped"), sizes=(642, 2562))
+    rows = studies.convergence_study("sphere", irregular=True, methods=("regularized", "lumped"), sizes=(642, 2562))
     assert len(rows) == 4 and {r["method"] for r in rows} == {"regularized", "lumped"}
     reg = sorted((r["h"], abs(r["rel_error"])) for r in rows if r["method"] == "regularized")
     assert reg[0][1] < reg[1][1]  # finer mesh, smaller error
@@ -23,13 +24,13 @@ def test_convergence_study_and_chart(tmp_path):
     assert png_size(p)[1] > 600
     assert png_size(charts.pareto_chart(rows, tmp_path / "p.png"))[1] > 600
     with pytest.raises(ValueError, match="family must be one of"):
-        charts.convergence_study("cube")
+        studies.convergence_study("cube")
 
 
 def test_phase_diagram_points_follow_seifert(tmp_path):
     from helfrich.reference_data import SEIFERT_OBLATE, SEIFERT_PROLATE
 
-    pts = charts.phase_diagram_points(volumes=(0.8,), resolution=3)
+    pts = studies.phase_diagram_points(volumes=(0.8,), resolution=3)
     e = {b: e for _, e, b in pts}
     assert abs(e["prolate"] / SEIFERT_PROLATE[0.8] - 1) < 0.015 and abs(e["oblate"] / SEIFERT_OBLATE[0.8] - 1) < 0.015
     assert png_size(charts.phase_diagram_chart(pts, tmp_path / "ph.png"))[1] > 600
@@ -40,47 +41,25 @@ def test_phase_diagram_points_follow_seifert(tmp_path):
                                   ["phase", "--volumes", "0.9", "--resolution", "2"]])
 def test_chart_cli(argv, tmp_path, capsys):
     out = tmp_path / "x.png"
-    assert charts.main(argv + ["-o", str(out)]) == 0
+    assert chart_cli.main(argv + ["-o", str(out)]) == 0
     assert out.exists() and "wrote" in capsys.readouterr().out
 
 
 def test_history_cli(tmp_path):
-    from helfrich.cli import main
+    from helfrich.cli.relax import main
 
     run = tmp_path / "r.vtu"
     assert main(["--generate", "ellipsoid", "--axes", "1,1,1.6", "--resolution", "2", "--reduced-volume", "0.9",
                  "-o", str(run), "-q"]) == 0
     hist = run.with_suffix(".history.jsonl")
     assert json.loads(hist.read_text().splitlines()[0])["iteration"] == 1
-    assert charts.main(["history", str(hist), "-o", str(tmp_path / "h.png")]) == 0
-    assert charts.main(["history", str(tmp_path / "missing.jsonl"), "-o", str(tmp_path / "m.png")]) == 2
+    assert chart_cli.main(["history", str(hist), "-o", str(tmp_path / "h.png")]) == 0
+    assert chart_cli.main(["history", str(tmp_path / "missing.jsonl"), "-o", str(tmp_path / "m.png")]) == 2
 
 
 def test_relaxation_study(tmp_path):
-    rows = charts.relaxation_study(resolutions=(2, 3), reference_resolution=3, max_iter=400)
+    rows = studies.relaxation_study(resolutions=(2, 3), reference_resolution=3, max_iter=400)
     assert {r["method"] for r in rows} == {"lbfgs", "gradient", "lbfgs coarse-to-fine"}
     lb = {r["n_vertices"]: r for r in rows if r["method"] == "lbfgs"}
     assert abs(lb[642]["rel_error"]) < abs(lb[162]["rel_error"]) < 0.01
-    assert charts.main(["relax-pareto", "--max-resolution", "2", "-o", str(tmp_path / "rp.png")]) == 0
-
-
-def test_peers_in_the_accuracy_study(tmp_path):
-    pytest.importorskip("igl")
-    pytest.importorskip("rtree")
-    rows = charts.convergence_study("sphere", irregular=False, methods=charts.PEERS, sizes=(2562,))
-    for r in rows:  # both peers see the sphere (H converted to ours): measured 5.4 % and 10 % here
-        assert abs(r["rel_error"]) < 0.15
-    with pytest.raises(ValueError, match="unknown peer"):
-        charts.peer_bending_energy(helfrich.icosphere(1), "meshlab")
-
-
-def test_peer_mean_curvature_signs_and_unknown_peer():
-    """Every peer returns H > 0 near 1 on the unit sphere in our convention (the cotangent
-    peer's sign comes from the vertex normals, so an inward result would show)."""
-    pytest.importorskip("igl")
-    m = helfrich.icosphere(3)
-    for peer in charts.PEERS + ("libigl_cotan",):
-        H = charts.peer_mean_curvature(m, peer)
-        assert H.shape == (m.n_vertices,) and abs(np.median(H) - 1) < 0.15, peer
-    with pytest.raises(ValueError, match="unknown peer"):
-        charts.peer_mean_curvature(m, "meshlab")
+    assert chart_cli.main(["relax-pareto", "--max-resolution", "2", "-o", str(tmp_path / "rp.png")]) == 0

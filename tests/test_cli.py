@@ -43,7 +43,7 @@ def test_generate(tmp_path):
         ([], "no input: give a mesh file or --generate"),
         (["missing.vtu"], "no such file"),
         (["--generate", "torus", "--radii", "1,3"], "0 < r < R"),
-        (["--generate", "icosphere", "--max-step", "0"], "max_step must be a positive number of mean edge lengths"),
+        (["--generate", "icosphere", "--max-step", "0"], "--max-step must be a positive number of mean edge lengths"),
     ],
 )
 def test_errors_are_one_line(argv, message, tmp_path, capsys, monkeypatch):
@@ -93,9 +93,13 @@ def test_relax_writes_everything(tmp_path, capsys):
     assert s["e"] == pytest.approx(1.387, rel=0.02)
     lines = out.with_suffix(".history.jsonl").read_text().splitlines()
     assert len(lines) == s["iterations"] and json.loads(lines[-1])["iteration"] == s["iterations"]
+    assert s["options"]["reduced_volume"] == 0.8 and s["H_estimator"] == "lumped"
     m = helfrich.read(out)
-    for key in ("H", "H_minus_H0", "sigma", "displacement", "vertex_area"):
+    for key in ("H", "H_minus_H0", "displacement", "vertex_area"):
         assert key in m.point_data
+    assert "sigma" not in m.point_data  # the adjoint is a developer's diagnostic, not a user field
+    # the stored H is the estimator the summary names, of the stored mesh
+    np.testing.assert_allclose(m.point_data["H"], helfrich.mean_curvature(m, "lumped"), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(m.point_data["displacement"], m.vertices - helfrich.read(src).vertices, atol=1e-12)
     assert (tmp_path / "series" / "series.pvd").exists() and list((tmp_path / "series").glob("frame_*.vtu"))
     assert src.read_bytes() == before
@@ -132,7 +136,7 @@ def test_sigterm_saves_state(tmp_path):
     import time
 
     out = tmp_path / "k.vtu"
-    cmd = [sys.executable, "-m", "helfrich.cli", "--generate", "ellipsoid", "--axes", "1,1,0.35", "--resolution", "4",
+    cmd = [sys.executable, "-m", "helfrich", "relax", "--generate", "ellipsoid", "--axes", "1,1,0.35", "--resolution", "4",
            "--reduced-volume", "0.6", "--gtol", "1e-9", "--ftol", "0", "--max-iter", "100000", "--checkpoint-every", "5",
            "-o", str(out), "--progress", "1"]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([os.path.dirname(os.path.dirname(helfrich.__file__))]))
@@ -161,3 +165,35 @@ def test_refine_with_accuracy(tmp_path, capsys):
     assert s["levels"][-1]["error_estimate"] < 1e-3 and s["n_vertices"] == s["levels"][-1]["vertices"]
     assert "level 1:" in capsys.readouterr().out
     assert helfrich.read(out).n_vertices == s["n_vertices"]
+
+
+def test_config_repeats_a_run_from_its_summary(tmp_path):
+    """A summary fed back with --config repeats the run (its input and options); flags given
+    next to it override the stored options, and a bad config is one line, exit 2."""
+    first = tmp_path / "a.vtu"
+    assert main(["--generate", "ellipsoid", "--axes", "1,1,1.6", "--resolution", "2", "--reduced-volume", "0.9",
+                 "--gtol", "1e-5", "-o", str(first), "-q"]) == 0
+    a = json.loads(first.with_suffix(".json").read_text())
+    again = tmp_path / "b.vtu"
+    assert main(["--config", str(first.with_suffix(".json")), "-o", str(again), "-q"]) == 0
+    b = json.loads(again.with_suffix(".json").read_text())
+    assert b["options"] == a["options"] and b["input"]["generate"] == "ellipsoid"
+    assert b["e"] == a["e"] and b["iterations"] == a["iterations"]  # deterministic: the same run
+    other = tmp_path / "c.vtu"
+    assert main(["--config", str(first.with_suffix(".json")), "--reduced-volume", "0.85", "-o", str(other), "-q"]) == 0
+    c = json.loads(other.with_suffix(".json").read_text())
+    assert c["options"]["reduced_volume"] == 0.85 and c["options"]["gtol"] == 1e-5
+    assert c["reduced_volume"] == pytest.approx(0.85, rel=1e-8)
+
+
+@pytest.mark.parametrize("content, message", [
+    ('{"optimiser": "lbfgs"}', "unknown relax option 'optimiser' (did you mean 'optimizer'?)"),
+    ('{"gtol": -1}', "gtol must be >= 0"),
+    ("not json", "is not readable JSON"),
+])
+def test_bad_config_is_one_line(content, message, tmp_path, capsys):
+    cfg = tmp_path / "run.json"
+    cfg.write_text(content)
+    assert main(["--generate", "icosphere", "--config", str(cfg), "-o", str(tmp_path / "x.vtu")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("helfrich-relax: error: ") and message in err and "\n" not in err

@@ -10,7 +10,8 @@ import pytest
 import helfrich
 from helfrich.curvature import METHODS
 from helfrich.geometry import dihedral_angles
-from helfrich.gradient import Scatter, add_dihedral_terms, area_gradient, volume_gradient
+from helfrich.derivatives import Scatter, add_dihedral_terms
+from helfrich.gradient import area_gradient, volume_gradient
 from helfrich.mesh import Topology
 from helfrich.testing import nodal_direction, smooth_direction, taylor_test
 
@@ -124,8 +125,12 @@ def test_adjoint_is_exposed():
     # regularized: (M + alpha K) sigma = 4 kappa_b M (kappa - H0) + M sigma2
     st = reg.state
     lhs = (st.M + st.alpha * st.K) @ reg.sigma
-    rhs = st.M @ (4 * 2.0 * (st.kappa - 0.3) + st.extra["sigma2"])
+    rhs = st.M @ (4 * 2.0 * (st.kappa - 0.3) + reg.adjoint.sigma2)
     np.testing.assert_allclose(lhs, rhs, rtol=1e-8, atol=1e-10 * np.abs(rhs).max())
+    # ... and its second-pass adjoint: (M + alpha K) sigma2 = 8 kappa_b alpha K kappa2
+    lhs2 = (st.M + st.alpha * st.K) @ reg.adjoint.sigma2
+    rhs2 = 8 * 2.0 * st.alpha * (st.K @ st.kappa2)
+    np.testing.assert_allclose(lhs2, rhs2, rtol=1e-8, atol=1e-10 * np.abs(rhs2).max())
     assert helfrich.energy_and_gradient(m, method="cotan").sigma is None
 
 

@@ -55,5 +55,5 @@ def test_relax_flags_a_self_intersecting_result(monkeypatch):
     import helfrich.optimize as opt
 
     monkeypatch.setattr(opt, "self_intersections", lambda m: np.zeros((3, 2), dtype=np.int64))
-    r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.4, resolution=2), reduced_volume=0.95, log=None)
+    r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.4, resolution=2), reduced_volume=0.95)
     assert any("intersects itself (3 pairs" in w for w in r.warnings)

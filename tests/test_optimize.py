@@ -103,13 +103,15 @@ def test_targets_absolute_and_fractions():
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"reduced_volume": 1.2}, r"reduced volume must be in \(0, 1\]"),
+        ({"reduced_volume": 1.2}, r"reduced_volume must be in \(0, 1\]"),
         ({"kappa_b": -1.0}, r"kappa_b \(bending modulus\) must be > 0"),
         ({"H0": float("nan")}, r"H0 \(spontaneous mean curvature\) must be finite"),
-        ({"area": 1.0, "volume": 10.0}, r"unreachable targets: .* reduced volume .* > 1"),
+        ({"area": 1.0, "volume": 10.0}, r"unreachable targets: no closed surface of area 1 encloses volume 10 \(reduced volume .* > 1"),
         ({"volume": 1.0, "reduced_volume": 0.8}, "at most one of volume"),
         ({"optimizer": "newton"}, "unknown optimizer 'newton'"),
-        ({"reduced_volume": -0.5}, "reduced_volume must be a finite number > 0"),
+        ({"reduced_volume": -0.5}, "reduced_volume must be > 0"),
+        ({"max_iter": 2.5}, "max_iter must be an integer >= 0"),
+        ({"optimiser": "lbfgs"}, "unknown relax option 'optimiser' \\(did you mean 'optimizer'\\?\\)"),
     ],
 )
 def test_bad_options_rejected_up_front(kwargs, message):
@@ -185,7 +187,7 @@ def test_loop_subdivision():
 
 def test_coarse_to_fine_meets_the_accuracy_target_at_lowest_cost():
     start = helfrich.ellipsoid(1, 1, 2.0, resolution=1)
-    r = helfrich.relax_coarse_to_fine(start, levels=4, accuracy=1e-3, reduced_volume=0.8, log=None)
+    r = helfrich.relax_coarse_to_fine(start, levels=4, accuracy=1e-3, reduced_volume=0.8)
     lv = r.levels
     assert lv[-1]["error_estimate"] < 1e-3 and all(x["error_estimate"] >= 1e-3 for x in lv[1:-1])
     assert len(lv) < 5  # stopped before the finest level
@@ -212,7 +214,7 @@ def test_stomatocyte_below_the_oblate_branch():
     """From a sphere with its top cap mirrored inwards, v = 0.55 relaxes to a stomatocyte:
     near-spherical outside, an invagination (a large region of negative H), up-down asymmetric,
     with e ~ 1.98 (references.md; Bian et al. 1.97-1.99), well below the oblate branch (2.089)."""
-    from helfrich.testing import invaginated_start
+    from helfrich.stress import invaginated_start
 
     r = helfrich.relax(invaginated_start(3), reduced_volume=0.55, max_iter=1500)
     assert r.status in ("converged", "max_iterations")  # slow in the neck; see the relax notes
@@ -285,15 +287,15 @@ def test_non_finite_stops_with_status_and_last_good_mesh(monkeypatch):
 def test_step_collapse_is_line_search_failed(monkeypatch):
     import helfrich.optimize as O
 
-    real = O.energy
+    real = O.Relaxation.trial_energy
 
-    def uphill(mesh, *a, **kw):  # every trial point looks worse than it is
-        t = real(mesh, *a, **kw)
-        return t.__class__(**{**t.as_dict(), "total": t.total + 1.0, "bending": t.bending + 1.0})
+    def uphill(self, mesh):  # every trial point looks worse than it is
+        W, state = real(self, mesh)
+        return W + 1.0, state
 
     start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
     r0 = helfrich.relax(start, max_iter=3)  # at target from the start: no homotopy
-    monkeypatch.setattr(O, "energy", uphill)
+    monkeypatch.setattr(O.Relaxation, "trial_energy", uphill)
     r = helfrich.relax(r0.mesh)
     assert r.status == "line_search_failed" and "no step decreased the energy" in r.message
     np.testing.assert_allclose(r.mesh.vertices, helfrich.relax(r0.mesh, max_iter=0).mesh.vertices)

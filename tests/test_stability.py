@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import helfrich
-from helfrich.testing import box_start, energy_monotone, invaginated_start, stress_spheres
+from helfrich.stress import box_start, invaginated_start, stress_spheres
+from helfrich.testing import energy_monotone
 
 CASES = stress_spheres()
 # default (regularized) energy error bound per case, measured 3.1e-4 / 1.5e-3 / 6.5e-4 / 4.6e-3 / 6.4e-4
@@ -96,7 +97,7 @@ def test_elongated_box_start_reaches_a_branch():
     because its fold test compared faces with the collapsed ones. It now relaxes to the
     discocyte, the lower branch at this v: Seifert's oblate branch interpolated to v = 0.609,
     e = 1.934 (+-0.02 read-off; measured 1.926 at 1.5k vertices)."""
-    r = helfrich.relax(box_start((1, 1, 3), 4), log=None)
+    r = helfrich.relax(box_start((1, 1, 3), 4))
     assert r.status == "converged" and not r.warnings and "restarted" not in r.message
     assert abs(r.reduced_volume - 0.6091) < 1e-3 and abs(r.e - 1.934) < 0.03
     assert abs(r.e_check / r.e - 1) < 5e-3
@@ -111,7 +112,7 @@ def test_stalled_creased_start_restarts_from_a_smooth_stand_in(monkeypatch):
 
     monkeypatch.setattr(opt, "STALL_GNORM", 0.0)
     monkeypatch.setattr(opt, "STALL_ANGLE_DEG", 180.0)
-    r = helfrich.relax(box_start((1, 1, 3), 3), log=None, gtol=1e-12)
+    r = helfrich.relax(box_start((1, 1, 3), 3), gtol=1e-12)
     assert "restarted from the input projected onto its moment ellipsoid" in r.message
     assert r.status == "stalled"  # the restarted run stops the same way, and is not restarted again
     assert r.message.count("restarted") == 1
@@ -148,8 +149,8 @@ def test_too_large_initial_steps_are_cut_back(optimizer):
     accepted such a step and ended 'mesh_degenerate' after 7 iterations; now both optimizers
     reach the default run's energy."""
     start = helfrich.ellipsoid(1, 1, 1.6, resolution=3)
-    ref = helfrich.relax(start, reduced_volume=0.8, optimizer=optimizer, log=None)
-    r = helfrich.relax(start, reduced_volume=0.8, optimizer=optimizer, initial_step=20, max_step=20, log=None)
+    ref = helfrich.relax(start, reduced_volume=0.8, optimizer=optimizer)
+    r = helfrich.relax(start, reduced_volume=0.8, optimizer=optimizer, initial_step=20, max_step=20)
     assert r.status == "converged" and abs(r.reduced_volume - 0.8) < 1e-8
     assert abs(r.e / ref.e - 1) < 1e-3
     assert_sane(r)
@@ -159,16 +160,16 @@ def test_step_parameters_are_checked():
     m = helfrich.icosphere(1)
     for bad in (0, -1.0, float("nan"), "big"):
         with pytest.raises(ValueError, match="max_step must be a positive number"):
-            helfrich.relax(m, max_step=bad, log=None)
+            helfrich.relax(m, max_step=bad)
     with pytest.raises(ValueError, match="initial_step"):
-        helfrich.relax(m, initial_step=0.0, log=None)
+        helfrich.relax(m, initial_step=0.0)
 
 
 def test_long_run_into_a_stomatocyte_neck():
     """An invaginated start (top cap mirrored inwards) relaxed for up to 3000
     iterations at v = 0.55: the neck narrows for hundreds of iterations; the run must stay
     embedded and honest, and end on the stomatocyte level (~1.98, below the oblate 2.089)."""
-    r = helfrich.relax(invaginated_start(3), reduced_volume=0.55, max_iter=3000, log=None)
+    r = helfrich.relax(invaginated_start(3), reduced_volume=0.55, max_iter=3000)
     assert r.status in ("converged", "max_iterations")
     assert r.e < 2.089 and abs(r.e / 1.98 - 1) < 0.02
     assert_sane(r)
@@ -177,7 +178,7 @@ def test_long_run_into_a_stomatocyte_neck():
 def test_default_runs_are_monotone_and_sane():
     for start, v in ((helfrich.ellipsoid(1, 1, 2.0, resolution=3), 0.8),
                      (helfrich.generators.branch_start("oblate", 0.6, 3), 0.6)):
-        assert_sane(helfrich.relax(start, reduced_volume=v, log=None))
+        assert_sane(helfrich.relax(start, reduced_volume=v))
 
 
 def test_energy_monotone_reads_the_history_right():

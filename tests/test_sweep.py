@@ -1,12 +1,14 @@
 """Parameter sweeps: local processes and a real dask.distributed LocalCluster, one code path."""
 
 import json
+import logging
 import os
 
 import pytest
 
 import helfrich
 from helfrich import sweep as S
+from helfrich.cli import sweep as sweep_cli
 from helfrich.reference_data import SEIFERT_OBLATE, SEIFERT_PROLATE
 
 V = [0.9, 0.8, 0.7]
@@ -15,7 +17,7 @@ V = [0.9, 0.8, 0.7]
 @pytest.fixture(scope="module")
 def done(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep")
-    recs = S.sweep(out, V, shapes=("prolate", "oblate"), resolution=2, workers=2, log=None)
+    recs = S.sweep(out, V, shapes=("prolate", "oblate"), resolution=2, workers=2)
     return out, recs
 
 
@@ -29,46 +31,63 @@ def test_six_points_with_continuation(done):
     assert warm[("prolate", 0.9)] is False and warm[("prolate", 0.8)] is True  # chain: from the larger v
     for r in recs.values():
         assert abs(r["reduced_volume"] - r["v"]) < 1e-8
-        ref = {"prolate": SEIFERT_PROLATE, "oblate": SEIFERT_OBLATE}
-        if r["branch"] in ref:  # coarse 162-vertex meshes: 2.5 % of Seifert
-            assert abs(r["e"] / ref[r["branch"]][r["v"]] - 1) < 0.025
         assert (out / "points" / r["id"] / "mesh.vtu").exists()
+
+
+def _branch_and_energy(recs, shape):
+    """Every point of the chain stays on the branch of its start, at its energy: coarse
+    162-vertex meshes are within 2.5 % of Seifert's values."""
+    ref = {"prolate": SEIFERT_PROLATE, "oblate": SEIFERT_OBLATE}[shape]
+    for r in (r for r in recs.values() if r["shape"] == shape):
+        assert r["branch"] == shape, (r["id"], r["branch"], r["e"])
+        assert abs(r["e"] / ref[r["v"]] - 1) < 0.025, (r["id"], r["e"])
+
+
+def test_prolate_chain_on_its_branch(done):
+    _branch_and_energy(done[1], "prolate")
+
+
+@pytest.mark.xfail(strict=True, reason="known (issue 11): the oblate chain slides onto the prolate branch "
+                   "(measured at v = 0.9: e 1.1855, axes 0.59 : 0.73 : 1, at 162 and 642 vertices)")
+def test_oblate_chain_on_its_branch(done):
+    _branch_and_energy(done[1], "oblate")
 
 
 def test_rerun_skips_finished_points(done):
     out, _ = done
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("points/*/summary.json")}
-    S.sweep(out, V, shapes=("prolate", "oblate"), resolution=2, workers=2, log=None)
+    S.sweep(out, V, shapes=("prolate", "oblate"), resolution=2, workers=2)
     assert {p: p.stat().st_mtime_ns for p in out.glob("points/*/summary.json")} == stamps
 
 
-def test_killed_sweep_loses_only_points_in_flight(done, tmp_path):
+def test_killed_sweep_loses_only_points_in_flight(done, tmp_path, caplog):
     import shutil
 
     out = tmp_path / "copy"
     shutil.copytree(done[0], out)
     lost = next(out.glob("points/prolate*v=0.7*/summary.json"))
     lost.unlink()  # as if the worker died before writing it
-    lines = []
-    S.sweep(out, V, shapes=("prolate", "oblate"), resolution=2, workers=2, log=lines.append)
-    assert "5 done, 1 to run" in lines[0] and lost.exists()
+    with caplog.at_level(logging.INFO, logger="helfrich.sweep"):
+        S.sweep(out, V, shapes=("prolate", "oblate"), resolution=2, workers=2)
+    assert "5 done, 1 to run" in caplog.records[0].getMessage() and lost.exists()
 
 
-def test_failing_point_is_recorded_and_retried(tmp_path):
+def test_failing_point_is_recorded_and_retried(tmp_path, caplog):
     import meshio
 
     ico = helfrich.icosphere(1)
     bad = tmp_path / "open.vtu"
     meshio.write(bad, meshio.Mesh(ico.vertices, [("triangle", ico.faces[1:])]))
     out = tmp_path / "s"
-    recs = S.sweep(out, [0.9], shapes=("prolate", str(bad)), resolution=1, workers=2, log=None)
+    recs = S.sweep(out, [0.9], shapes=("prolate", str(bad)), resolution=1, workers=2)
     status = {r["shape"]: r for r in recs.values()}
     assert status["prolate"]["status"] == "converged"
     assert status[str(bad)]["status"] == "error" and "mesh is open" in status[str(bad)]["message"]
     assert json.loads((out / "manifest.json").read_text())["counts"] == {"converged": 1, "error": 1}
-    lines = []
-    S.sweep(out, [0.9], shapes=("prolate", str(bad)), resolution=1, workers=1, retry_failed=True, log=lines.append)
-    assert "1 done, 1 to run" in lines[0]
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="helfrich.sweep"):
+        S.sweep(out, [0.9], shapes=("prolate", str(bad)), resolution=1, workers=1, retry_failed=True)
+    assert "1 done, 1 to run" in caplog.records[0].getMessage()
 
 
 def test_dask_local_cluster_same_results(done, tmp_path):
@@ -76,7 +95,7 @@ def test_dask_local_cluster_same_results(done, tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
         assert len(client.scheduler_info()["workers"]) >= 2
-        recs = S.sweep(tmp_path / "d", V, shapes=("prolate", "oblate"), resolution=2, scheduler=client, log=None)
+        recs = S.sweep(tmp_path / "d", V, shapes=("prolate", "oblate"), resolution=2, scheduler=client)
     local = done[1]
     assert set(recs) == set(local)
     for pid, r in recs.items():
@@ -88,16 +107,16 @@ def test_report_and_cli(done, tmp_path, capsys):
     out, _ = done
     table = S.sweep_report(out, chart=str(tmp_path / "phase.png"))
     assert table.count("\n") == 8 and "branch found" in table and (tmp_path / "phase.png").exists()
-    assert S.main([str(out), "--report"]) == 0
+    assert sweep_cli.main([str(out), "--report"]) == 0
     assert "| prolate |" in capsys.readouterr().out
-    assert S.main([str(tmp_path / "x"), "--reduced-volume", "1.5"]) == 2
+    assert sweep_cli.main([str(tmp_path / "x"), "--reduced-volume", "1.5"]) == 2
 
 
 def test_bad_grids():
     with pytest.raises(ValueError, match=r"reduced volumes must be in \(0, 1\]"):
-        S.sweep("unused", [1.2], log=None)
-    with pytest.raises(ValueError, match="kappa_b values must be > 0"):
-        S.sweep("unused", [0.8], kappa_bs=[-1.0], log=None)
+        S.sweep("unused", [1.2])
+    with pytest.raises(ValueError, match="kappa_b must be > 0"):
+        S.sweep("unused", [0.8], kappa_bs=[-1.0])
     with pytest.raises(ValueError, match="neither one of sphere, prolate, oblate nor a mesh file"):
-        S.sweep("unused", [0.8], shapes=["cube"], log=None)
+        S.sweep("unused", [0.8], shapes=["cube"])
     assert not os.path.exists("unused")

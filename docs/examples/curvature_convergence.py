@@ -4,7 +4,8 @@ accuracy against time.  python docs/examples/curvature_convergence.py [OUT_DIR]"
 import sys
 from pathlib import Path
 
-from helfrich.charts import convergence_chart, convergence_study, pareto_chart
+from helfrich.charts import convergence_chart, pareto_chart
+from helfrich.studies import convergence_study
 
 
 def main(out_dir="out", sizes=(2562, 10242, 40962)):

@@ -4,7 +4,8 @@ python docs/examples/phase_diagram.py [OUT_DIR]"""
 import sys
 from pathlib import Path
 
-from helfrich.charts import phase_diagram_chart, phase_diagram_points
+from helfrich.charts import phase_diagram_chart
+from helfrich.studies import phase_diagram_points
 
 
 def main(out_dir="out", volumes=(0.9, 0.8, 0.7, 0.6), resolution=3):

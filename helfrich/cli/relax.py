@@ -1,0 +1,404 @@
+"""``helfrich-relax``: evaluate the bending energy of a mesh, or relax it to an equilibrium.
+
+Errors in the input become one line on stderr and exit code 2 (see :mod:`helfrich.cli.common`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import generators as g
+from .._version import __version__
+from ..curvature import curvature_state
+from ..energy import energy
+from ..errors import MeshError
+from ..estimators import DEFAULT_SMOOTHING, METHODS
+from ..geometry import vertex_areas
+from ..io import SUPPORTED_READ, file_sha256, read, write, write_json, write_jsonl, write_text_atomic
+from ..optimize import relax, relax_coarse_to_fine
+from ..options import CONSTRAINTS, OPTIMIZERS, RelaxOptions
+from ..validate import finite_number, integer
+from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, add_common_arguments, finite, run_command
+
+__all__ = ["main", "build_parser", "options_from_args"]
+
+logger = logging.getLogger("helfrich.cli")
+
+PROG = "helfrich-relax"
+GENERATORS = ("icosphere", "ellipsoid", "torus", "irregular-icosphere", "irregular-ellipsoid", "irregular-torus")
+DEFAULTS = RelaxOptions()
+CLI_PROGRESS_EVERY = 25  # the command line reports progress unless -q; the library is silent by default
+
+# command-line flag (argparse dest) -> RelaxOptions field, for the flags that are options
+OPTION_FLAGS = {
+    "kappa_b": "kappa_b", "H0": "H0", "area": "area", "area_fraction": "area_fraction", "volume": "volume",
+    "volume_fraction": "volume_fraction", "reduced_volume": "reduced_volume", "constraints": "constraints",
+    "c_A": "c_A", "c_V": "c_V", "method": "method", "smoothing": "smoothing", "optimizer": "optimizer",
+    "memory": "memory", "max_iter": "max_iter", "gtol": "gtol", "ftol": "ftol", "max_step": "max_step",
+    "initial_step": "initial_step", "volume_rate": "volume_rate", "normal_motion": "normal_motion",
+    "redistribute_every": "redistribute_every", "remesh": "remesh", "progress": "progress_every",
+    "checkpoint_every": "checkpoint_every",
+}
+
+
+def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name} must be {count} comma-separated numbers, got {text!r}") from None
+    if len(vals) != count or not all(np.isfinite(v) and v > 0 for v in vals):
+        raise argparse.ArgumentTypeError(f"{name} must be {count} comma-separated positive numbers, got {text!r}")
+    return vals
+
+
+def _input_arguments(p) -> None:
+    src = p.add_argument_group("input (a file, or --generate)")
+    src.add_argument("mesh", nargs="?", help=f"closed triangle mesh ({', '.join(sorted(SUPPORTED_READ))})")
+    src.add_argument("--generate", choices=GENERATORS, help="use a generated mesh instead of a file")
+    src.add_argument("--resolution", type=int, default=4,
+                     help="icosphere subdivisions (vertices 10*4^s+2) or torus tube segments (default 4)")
+    src.add_argument("--radius", type=finite, default=1.0, help="sphere radius (default 1)")
+    src.add_argument("--axes", type=lambda s: _floats(s, 3, "--axes"), default=(1.0, 1.5, 0.8),
+                     help="ellipsoid semi-axes a,b,c (default 1,1.5,0.8)")
+    src.add_argument("--radii", type=lambda s: _floats(s, 2, "--radii"), default=(3.0, 1.0),
+                     help="torus radii R,r with r < R (default 3,1)")
+    src.add_argument("--jitter", type=finite, default=0.3,
+                     help="irregular-*: tangential jitter in mean edge lengths (default 0.3)")
+    src.add_argument("--seed", type=int, default=0, help="irregular-*: random seed (default 0)")
+    src.add_argument("--config", help="JSON options: a run's summary (its \"options\", and its input if no mesh or "
+                                      "--generate is given) or a bare options object; flags given here override it")
+
+
+def _physics_arguments(p) -> None:
+    d = DEFAULTS
+    phys = p.add_argument_group("physics and targets")
+    phys.add_argument("--kappa-b", type=finite, help=f"bending modulus kappa_b > 0, energy units (default {d.kappa_b:g})")
+    phys.add_argument("--H0", type=finite,
+                      help="spontaneous mean curvature H0 in 1/length, sign of H (Seifert's c0 = 2 H0 R0; default 0)")
+    phys.add_argument("--reduced-volume", type=finite,
+                      help="target reduced volume v = 6 sqrt(pi) V / A^(3/2) in (0, 1] at the target area")
+    phys.add_argument("--area", type=finite, help="target area A0 (length^2; default: the input area)")
+    phys.add_argument("--area-fraction", type=finite, help="target area as a fraction of the input area")
+    phys.add_argument("--volume", type=finite, help="target volume V0 (length^3; default: the input volume)")
+    phys.add_argument("--volume-fraction", type=finite, help="target volume as a fraction of the input volume")
+    phys.add_argument("--constraints", choices=CONSTRAINTS,
+                      help="exact area/volume (Lagrange multipliers, default) or the penalties "
+                           "c_A (A - A0)^2 + c_V (V - V0)^2 of the original formulation")
+    phys.add_argument("--c-A", dest="c_A", type=finite,
+                      help="area penalty stiffness >= 0, energy/length^4 (penalty mode and evaluation; default 0)")
+    phys.add_argument("--c-V", dest="c_V", type=finite,
+                      help="volume penalty stiffness >= 0, energy/length^6 (penalty mode and evaluation; default 0)")
+
+
+def _numerics_arguments(p) -> None:
+    d = DEFAULTS
+    num = p.add_argument_group("discretization and optimizer")
+    num.add_argument("--method", choices=METHODS,
+                     help="mean-curvature estimator. Default: 'lumped' when relaxing (coercive: wrinkles cost "
+                          "energy), 'regularized' with --max-iter 0 (accurate on irregular meshes)")
+    num.add_argument("--smoothing", type=finite,
+                     help=f"dimensionless smoothing c of the regularized lifting, alpha = c h R0 (default {DEFAULT_SMOOTHING})")
+    num.add_argument("--max-iter", type=int,
+                     help=f"relaxation iterations; 0 evaluates curvature and energy only (default {d.max_iter})")
+    num.add_argument("--refine", type=int, default=0,
+                     help="coarse-to-fine: after relaxing, Loop-subdivide and relax again up to N times (default 0)")
+    num.add_argument("--accuracy", type=finite,
+                     help="with --refine: stop refining once the estimated relative error of e is below (e.g. 0.01)")
+    num.add_argument("--optimizer", choices=OPTIMIZERS,
+                     help="L-BFGS in the H1 metric (default) or plain H1 gradient descent with an adaptive step")
+    num.add_argument("--memory", type=int, help=f"L-BFGS pairs kept (default {d.memory})")
+    num.add_argument("--max-step", type=finite,
+                     help=f"largest vertex move per iteration, in mean edge lengths (default {d.max_step:g}; larger "
+                          "only costs rejected trials)")
+    num.add_argument("--initial-step", type=finite,
+                     help="first trial step in mean edge lengths (default 0.2 for L-BFGS, 0.1 for the descent)")
+    num.add_argument("--gtol", type=finite,
+                     help=f"stop when the dual norm of the constrained gradient (dimensionless) is below (default {d.gtol:g})")
+    num.add_argument("--ftol", type=finite,
+                     help=f"... or the relative energy change over 10 iterations is below (default {d.ftol:g})")
+    num.add_argument("--volume-rate", type=finite,
+                     help=f"largest relative volume change per iteration on the way to the target (default {d.volume_rate:g})")
+    num.add_argument("--redistribute-every", type=int,
+                     help=f"iterations between tangential redistributions, 0 never (default {d.redistribute_every})")
+    num.add_argument("--no-normal-motion", dest="normal_motion", action="store_const", const=False,
+                     help="let vertices move tangentially too (default: along their normals only)")
+    num.add_argument("--no-remesh", dest="remesh", action="store_const", const=False,
+                     help="no Delaunay flips and no restart of a stalled creased start")
+
+
+def _output_arguments(p) -> None:
+    out = p.add_argument_group("output")
+    out.add_argument("-o", "--output", help="mesh with point data H, H_minus_H0, displacement, vertex_area (VTU "
+                     "recommended; default <input stem>-helfrich.vtu in the current folder)")
+    out.add_argument("--summary", help="JSON summary (default: output path with .json)")
+    out.add_argument("--snapshot", help="PNG picture of the result coloured by the H stored in the mesh (off-screen; "
+                     "needs the viz extra and a GL library, see docs/getting-started.md)")
+    out.add_argument("--views", default="iso,side", help="snapshot panels: comma-separated iso, top, side, end (default iso,side)")
+    out.add_argument("--chart", help="PNG chart of the energy, reduced volume and gradient-norm history (viz extra)")
+    out.add_argument("--history", help="per-iteration history as JSON lines (default: output path with .history.jsonl)")
+    out.add_argument("--series", help="folder for a VTU time series with a .pvd index (off by default)")
+    out.add_argument("--series-every", type=int, default=10, help="iterations between time-series frames (default 10)")
+    out.add_argument("--checkpoint", help="resumable checkpoint (.npz; default: output path with .checkpoint.npz)")
+    out.add_argument("--checkpoint-every", type=int, help=f"iterations between checkpoints (default {DEFAULTS.checkpoint_every})")
+    out.add_argument("--resume", help="continue from a checkpoint written by an earlier run on the same input")
+    out.add_argument("--progress", type=int, help=f"log a progress line every N iterations (default {CLI_PROGRESS_EVERY})")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description=(
+            "Canham-Helfrich-Evans bending energy of a closed triangle mesh. Conventions: "
+            "H = (k1+k2)/2 > 0 on an outward sphere (H = 1/R); W = 2 kappa_b int (H - H0)^2 dA; "
+            "e = W / (8 pi kappa_b) (1 for a sphere at H0 = 0); reduced volume "
+            "v = 6 sqrt(pi) V / A^(3/2). Lengths are in the mesh's units."
+        ),
+        epilog=(
+            "Examples:\n"
+            "  helfrich-relax cell.vtu --reduced-volume 0.6 -o relaxed.vtu\n"
+            "  helfrich-relax --generate ellipsoid --axes 1,1,2 --resolution 3 --reduced-volume 0.8\n"
+            "  helfrich-relax cell.vtu --max-iter 0 -o cell-H.vtu     (curvature and energy only)\n"
+            "  helfrich-relax --config relaxed.json --gtol 1e-6 -o finer.vtu   (repeat a run, tighter)\n"
+            "Outputs: the mesh (VTU point data H of the estimator named in the summary, H_minus_H0,\n"
+            "displacement, vertex_area), a JSON summary (with the options, for --config), a JSON-lines\n"
+            "history and a checkpoint; all written atomically, never over the input.\n"
+            "Exit codes: 0 converged (or evaluated), 1 run stopped otherwise (reason on stderr; outputs\n"
+            "hold the last good mesh), 2 bad input or options, 130 interrupted (state saved; --resume)."
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _input_arguments(p)
+    _physics_arguments(p)
+    _numerics_arguments(p)
+    _output_arguments(p)
+    add_common_arguments(p)
+    return p
+
+
+def _read_config(path) -> tuple[dict, dict | None]:
+    """(options dict, input record or None) from a summary or a bare options file."""
+    opts = RelaxOptions.from_json(path)  # validates, with the file name in the message
+    data = json.loads(Path(path).read_text())
+    source = data.get("input") if isinstance(data, dict) and isinstance(data.get("options"), dict) else None
+    return opts.to_dict(), source
+
+
+def options_from_args(args, config: dict | None = None) -> RelaxOptions:
+    """The run's options: the flags given on the command line, over ``config``, over the defaults."""
+    given = {field: getattr(args, dest) for dest, field in OPTION_FLAGS.items() if getattr(args, dest) is not None}
+    merged = {**(config or {}), **given}
+    if "progress_every" not in merged:
+        merged["progress_every"] = CLI_PROGRESS_EVERY
+    if args.quiet:
+        merged["progress_every"] = 0
+    if "method" not in merged and merged.get("max_iter", DEFAULTS.max_iter) == 0:
+        merged["method"] = "regularized"  # evaluation only: the estimator that is accurate on irregular meshes
+    try:
+        return RelaxOptions.from_dict(merged)
+    except ValueError as exc:
+        raise ValueError(_as_flag(str(exc), given)) from None
+
+
+def _as_flag(message: str, given: dict) -> str:
+    """Name the flag the user typed ("--max-step must be ...") rather than the option field."""
+    field = message.split(" ", 1)[0]
+    if field in given and message.startswith(f"{field} must"):
+        flag = next(d for d, f in OPTION_FLAGS.items() if f == field)
+        return "--" + ("progress" if flag == "progress" else flag.replace("_", "-")) + message[len(field):]
+    return message
+
+
+def _generated(kind: str, args) -> tuple:
+    s, (R, r) = args.resolution, args.radii
+    make = {
+        "icosphere": lambda: g.icosphere(s, args.radius),
+        "ellipsoid": lambda: g.ellipsoid(*args.axes, resolution=s),
+        "torus": lambda: g.torus(R, r, s),
+        "irregular-icosphere": lambda: g.irregular_icosphere(s, args.radius, args.jitter, args.seed),
+        "irregular-ellipsoid": lambda: g.irregular_ellipsoid(*args.axes, resolution=s, jitter=args.jitter, seed=args.seed),
+        "irregular-torus": lambda: g.irregular_torus(R, r, s, args.jitter, args.seed),
+    }[kind]
+    params = {"generate": kind, "resolution": s, "radius": args.radius, "axes": list(args.axes),
+              "radii": list(args.radii), "jitter": args.jitter, "seed": args.seed}
+    return make(), params
+
+
+def _load(args, config_source: dict | None):
+    if args.mesh and args.generate:
+        raise MeshError("give either a mesh file or --generate, not both")
+    if not args.mesh and not args.generate and config_source:
+        if "path" in config_source:
+            args.mesh = config_source["path"]
+        elif config_source.get("generate") in GENERATORS:
+            for key in ("resolution", "radius", "jitter", "seed"):
+                setattr(args, key, config_source[key])
+            args.axes, args.radii = tuple(config_source["axes"]), tuple(config_source["radii"])
+            args.generate = config_source["generate"]
+    if args.mesh:
+        return read(args.mesh), {"path": str(Path(args.mesh).resolve()), "sha256": file_sha256(args.mesh)}
+    if not args.generate:
+        raise MeshError("no input: give a mesh file or --generate KIND (see --help)")
+    return _generated(args.generate, args)
+
+
+class _Series:
+    """VTU frames every N iterations and a ParaView .pvd index, rewritten atomically."""
+
+    def __init__(self, folder: Path, every: int):
+        self.folder, self.every, self.frames = Path(folder), max(1, every), []
+        self.folder.mkdir(parents=True, exist_ok=True)
+
+    def __call__(self, it, mesh, rec):
+        if it % self.every == 0:
+            name = f"frame_{it:06d}.vtu"
+            write(self.folder / name, mesh)
+            self.frames.append((it, name))
+            body = "".join(f'    <DataSet timestep="{i}" file="{n}"/>\n' for i, n in self.frames)
+            text = ('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
+                    f"{body}  </Collection>\n</VTKFile>\n")
+            write_text_atomic(self.folder / "series.pvd", text)
+        return False
+
+
+class _Run:
+    """One invocation: input, options, output paths; :meth:`evaluate` or :meth:`relax`."""
+
+    def __init__(self, args):
+        self.t0 = time.perf_counter()
+        self.args = args
+        config, source = _read_config(args.config) if args.config else (None, None)
+        self.options = options_from_args(args, config)
+        integer("--refine", args.refine)
+        if args.accuracy is not None:
+            finite_number("--accuracy", args.accuracy, positive=True)
+        if args.refine and args.resume:
+            raise ValueError("--resume continues a single-level run; it cannot be combined with --refine")
+        self.mesh, self.source = _load(args, source)
+        self.options.targets(self.mesh)  # impossible targets fail before any output is written
+        stem = Path(args.mesh).stem if args.mesh else args.generate
+        self.out = Path(args.output) if args.output else Path.cwd() / f"{stem}-helfrich.vtu"
+        self.summary_path = Path(args.summary) if args.summary else self.out.with_suffix(".json")
+
+    def summary(self, mesh, terms, status, message, iterations, H) -> dict:
+        o = self.options
+        return {
+            "status": status, "message": message, "version": __version__, "input": self.source,
+            "output": str(self.out.resolve()), "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces,
+            "options": o.to_dict(),
+            "parameters": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(self.args).items()},
+            "method": o.method, "smoothing": o.smoothing if o.method == "regularized" else None,
+            "H_estimator": o.method, "kappa_b": terms.kappa_b, "H0": terms.H0, "energy": terms.bending,
+            "total": terms.total, "terms": terms.as_dict(), "e": terms.e, "area": terms.area, "volume": terms.volume,
+            "reduced_volume": terms.reduced_volume, "iterations": iterations,
+            "wall_time_s": time.perf_counter() - self.t0,
+            "mean_curvature": {"min": float(H.min()), "max": float(H.max()), "mean": float(np.mean(H))},
+        }
+
+    def evaluate(self) -> int:
+        o, mesh, args = self.options, self.mesh, self.args
+        st = curvature_state(mesh, o.estimator)
+        t = self.options.targets(mesh) if (o.c_A > 0 or o.c_V > 0) else None
+        terms = energy(mesh, o.kappa_b, o.H0, t.area if t else None, t.volume if t else None, o.c_A, o.c_V, state=st)
+        write(self.out, mesh, point_data={"H": st.kappa, "H_minus_H0": st.kappa - o.H0, "vertex_area": st.vertex_areas})
+        write_json(self.summary_path, self.summary(mesh, terms, "evaluated", "curvature and energy evaluated", 0,
+                                                   st.kappa))
+        _pictures(args, mesh, st.kappa, o.method, None, f"e = {terms.e:.4f}, v = {terms.reduced_volume:.4f}")
+        logger.info("%d vertices, %d faces: W = %.10g, e = %.8f, A = %.8g, V = %.8g, v = %.6f", mesh.n_vertices,
+                    mesh.n_faces, terms.bending, terms.e, terms.area, terms.volume, terms.reduced_volume)
+        logger.info("wrote %s and %s", self.out, self.summary_path)
+        return EXIT_OK
+
+    def relax(self) -> int:
+        args, o = self.args, self.options
+        history_path = Path(args.history) if args.history else self.out.with_suffix(".history.jsonl")
+        checkpoint = Path(args.checkpoint) if args.checkpoint else self.out.with_suffix(".checkpoint.npz")
+        series = _Series(Path(args.series), args.series_every) if args.series else None
+        # a kill (SIGTERM) ends the run like Ctrl-C: the last accepted mesh and a checkpoint are written
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+        try:
+            if args.refine:
+                res = relax_coarse_to_fine(self.mesh, o, levels=args.refine, accuracy=args.accuracy, callback=series,
+                                           checkpoint=checkpoint)
+            else:
+                res = relax(self.mesh, o, callback=series, checkpoint=checkpoint, resume=args.resume)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+        self._write_result(res, history_path, checkpoint)
+        _pictures(args, res.mesh, res.H, o.method, res.history, f"e = {res.e:.4f}, v = {res.reduced_volume:.4f}")
+        logger.info("%s: %s", res.status, res.message)
+        logger.info("e = %.6f (check %.6f), v = %.8f, %d iterations, %.1f s", res.e, res.e_check,
+                    res.reduced_volume, res.iterations, res.wall_time_s)
+        logger.info("wrote %s, %s, %s", self.out, self.summary_path, history_path)
+        for w in res.warnings:
+            print(f"{PROG}: warning: {w}", file=sys.stderr)
+        if res.status == "converged":
+            return EXIT_OK
+        print(f"{PROG}: {res.status}: {res.message} (last good mesh in {self.out}; resume with --resume {checkpoint})",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED if res.status == "interrupted" else EXIT_FAILED
+
+    def _write_result(self, res, history_path, checkpoint) -> None:
+        m = res.mesh
+        moved = m.vertices - self.mesh.vertices if m.n_vertices == self.mesh.n_vertices else np.full((m.n_vertices, 3), np.nan)
+        write(self.out, m, point_data={"H": res.H, "H_minus_H0": res.H - self.options.H0, "displacement": moved,
+                                       "vertex_area": vertex_areas(m.vertices, m.faces)})
+        write_jsonl(history_path, res.history)
+        summary = self.summary(m, res.terms, res.status, res.message, res.iterations, res.H)
+        summary.update({
+            "targets": {"area": res.targets.area, "volume": res.targets.volume,
+                        "reduced_volume": res.targets.reduced_volume},
+            "area_error": res.area_error, "volume_error": res.volume_error,
+            "gradient_norm": res.gradient_norm, "relative_energy_change": res.relative_energy_change,
+            "multipliers": {"area": res.multipliers[0], "volume": res.multipliers[1],
+                            "tension": -res.multipliers[0], "pressure_difference": res.multipliers[1]},
+            "e_check": res.e_check, "e_check_estimator": "regularized" if self.options.method != "regularized" else "lumped",
+            "quality": res.quality, "history": str(history_path.resolve()), "checkpoint": str(checkpoint.resolve()),
+            "optimizer": self.options.optimizer, "constraints": self.options.constraints,
+            "levels": res.levels, "warnings": res.warnings,
+        })
+        write_json(self.summary_path, summary)
+
+
+def _pictures(args, mesh, H, method, history, title) -> None:
+    """--snapshot (coloured by the H written to the mesh file) and --chart. A picture that cannot
+    be made is reported, not fatal: the numbers are already on disk."""
+    if args.snapshot:
+        from ..viz import RenderError, snapshot  # the viz extra: imported only when asked for
+
+        try:
+            snapshot(mesh, args.snapshot, scalars=H, label=f"H ({method})",
+                     views=tuple(v.strip() for v in args.views.split(",")), title=title)
+            logger.info("wrote %s", args.snapshot)
+        except RenderError as exc:
+            print(f"{PROG}: warning: no snapshot: {exc}", file=sys.stderr)
+    if args.chart and history:
+        from ..charts import history_chart  # matplotlib: the viz extra
+
+        history_chart(history, args.chart, title=title)
+        logger.info("wrote %s", args.chart)
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def run(args) -> int:
+    job = _Run(args)
+    return job.relax() if job.options.max_iter > 0 else job.evaluate()
+
+
+def main(argv=None) -> int:
+    """Entry point of ``helfrich-relax``; returns the exit code."""
+    return run_command(PROG, build_parser(), run, argv)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,65 @@
+"""``helfrich-sweep``: run, resume or report a parameter study (:func:`helfrich.sweep.sweep`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..options import RelaxOptions
+from ..sweep import sweep, sweep_report
+from .common import EXIT_OK, add_common_arguments, run_command
+
+__all__ = ["main", "build_parser"]
+
+PROG = "helfrich-sweep"
+
+
+def _floats(text: str) -> list:
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description="Parameter studies of equilibrium shapes: a grid over reduced "
+                                "volume, H0, kappa_b and starting shape, run in parallel (local processes or Dask), "
+                                "durable and resumable.")
+    p.add_argument("out", help="sweep folder (resumed if it exists)")
+    p.add_argument("--reduced-volume", type=_floats, default=[0.9, 0.8, 0.7], help="comma-separated v values")
+    p.add_argument("--H0", type=_floats, default=[0.0], help="comma-separated spontaneous curvatures (1/length)")
+    p.add_argument("--kappa-b", type=_floats, default=[1.0], help="comma-separated bending moduli")
+    p.add_argument("--shapes", default="prolate,oblate", help="comma-separated: sphere, prolate, oblate or mesh files")
+    p.add_argument("--resolution", type=int, default=3, help="icosphere level of generated starts (default 3)")
+    p.add_argument("--no-continuation", action="store_true", help="start every point from its generated shape")
+    p.add_argument("--workers", type=int, help="local processes (default: CPU count)")
+    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.1:8786 (needs helfrich[dask])")
+    p.add_argument("--retry-failed", action="store_true", help="rerun points whose status is not converged")
+    p.add_argument("--config", help="JSON relaxation options for every point (a helfrich-relax summary or a bare "
+                                    "options object); the grid sets kappa_b, H0 and v")
+    p.add_argument("--max-iter", type=int, help="relaxation iterations per point (default 2000)")
+    p.add_argument("--report", action="store_true", help="only print the table and write OUT/phase.png")
+    add_common_arguments(p)
+    return p
+
+
+def run(args) -> int:
+    if not args.report:
+        options = RelaxOptions.from_json(args.config) if args.config else RelaxOptions()
+        if args.max_iter is not None:
+            options = options.replace(max_iter=args.max_iter)
+        sweep(args.out, args.reduced_volume, H0s=args.H0, kappa_bs=args.kappa_b, shapes=args.shapes.split(","),
+              resolution=args.resolution, continuation=not args.no_continuation, workers=args.workers,
+              scheduler=args.scheduler, retry_failed=args.retry_failed, options=options)
+    print(sweep_report(args.out, chart=str(Path(args.out) / "phase.png")))
+    return EXIT_OK
+
+
+def main(argv=None) -> int:
+    """Entry point of ``helfrich-sweep``; returns the exit code."""
+    return run_command(PROG, build_parser(), run, argv)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,152 @@
+"""Derivative kernels of the discrete geometry with respect to the vertex positions X (n, 3).
+
+Every estimator's shape gradient (:mod:`helfrich.estimators`) is assembled from these
+blocks; the derivation is written out in ``docs/gradient.md`` and the names follow it.
+All kernels are vectorized and add into one :class:`Scatter`, which scatters to the
+vertices with two sparse products.
+
+* ``d|T|``:  dA_T/dx_a = 1/2 nu_T x (x_c - x_b)               (a, b, c cyclic)
+* ``d|E|``:  ``d|E|/dx_j`` = -``d|E|/dx_i`` = e / ``|e|``
+* ``dtheta``: ``dtheta/dx_k = -|e| / (2 A_L) nu_L``, ``dtheta/dx_l = -|e| / (2 A_R) nu_R``, and
+  ``dtheta/dx_i = -(1 - s_k) dtheta/dx_k - (1 - s_l) dtheta/dx_l``,
+  ``dtheta/dx_j = -s_k dtheta/dx_k - s_l dtheta/dx_l``,  ``s = (x - x_i) . e / |e|^2``
+* ``dcot``:  cot_k = (u . w) / (2 A_T) with u, w the sides leaving corner k
+* ``d|Omega|``: ``d|Omega|/dx_a`` = 1/6 sum_T x_b x x_c
+
+Bilinear forms of the matrix derivatives reduce to these: ``u^T dM v`` to area weights
+``(U V + sum_a u_a v_a) / 12`` per face (U = sum over the corners), and
+``u^T dK v = 1/2 sum_k dcot_k (u_a - u_b)(v_a - v_b)`` to corner weights.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import cross
+
+__all__ = ["Scatter", "face_area_derivatives", "add_face_area_terms", "add_edge_length_terms", "add_dihedral_terms",
+           "add_cotangent_terms", "add_volume_terms", "add_cross_terms", "mass_form_weights", "stiffness_form_weights"]
+
+
+class Scatter:
+    """Accumulates derivative contributions per face corner, per edge stencil (i, j, k, l)
+    and per vertex; ``result`` scatters them to the vertices with two sparse products."""
+
+    def __init__(self, topo):
+        self.topo = topo
+        # slot-major layouts: every update below touches contiguous (m, 3) or (ne, 3) blocks
+        self.corner = np.zeros((3, topo.n_faces, 3))  # [corner, face, xyz]
+        self.edge = np.zeros((4, topo.n_edges, 3))  # [(i, j, k, l), edge, xyz]
+        self.vertex = np.zeros((topo.n_vertices, 3))
+
+    def result(self) -> np.ndarray:
+        t = self.topo
+        return (self.vertex + t.corner_scatter @ self.corner.reshape(-1, 3)
+                + t.edge_stencil_scatter @ self.edge.reshape(-1, 3))
+
+
+# --- derivative kernels: each adds sum_entity w * d(quantity)/dX to a Scatter -----------------
+
+
+def face_area_derivatives(V, F, normals) -> np.ndarray:
+    """``d|T|/dx_a`` for every corner a of every face: (3, m, 3), [a, T] = 1/2 nu_T x (x_c - x_b)."""
+    D = np.empty((3, F.shape[0], 3))
+    x = [V[F[:, k]] for k in range(3)]
+    half_n = 0.5 * normals
+    for a in range(3):
+        b, c = (a + 1) % 3, (a + 2) % 3
+        D[a] = cross(half_n, x[c] - x[b])
+    return D
+
+
+def add_face_area_terms(S: Scatter, D, w_face) -> None:
+    """Add sum_T w_T ``d|T|/dX``, with D from :func:`face_area_derivatives`."""
+    S.corner += w_face[None, :, None] * D
+
+
+def add_edge_length_terms(S: Scatter, V, edges, lengths, w_edge) -> None:
+    """Add sum_E w_E ``d|E|/dX``."""
+    e = V[edges[:, 1]] - V[edges[:, 0]]
+    g = (w_edge / lengths)[:, None] * e
+    S.edge[1] += g
+    S.edge[0] -= g
+
+
+def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> None:
+    """Add sum_E w_E dtheta_E/dX (theta as in :func:`helfrich.geometry.dihedral_angles`)."""
+    i, j = topo.edges[:, 0], topo.edges[:, 1]
+    k, l = topo.edge_opposite[:, 0], topo.edge_opposite[:, 1]
+    fl, fr = topo.edge_faces[:, 0], topo.edge_faces[:, 1]
+    xi = V[i]
+    e = V[j] - xi
+    inv_l2 = 1.0 / (lengths * lengths)
+    s_k = (np.einsum("ij,ij->i", V[k] - xi, e) * inv_l2)[:, None]
+    s_l = (np.einsum("ij,ij->i", V[l] - xi, e) * inv_l2)[:, None]
+    gk = (-w_edge * lengths / (2.0 * areas[fl]))[:, None] * normals[fl]
+    gl = (-w_edge * lengths / (2.0 * areas[fr]))[:, None] * normals[fr]
+    S.edge[2] += gk
+    S.edge[3] += gl
+    S.edge[0] -= gk + gl - s_k * gk - s_l * gl
+    S.edge[1] -= s_k * gk + s_l * gl
+
+
+def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner) -> np.ndarray:
+    """Add sum_{T,k} w_Tk dcot_Tk/dX except its ``d|T|`` part, which is returned as face
+    weights (m,) for :func:`add_face_area_terms`; ``w_corner`` (m, 3)."""
+    x = [V[F[:, k]] for k in range(3)]
+    inv_2A = 1.0 / (2.0 * areas)
+    # d cot_k = [d(u.w) - 2 cot_k dA] / (2A)
+    w_area = -2.0 * np.einsum("ij,ij->i", w_corner, cot) * inv_2A
+    for k in range(3):
+        a, b = (k + 1) % 3, (k + 2) % 3
+        u, w = x[a] - x[k], x[b] - x[k]
+        s = (w_corner[:, k] * inv_2A)[:, None]
+        S.corner[a] += s * w
+        S.corner[b] += s * u
+        S.corner[k] -= s * (u + w)
+    return w_area
+
+
+def add_volume_terms(S: Scatter, V, F, w: float) -> None:
+    """Add w ``d|Omega|/dX``."""
+    Vc = V - V.mean(axis=0)  # the gradient is translation invariant; centring keeps digits
+    x = [Vc[F[:, k]] for k in range(3)]
+    for a in range(3):
+        b, c = (a + 1) % 3, (a + 2) % 3
+        S.corner[a] += (w / 6.0) * cross(x[b], x[c])
+
+
+# --- bilinear forms of the matrix derivatives ---------------------------------------------------
+
+
+def mass_form_weights(F, pairs) -> np.ndarray:
+    """Face weights w_T with sum_pairs c u^T dM v = sum_T w_T ``d|T|``; pairs of (c, u, v)."""
+    w = np.zeros(F.shape[0])
+    for c, u, v in pairs:
+        uf, vf = u[F], v[F]
+        w += c * (uf.sum(1) * vf.sum(1) + np.einsum("ij,ij->i", uf, vf)) / 12.0
+    return w
+
+
+def stiffness_form_weights(F, pairs) -> np.ndarray:
+    """Corner weights (m, 3) with sum_pairs c u^T dK v = sum_{T,k} w_Tk dcot_Tk.
+
+    u, v may be (n,) or (n, d) (then the form is summed over components)."""
+    w = np.zeros(F.shape)
+    for c, u, v in pairs:
+        for k in range(3):
+            a, b = F[:, (k + 1) % 3], F[:, (k + 2) % 3]
+            du, dv = u[a] - u[b], v[a] - v[b]
+            prod = du * dv if du.ndim == 1 else np.einsum("ij,ij->i", du, dv)
+            w[:, k] += 0.5 * c * prod
+    return w
+
+
+def add_cross_terms(S: Scatter, V, F, Q) -> None:
+    """Add d/dX of sum_T Q_T . c_T with c_T = (x_b - x_a) x (x_c - x_a); Q (m, 3)."""
+    xa, xb, xc = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    gb = cross(xc - xa, Q)
+    gc = cross(Q, xb - xa)
+    S.corner[1] += gb
+    S.corner[2] += gc
+    S.corner[0] -= gb + gc
