@@ -7,7 +7,7 @@ Reference e per shape: Richardson extrapolation (second order in h, h halving pe
 tightly converged L-BFGS runs (gtol 1e-6) at the two finest levels, so the error shown is the
 total error a user gets (discretisation + unfinished optimisation). The same runs give the
 converged value at each of those levels. For each optimizer ("lbfgs" = default, "gradient" =
-the seed's H1 descent, capped at ``--gradient-max-iter`` iterations) and icosphere level 2 ..
+the plain H1 descent of the method paper, capped at ``--gradient-max-iter`` iterations) and icosphere level 2 ..
 ``--max-level`` the default stopping rule is timed ``--repeat`` times (median); the median
 run's history draws the error-against-time trajectory (records at the constraint targets).
 Coarse-to-fine starts at level 2 and refines to each finer level.

@@ -75,7 +75,7 @@ def main(argv=None):
     a = rows["accuracy_1%"]
     print(f"| accuracy 1 % (stops at {a['vertices']} vertices) | converged | "
           f"{sum(x['iterations'] for x in a['levels'])} | {a['seconds']:.1f} | | | | {a['e']:.5f} |")
-    print("\nspeed-up of L-BFGS over the seed's descent to 0.5 %: "
+    print("\nspeed-up of L-BFGS over the plain H1 descent to 0.5 %: "
           + (f"{rows['gradient']['seconds_to_0.5%'] / rows['lbfgs']['seconds_to_0.5%']:.1f}x"
              if rows["gradient"]["seconds_to_0.5%"] else
              f"> {rows['gradient']['seconds'] / rows['lbfgs']['seconds_to_0.5%']:.1f}x (descent never got there)"))

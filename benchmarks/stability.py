@@ -7,7 +7,7 @@ Curvature: unit spheres meshed badly on purpose (helfrich.stress.stress_spheres:
 valence-48 poles, obtuse/cap triangles, 10x graded sizes, normal noise, valence-14 hubs with
 valence-3 neighbours) plus a near-flat case (a subdivided cube with 1e-13 out-of-plane noise,
 exact Steiner total mean curvature 6 pi); relative energy error and L2 error of H (exact H = 1).
-Relaxation, each with "lbfgs" (default) and "gradient" (the seed's H1 descent, capped at 1500
+Relaxation, each with "lbfgs" (default) and "gradient" (the plain H1 descent of the method paper, capped at 1500
 iterations): status, iterations, time, e, the check estimator, smallest angle, crossing face
 pairs, whether W ever rose between accepted at-target iterations, and the result's warnings.
 Writes stability.{json,md}. BLAS one thread.

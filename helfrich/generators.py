@@ -9,6 +9,8 @@ halved for the vertices involved until no triangle is folded.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .mesh import Mesh
@@ -259,8 +261,6 @@ def reference_surface(family: str, n_vertices: int, irregular: bool = False, see
     ``n_vertices`` vertices: ``"sphere"`` (unit icosphere), ``"ellipsoid"`` (1, 1.5, 0.8, mapped
     icosphere) and ``"torus"`` (R = 3, r = 1, ring/tube segments 3:1), structured or with the
     seeded tangential jitter of the ``irregular_*`` generators."""
-    import math
-
     s = icosphere_subdivisions_for(n_vertices)
     nt = int(math.ceil(math.sqrt(n_vertices / 3)))
     makers = {

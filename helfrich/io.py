@@ -15,6 +15,7 @@ import tempfile
 import warnings
 from pathlib import Path
 
+import meshio
 import numpy as np
 
 from .errors import MeshError
@@ -119,8 +120,6 @@ def read(path, *, fix_orientation: bool = True) -> Mesh:
         Unknown format, unreadable file, no triangles, non-triangle cells, or any
         validation failure of :class:`helfrich.Mesh`.
     """
-    import meshio
-
     path = Path(path)
     fmt = _format_of(path, SUPPORTED_READ, "read")
     if not path.is_file():
@@ -178,8 +177,6 @@ def write(path, mesh: Mesh, point_data: dict | None = None, cell_data: dict | No
         Unknown format, the target is the file the mesh was read from, or arrays of the
         wrong length.
     """
-    import meshio
-
     path = Path(path)
     fmt = _format_of(path, SUPPORTED_WRITE, "write")
     src = getattr(mesh, "source", None)

@@ -23,6 +23,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .errors import MeshError, MeshOrientationWarning
+from .geometry import enclosed_volume, face_areas, reduced_volume, signed_volume_per_face
 
 __all__ = ["Mesh", "Topology", "SparsityPattern"]
 
@@ -308,8 +309,6 @@ class Mesh:
         self._orient_outwards(fix_orientation)
 
     def _orient_outwards(self, fix: bool) -> None:
-        from .geometry import signed_volume_per_face
-
         ncomp, labels = self._topology.components
         vol = np.bincount(labels, weights=signed_volume_per_face(self._vertices, self.faces), minlength=ncomp)
         inward = np.flatnonzero(vol < 0)
@@ -375,20 +374,14 @@ class Mesh:
     # -- convenience ------------------------------------------------------------------------
     @property
     def area(self) -> float:
-        from .geometry import face_areas
-
         return float(face_areas(self._vertices, self.faces).sum())
 
     @property
     def volume(self) -> float:
-        from .geometry import enclosed_volume
-
         return enclosed_volume(self._vertices, self.faces)
 
     @property
     def reduced_volume(self) -> float:
-        from .geometry import reduced_volume
-
         return reduced_volume(self.area, self.volume)
 
 

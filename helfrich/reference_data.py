@@ -1,8 +1,11 @@
 """Published reference values used by tests, charts and benchmarks.
 
 Seifert, Berndl & Lipowsky, Phys. Rev. A 44, 1182 (1991), c0 = 0, read off the published
-figure (about +-0.01-0.02 in e), as tabulated in the project's references; e = W/(8 pi kappa_b).
+figure (about +-0.01-0.02 in e), as tabulated in docs/references.md; e = W/(8 pi kappa_b).
 """
+
+import numpy as np
+
 
 SEIFERT_PROLATE = {0.99: 1.027, 0.95: 1.100, 0.90: 1.192, 0.85: 1.286, 0.80: 1.387, 0.75: 1.504,
                    0.70: 1.646, 0.65: 1.831, 0.60: 2.068, 0.55: 2.353}
@@ -32,8 +35,6 @@ def exact_mean_curvature(family: str, points):
     >>> float(exact_mean_curvature("torus", np.array([[4.0, 0.0, 0.0]]))[0])  # outer equator: (1/r + 1/(R+r))/2
     0.625
     """
-    import numpy as np
-
     X = np.asarray(points, dtype=np.float64)
     if X.ndim != 2 or X.shape[1] != 3:
         raise ValueError(f"points must have shape (n, 3), got {X.shape}")

@@ -6,7 +6,9 @@ import math
 
 import numpy as np
 
-from .geometry import corner_angles, edge_lengths, face_normals_and_areas, sum_at_vertices, vertex_areas, vertex_normals
+from .assembly import mass_matrix, stiffness_matrix
+from .geometry import corner_angles, dihedral_angles, edge_lengths, face_normals_and_areas, sum_at_vertices, vertex_areas, vertex_normals
+from .mesh import Mesh
 from .solvers import SPDSolver, stiffness_solver_method
 
 __all__ = ["quality", "redistribute_tangentially", "fair", "onto_moment_ellipsoid", "max_dihedral_deg", "loop_subdivide",
@@ -51,8 +53,6 @@ def redistribute_tangentially(mesh, sweeps: int = 3, rate: float = 0.5):
 def max_dihedral_deg(mesh) -> float:
     """Largest absolute dihedral angle (degrees) between neighbouring faces: 90 on a box's edges,
     a few degrees on a smooth, well-resolved surface."""
-    from .geometry import dihedral_angles
-
     return float(np.degrees(np.abs(dihedral_angles(mesh.vertices, mesh.topology)).max()))
 
 
@@ -67,7 +67,6 @@ def fair(mesh, max_dihedral: float = 30.0, max_rounds: int = 3, length: float | 
     a 1 x 1 x 3 box: the largest dihedral angle falls for 4 rounds, then grows again).
     Connectivity is kept. Returns (new mesh, rounds done).
     """
-    from .assembly import mass_matrix, stiffness_matrix
 
     X = mesh.vertices
     m = mesh
@@ -117,8 +116,6 @@ def loop_subdivide(mesh):
     with Warren's beta = 3/16 (valence 3) or 3/(8 n). The result approximates a smooth surface,
     a better start for a finer relaxation than flat midpoints. Vertices 0..n-1 keep their
     numbers; edge e becomes vertex n + e."""
-    from .mesh import Mesh
-
     t = mesh.topology
     V, F, E = mesh.vertices, t.faces, t.edges
     n = V.shape[0]
@@ -147,9 +144,6 @@ def delaunay_flips(mesh, max_passes: int = 20):
     existing edge, or fold the surface (dihedral angle across the edge beyond 60 degrees), are
     skipped. Returns (new mesh, number of flips).
     """
-    from .geometry import dihedral_angles
-    from .mesh import Mesh
-
     V = mesh.vertices
     F = mesh.faces.copy()
     total = 0

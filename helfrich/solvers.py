@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from threadpoolctl import ThreadpoolController
 
 __all__ = ["SPDSolver", "DIRECT_MAX_UNKNOWNS", "stiffness_solver_method"]
 
@@ -25,8 +26,6 @@ def _one_blas_thread():
     (measured: see benchmarks/RESULTS.md)."""
     global _CONTROLLER
     if _CONTROLLER is None:
-        from threadpoolctl import ThreadpoolController
-
         _CONTROLLER = ThreadpoolController()
     return _CONTROLLER.limit(limits=1, user_api="blas")
 

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
+from .charts import phase_diagram_chart
 from .generators import branch_start
 from .geometry import vertex_areas
 from .io import file_sha256, read, write, write_json, write_jsonl
@@ -273,8 +274,6 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
 def sweep_report(out_dir, chart: str | None = None) -> str:
     """Markdown table of a sweep folder (and a phase-diagram PNG with Seifert's branches, which
     needs the ``viz`` extra)."""
-    from .charts import phase_diagram_chart  # matplotlib: optional
-
     out = Path(out_dir)
     rows = [json.loads(f.read_text()) for f in sorted((out / "points").glob("*/summary.json"))]
     if not rows:

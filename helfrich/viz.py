@@ -20,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .curvature import mean_curvature
 from .errors import HelfrichError
+from .io import atomic_path
 
 __all__ = ["RenderError", "render_backend", "snapshot", "SCALARS"]
 
@@ -33,6 +35,9 @@ INSTALL_HINT = (
     "'apt-get install libegl1 libgl1-mesa-dri' for EGL, or 'libosmesa6' for OSMesa), "
     "or run under 'xvfb-run -a'"
 )
+
+
+VIZ_HINT = "snapshots need pyvista: pip install 'helfrich[viz]'"
 
 
 class RenderError(HelfrichError, RuntimeError):
@@ -65,7 +70,7 @@ def render_backend(timeout: float = 60.0):
     try:
         import pyvista  # noqa: F401
     except ImportError:
-        raise RenderError("pyvista is not installed: pip install pyvista") from None
+        raise RenderError(VIZ_HINT) from None
     tried = []
     candidates = WINDOWS if os.environ.get("DISPLAY") else WINDOWS[1:] + (None,)
     for window in candidates:
@@ -160,9 +165,6 @@ def snapshot(mesh, path, scalars="mean_curvature", *, views=("iso",), window_siz
         When no off-screen OpenGL works here (the message names the packages to install), or
         the render failed or timed out. The caller's process is never affected.
     """
-    from .curvature import mean_curvature
-    from .io import atomic_path
-
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise ValueError(f"snapshot writes PNG files; got '{path.name}'")

@@ -57,6 +57,7 @@ def test_history_cli(tmp_path):
     assert chart_cli.main(["history", str(tmp_path / "missing.jsonl"), "-o", str(tmp_path / "m.png")]) == 2
 
 
+@pytest.mark.slow
 def test_relaxation_study(tmp_path):
     rows = studies.relaxation_study(resolutions=(2, 3), reference_resolution=3, max_iter=400)
     assert {r["method"] for r in rows} == {"lbfgs", "gradient", "lbfgs coarse-to-fine"}

@@ -129,7 +129,7 @@ def test_irregular_energy_10k_and_keeps_converging(family):
 
 @pytest.mark.parametrize("family", list(IRREGULAR))
 def test_plain_lifting_fails_on_irregular_meshes(family):
-    """The reason the default is regularized: the seed's consistent-mass lifting does not
+    """The reason the default is regularized: the method paper's consistent-mass lifting does not
     converge on irregular meshes (its error stays above 1 % and does not decrease)."""
     errs = [abs(rel_energy_error(IRREGULAR[family](nv, 11), INT_H2[family], method="consistent")) for nv in (2_500, 10_000)]
     assert min(errs) > 1e-2 and errs[1] > 0.5 * errs[0]

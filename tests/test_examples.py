@@ -15,6 +15,7 @@ def load(name):
     return mod
 
 
+@pytest.mark.slow
 def test_discocyte(tmp_path, capsys):
     res = load("discocyte").main(tmp_path, resolution=3)
     assert res.status == "converged" and abs(res.e / 1.957 - 1) < 0.015

@@ -150,7 +150,7 @@ def test_resume_refuses_other_connectivity(tmp_path):
 
 
 def test_penalty_constraints_only_approximate_the_target():
-    """The seed's penalties: the stiffer c_V, the closer the volume; exact mode hits it."""
+    """The penalty formulation of the method paper: the stiffer c_V, the closer the volume; exact mode hits it."""
     start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
     errs = []
     for c in (10.0, 1000.0):
@@ -163,6 +163,7 @@ def test_penalty_constraints_only_approximate_the_target():
         helfrich.relax(start, constraints="penalty")
 
 
+@pytest.mark.slow
 def test_prolate_2562_vertices_stays_smooth():
     """Finer mesh, same physics: no wrinkles (the estimators agree), Seifert within 0.5 %."""
     r = helfrich.relax(helfrich.ellipsoid(1, 1, 2.0, resolution=4), reduced_volume=0.8)
@@ -199,7 +200,7 @@ def test_coarse_to_fine_meets_the_accuracy_target_at_lowest_cost():
 @pytest.mark.parametrize("H0, v, axes, e_ref", [(1.2, 0.9, (1, 1, 1.6), 0.109), (1.2, 0.8, (1, 1, 2.0), 0.123),
                                                (1.5, 0.85, (1, 1, 1.8), 0.283)])
 def test_spontaneous_curvature_prolate_branches(H0, v, axes, e_ref):
-    """The seed's H0 = 1.2 / 1.5 with A0 = 4 pi are Seifert's c0 = 2.4 / 3.0; the references are
+    """The method paper's H0 = 1.2 / 1.5 with A0 = 4 pi are Seifert's c0 = 2.4 / 3.0; the references are
     read off a figure to about +-0.01 in e, which is the tolerance."""
     r = helfrich.relax(helfrich.ellipsoid(*axes, resolution=3), H0=H0, area=4 * np.pi, reduced_volume=v)
     assert r.status == "converged", r.message
@@ -210,6 +211,7 @@ def test_spontaneous_curvature_prolate_branches(H0, v, axes, e_ref):
     assert abs(r.e_check / r.e - 1) < 0.02
 
 
+@pytest.mark.slow
 def test_stomatocyte_below_the_oblate_branch():
     """From a sphere with its top cap mirrored inwards, v = 0.55 relaxes to a stomatocyte:
     near-spherical outside, an invagination (a large region of negative H), up-down asymmetric,

@@ -1,5 +1,8 @@
 """Peer adapters: every peer's H converted to our sign convention, and the peers' accuracy in the study."""
 
+import importlib
+import os
+
 import numpy as np
 import pytest
 
@@ -7,9 +10,16 @@ import helfrich
 from helfrich import peers, studies
 
 
+def need(module):
+    """The peers are optional (the bench extra), but CI installs them: there a missing peer fails."""
+    if os.environ.get("CI"):
+        return importlib.import_module(module)
+    return pytest.importorskip(module)
+
+
 def test_peers_in_the_accuracy_study(tmp_path):
-    pytest.importorskip("igl")
-    pytest.importorskip("rtree")
+    need("igl")
+    need("rtree")
     rows = studies.convergence_study("sphere", irregular=False, methods=peers.PEERS, sizes=(2562,))
     for r in rows:  # both peers see the sphere (H converted to ours): measured 5.4 % and 10 % here
         assert abs(r["rel_error"]) < 0.15
@@ -20,7 +30,7 @@ def test_peers_in_the_accuracy_study(tmp_path):
 def test_peer_mean_curvature_signs_and_unknown_peer():
     """Every peer returns H > 0 near 1 on the unit sphere in our convention (the cotangent
     peer's sign comes from the vertex normals, so an inward result would show)."""
-    pytest.importorskip("igl")
+    need("igl")
     m = helfrich.icosphere(3)
     for peer in peers.PEERS + ("libigl_cotan",):
         H = peers.peer_mean_curvature(m, peer)

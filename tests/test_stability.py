@@ -91,6 +91,7 @@ def assert_sane(r):
     assert energy_monotone(r.history)
 
 
+@pytest.mark.slow
 def test_elongated_box_start_reaches_a_branch():
     """A subdivided 1 x 1 x 3 box (1538 vertices, v = 0.609) used to stall in a creased local
     minimum (e = 3.85, angles collapsing to 0): every tangential redistribution was refused,
@@ -104,6 +105,7 @@ def test_elongated_box_start_reaches_a_branch():
     assert_sane(r)
 
 
+@pytest.mark.slow
 def test_stalled_creased_start_restarts_from_a_smooth_stand_in(monkeypatch):
     """The fallback for a run that stalls on a creased input: one restart from the input
     projected onto its moment ellipsoid, reported in the message. Forced here by declaring
@@ -142,6 +144,7 @@ def test_moment_ellipsoid_projection():
     assert not ok and np.array_equal(same.vertices, X)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("optimizer", ["lbfgs", "gradient"])
 def test_too_large_initial_steps_are_cut_back(optimizer):
     """First step and cap 20 mean edge lengths (100x and 67x the defaults). Before the line
@@ -165,6 +168,7 @@ def test_step_parameters_are_checked():
         helfrich.relax(m, initial_step=0.0)
 
 
+@pytest.mark.slow
 def test_long_run_into_a_stomatocyte_neck():
     """An invaginated start (top cap mirrored inwards) relaxed for up to 3000
     iterations at v = 0.55: the neck narrows for hundreds of iterations; the run must stay

@@ -3,7 +3,9 @@
 import json
 import logging
 import os
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 import helfrich
@@ -120,3 +122,29 @@ def test_bad_grids():
     with pytest.raises(ValueError, match="neither one of sphere, prolate, oblate nor a mesh file"):
         S.sweep("unused", [0.8], shapes=["cube"])
     assert not os.path.exists("unused")
+
+
+@pytest.mark.parametrize("mesh, expected", [
+    (helfrich.icosphere(3), "sphere"),
+    (helfrich.ellipsoid(1, 1, 2.0, resolution=3), "prolate"),
+    (helfrich.ellipsoid(1.3, 1.3, 0.6, resolution=3), "oblate"),
+    (helfrich.ellipsoid(1, 1, 1.02, resolution=3), "sphere"),  # within 3 % of round
+    (helfrich.ellipsoid(1, 1.15, 1.3, resolution=3), "prolate"),  # two short axes closer than the long one
+])
+def test_classify_shape_by_axes(mesh, expected):
+    assert S.classify_shape(mesh, helfrich.mean_curvature(mesh)) == expected
+
+
+def test_classify_shape_stomatocyte_needs_negative_H_and_asymmetry():
+    """tests/data/stomatocyte_v055_642.vtu: helfrich.relax(helfrich.stress.invaginated_start(3),
+    reduced_volume=0.55, max_iter=1500), e = 1.9930 (Seifert's stomatocytes: ~1.98), with its
+    lumped H; 23 % of its area has H < 0."""
+    stoma = helfrich.read(Path(__file__).parent / "data" / "stomatocyte_v055_642.vtu")
+    H = stoma.point_data["H"]
+    np.testing.assert_allclose(H, helfrich.mean_curvature(stoma, "lumped"), rtol=1e-10, atol=1e-12)
+    assert S.classify_shape(stoma, H) == "stomatocyte"
+    # the same axes with H > 0 everywhere are not a stomatocyte ...
+    assert S.classify_shape(stoma, np.abs(H)) != "stomatocyte"
+    # ... and negative H on an up-down symmetric shape is not one either
+    prolate = helfrich.ellipsoid(1, 1, 2.0, resolution=3)
+    assert S.classify_shape(prolate, -helfrich.mean_curvature(prolate)) == "prolate"

@@ -1,6 +1,7 @@
 """Off-screen rendering for real. In CI (CI=true) the GL libraries are installed by .ci/run,
 so these tests must render; elsewhere they skip with the install hint when no GL works."""
 
+import importlib.util
 import os
 from pathlib import Path
 
@@ -15,6 +16,8 @@ DATA = Path(__file__).parent / "data"
 
 @pytest.fixture(scope="module")
 def backend():
+    if importlib.util.find_spec("pyvista") is None:  # the viz extra is not installed (minimum-versions run)
+        pytest.skip("pyvista is not installed (pip install 'helfrich[viz]')")
     try:
         return viz.render_backend()
     except viz.RenderError as exc:
@@ -46,22 +49,70 @@ def test_snapshot_is_not_blank(backend, tmp_path):
     assert reds > 0.005 and blues > 0.002  # a signed field: dimple (H < 0) and rim (H > 0) both shown
 
 
+def _coarse_rgb(a):
+    """4x-downsampled colour image: robust to GL anti-aliasing, sensitive to which colour is where."""
+    h, w = (a.shape[0] // 4) * 4, (a.shape[1] // 4) * 4
+    return a[:h, :w].reshape(h // 4, 4, w // 4, 4, 3).mean(axis=(1, 3))
+
+
+def _colour_difference(img, ref):
+    """Mean absolute RGB difference of the 4x-downsampled images over the pixels either one
+    covers (background excluded, so a wrong colour on the shape cannot hide in white)."""
+    a, b = _coarse_rgb(img), _coarse_rgb(ref)
+    fg = np.any(a < 0.98, axis=2) | np.any(b < 0.98, axis=2)
+    return float(np.abs(a - b)[fg].mean())
+
+
+COLOUR_TOLERANCE = 0.06  # measured 0.000 against the reference here; a reversed map gives 0.226, -H 0.216
+
+
 def test_matches_reference_image(backend, tmp_path):
-    """Robust to GL differences: compare 4x-downsampled grey levels and the silhouette."""
+    """Colour, not grey levels: the RGB image on the shape and the silhouette. The same scene
+    with the colour map reversed, or the field negated, must fail the colour metric (grey
+    levels change by only ~0.013 under reversal, so a grey-level test cannot see it)."""
     img = read_png(reference_scene(tmp_path / "ref.png"))
     ref = read_png(DATA / "reference_ellipsoid_top.png")
     assert img.shape == ref.shape
-
-    def coarse(a):
-        g = a.mean(axis=2)
-        h, w = (g.shape[0] // 4) * 4, (g.shape[1] // 4) * 4
-        return g[:h, :w].reshape(h // 4, 4, w // 4, 4).mean(axis=(1, 3))
-
-    assert np.abs(coarse(img) - coarse(ref)).mean() < 0.03
+    assert _colour_difference(img, ref) < COLOUR_TOLERANCE
     sil, sil_ref = np.any(img < 0.98, axis=2), np.any(ref < 0.98, axis=2)
     assert (sil & sil_ref).sum() / (sil | sil_ref).sum() > 0.95
+    m = helfrich.ellipsoid(1, 1.5, 0.8, resolution=3)
+    for scalars, cmap in ((m.vertices[:, 2], "coolwarm_r"), (-m.vertices[:, 2], "coolwarm")):
+        wrong = read_png(viz.snapshot(m, tmp_path / "wrong.png", scalars=scalars, views=("top",),
+                                      window_size=(400, 300), clim=[-0.8, 0.8], cmap=cmap))
+        assert _colour_difference(wrong, ref) > 2 * COLOUR_TOLERANCE
 
 
+def test_positive_mean_curvature_is_warm(backend, tmp_path):
+    """The sign of H on screen: a fat torus (R = 1.5, r = 1) has H < 0 on its inner equator
+    (exactly (R - 2r) / (2r (R - r)) = -0.5) and H > 0 outside. Seen along its axis, the ring
+    around the hole must be blue and the outer ring red; a sign-flipped H swaps them."""
+    m = helfrich.torus(1.5, 1.0, 32)
+    img = read_png(viz.snapshot(m, tmp_path / "t.png", views=("top",), window_size=(600, 600)))
+    fg = np.any(img < 0.98, axis=2)
+    ys, xs = np.nonzero(fg)
+    radius = (ys.max() - ys.min()) / 2  # the outer equator, R + r = 2.5 in mesh units (the colour
+    cy, cx = ys.min() + radius, xs.min() + radius  # bar is to the right: use the top, bottom and left edges)
+    yy, xx = np.indices(fg.shape)
+    rho = np.hypot(yy - cy, xx - cx) / radius * 2.5
+    red = img[..., 0] - img[..., 2]
+    inner = fg & (rho > 0.5) & (rho < 0.65)  # just outside the hole (inner equator at 0.5)
+    outer = fg & (rho > 2.0) & (rho < 2.4)
+    assert inner.sum() > 100 and outer.sum() > 100
+    # measured medians of red - blue: -0.14 inside, +0.40 outside
+    assert np.median(red[inner]) < -0.07 and np.median(red[outer]) > 0.15
+
+
+def test_missing_pyvista_is_one_line(monkeypatch):
+    import sys
+
+    monkeypatch.setattr(viz, "_BACKEND", {})
+    monkeypatch.setitem(sys.modules, "pyvista", None)  # what an install without the viz extra looks like
+    with pytest.raises(viz.RenderError, match=r"snapshots need pyvista: pip install 'helfrich\[viz\]'"):
+        viz.render_backend()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pyvista") is None, reason="pyvista is not installed")
 def test_render_error_names_the_packages(monkeypatch):
     monkeypatch.setattr(viz, "_BACKEND", {})
     monkeypatch.setattr(viz, "_PROBE", "import sys; sys.exit(139)")  # what a missing GL stack does
@@ -91,10 +142,34 @@ def test_history_chart(tmp_path):
 
 
 def test_cli_snapshot_and_chart(backend, tmp_path):
-    from helfrich.cli import main
+    from helfrich.cli.relax import main
 
     out = tmp_path / "p.vtu"
     assert main(["--generate", "ellipsoid", "--axes", "1,1,2", "--resolution", "2", "--reduced-volume", "0.8",
                  "-o", str(out), "--snapshot", str(tmp_path / "p.png"), "--chart", str(tmp_path / "c.png"), "-q"]) == 0
     assert read_png(tmp_path / "p.png").shape[0] >= 768
     assert (tmp_path / "c.png").stat().st_size > 10_000
+
+
+def test_cli_snapshot_colours_by_the_stored_H(tmp_path, monkeypatch):
+    """The picture and the mesh file show the same field: the H the VTU stores (the estimator
+    the summary names), not another estimator's."""
+    import json
+
+    from helfrich.cli import relax as cli
+
+    seen = {}
+
+    def fake_snapshot(mesh, path, scalars="mean_curvature", **kw):
+        seen.update(scalars=np.asarray(scalars), label=kw.get("label"))
+        return path
+
+    monkeypatch.setattr(cli, "snapshot", fake_snapshot)
+    out = tmp_path / "p.vtu"
+    assert cli.main(["--generate", "irregular-ellipsoid", "--axes", "1,1,1.6", "--resolution", "2",
+                     "--max-iter", "5", "-o", str(out), "--snapshot", str(tmp_path / "p.png"), "-q"]) == 1
+    stored = helfrich.read(out).point_data["H"]
+    np.testing.assert_array_equal(seen["scalars"], stored)
+    method = json.loads(out.with_suffix(".json").read_text())["H_estimator"]
+    assert seen["label"] == f"H ({method})"
+    assert np.abs(stored - helfrich.mean_curvature(helfrich.read(out), "regularized")).max() > 1e-3  # a real difference

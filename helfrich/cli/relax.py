@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import generators as g
+from ..charts import history_chart
 from .._version import __version__
 from ..curvature import curvature_state
 from ..energy import energy
@@ -26,6 +27,7 @@ from ..io import SUPPORTED_READ, file_sha256, read, write, write_json, write_jso
 from ..optimize import relax, relax_coarse_to_fine
 from ..options import CONSTRAINTS, OPTIMIZERS, RelaxOptions
 from ..validate import finite_number, integer
+from ..viz import RenderError, snapshot
 from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, add_common_arguments, finite, run_command
 
 __all__ = ["main", "build_parser", "options_from_args"]
@@ -371,8 +373,6 @@ def _pictures(args, mesh, H, method, history, title) -> None:
     """--snapshot (coloured by the H written to the mesh file) and --chart. A picture that cannot
     be made is reported, not fatal: the numbers are already on disk."""
     if args.snapshot:
-        from ..viz import RenderError, snapshot  # the viz extra: imported only when asked for
-
         try:
             snapshot(mesh, args.snapshot, scalars=H, label=f"H ({method})",
                      views=tuple(v.strip() for v in args.views.split(",")), title=title)
@@ -380,10 +380,11 @@ def _pictures(args, mesh, H, method, history, title) -> None:
         except RenderError as exc:
             print(f"{PROG}: warning: no snapshot: {exc}", file=sys.stderr)
     if args.chart and history:
-        from ..charts import history_chart  # matplotlib: the viz extra
-
-        history_chart(history, args.chart, title=title)
-        logger.info("wrote %s", args.chart)
+        try:
+            history_chart(history, args.chart, title=title)
+            logger.info("wrote %s", args.chart)
+        except ImportError as exc:  # matplotlib missing: the viz extra
+            print(f"{PROG}: warning: no chart: {exc}", file=sys.stderr)
 
 
 def _raise_interrupt(signum, frame):

@@ -1,0 +1,60 @@
+"""SPDSolver: conjugate gradients against the direct factorization, and its failure mode."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import helfrich
+from helfrich.assembly import mass_matrix, stiffness_matrix
+from helfrich.solvers import DIRECT_MAX_UNKNOWNS, SPDSolver, stiffness_solver_method
+
+
+def lifting_matrix(level=3):
+    m = helfrich.irregular_icosphere(level, seed=4)
+    M, K = mass_matrix(m.vertices, m.topology), stiffness_matrix(m.vertices, m.topology)
+    return (M + 0.05 * K).tocsr(), m.n_vertices
+
+
+def test_cg_agrees_with_direct():
+    """The same SPD system both ways: CG to rtol 1e-12 matches the LU solution to ~1e-10
+    (the residual bound times the condition number of this well-conditioned matrix)."""
+    A, n = lifting_matrix()
+    b = np.random.default_rng(0).standard_normal(n)
+    x_lu = SPDSolver(A, "direct").solve(b)
+    cg = SPDSolver(A, "cg", rtol=1e-12)
+    x_cg = cg.solve(b)
+    np.testing.assert_allclose(x_cg, x_lu, rtol=0, atol=1e-9 * np.abs(x_lu).max())
+    assert np.linalg.norm(A @ x_cg - b) <= 1e-12 * np.linalg.norm(b) * 1.0001
+    assert len(cg.iterations) == 1 and 0 < cg.iterations[0] < 200
+    # several right-hand sides at once, column by column
+    B = np.column_stack([b, 2 * b, -b])
+    np.testing.assert_allclose(cg.solve(B), np.column_stack([x_cg, 2 * x_cg, -x_cg]), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(SPDSolver(A, "direct").solve(B)[:, 1], 2 * x_lu, rtol=1e-12)
+
+
+def test_warm_start_and_zero_rhs():
+    A, n = lifting_matrix(2)
+    b = np.ones(n)
+    s = SPDSolver(A, "cg", rtol=1e-10)
+    x = s.solve(b)
+    s.solve(b, x0=x)
+    assert s.iterations[-1] <= 1  # started at the solution
+    assert np.all(s.solve(np.zeros(n)) == 0)
+
+
+def test_cg_non_convergence_is_an_error():
+    """A system CG cannot solve within its iteration cap (a 1-D Laplacian of 20 000 unknowns,
+    condition ~1e8, asked for rtol 1e-14) must raise, not return an unconverged vector."""
+    n = 20_000
+    A = sp.diags([np.full(n - 1, -1.0), np.full(n, 2.0), np.full(n - 1, -1.0)], [-1, 0, 1], format="csr")
+    with pytest.raises(RuntimeError, match="conjugate gradients did not reach rtol=1e-14 in 5000 iterations"):
+        SPDSolver(A, "cg", rtol=1e-14).solve(np.ones(n))
+
+
+def test_method_names():
+    A, _ = lifting_matrix(1)
+    with pytest.raises(ValueError, match="unknown solver method 'lu'"):
+        SPDSolver(A, "lu")
+    assert SPDSolver(A, "auto").method == "cg"
+    assert stiffness_solver_method(DIRECT_MAX_UNKNOWNS) == "direct"
+    assert stiffness_solver_method(DIRECT_MAX_UNKNOWNS + 1) == "cg"
