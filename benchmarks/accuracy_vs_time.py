@@ -5,7 +5,7 @@ on structured and irregular spheres, ellipsoids and tori from ~1k to >1M faces.
 
 For each mesh and method: relative L2 error of the nodal H (area-weighted), max error of H
 (relative to max |H_exact|), relative error of the bending energy (exact values of
-shared/docs/references.md) and the median wall time of ``--repeat`` runs of "mean curvature +
+docs/references.md) and the median wall time of ``--repeat`` runs of "mean curvature +
 bending energy" (peers: their curvature + the same energy sum). Everything timed in one run,
 BLAS on one thread. Writes accuracy_vs_time.{json,md} and one Pareto chart per surface family,
 accuracy_vs_time_{sphere,ellipsoid,torus}.png (energy error and L2(H) error against time,

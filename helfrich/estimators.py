@@ -310,7 +310,7 @@ class Cotan:
         return float(2.0 * kappa_b * (k @ (st.vertex_areas * k)))
 
     def bending_gradient(self, mesh, st, kappa_b, H0, D):
-        """W = 2 kappa_b sum_i A_i (H_i - H0)^2, H_i = n_i . (K X)_i / (2 A_i), n_i = N_i/|N_i|."""
+        """W = 2 kappa_b sum_i A_i (H_i - H0)^2, H_i = n_i . (K X)_i / (2 A_i), ``n_i = N_i / |N_i|``."""
         V, F = mesh.vertices, mesh.faces
         H, K, nv = st.kappa, st.K, st.vertex_normals
         KX = K @ V

@@ -96,8 +96,8 @@ class RelaxResult:
     gradient_norm: float = math.nan
     relative_energy_change: float = math.nan
     multipliers: tuple = (math.nan, math.nan)
-    """(lambda_A, lambda_V) with dW = lambda_A d|S| + lambda_V d|Omega| at the equilibrium: for
-    W + Sigma |S| - dp |Omega| stationary, the tension is Sigma = -lambda_A and the pressure
+    """(lambda_A, lambda_V) with ``dW = lambda_A d|S| + lambda_V d|Omega|`` at the equilibrium: for
+    ``W + Sigma |S| - dp |Omega|`` stationary, the tension is Sigma = -lambda_A and the pressure
     difference (inside minus outside) is dp = lambda_V (energy/length^2, energy/length^3)."""
     sigma: np.ndarray | None = None
     """Adjoint of the minimized estimator (n,): dW per unit change of the jump right-hand side

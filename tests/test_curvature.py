@@ -1,5 +1,5 @@
 """Accuracy of the lifted mean curvature and its energy against exact values
-(shared/docs/references.md). Tolerances are the floors the core issue sets unless said."""
+(docs/references.md). Tolerances are the floors the core issue sets unless said."""
 
 import math
 

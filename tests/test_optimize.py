@@ -1,5 +1,5 @@
 """Relaxation to equilibrium shapes, validated against Seifert, Berndl & Lipowsky (1991)
-as tabulated in shared/docs/references.md (digitized, about +-0.01-0.02 in e)."""
+as tabulated in docs/references.md (digitized, about +-0.01-0.02 in e)."""
 
 import json
 

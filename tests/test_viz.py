@@ -173,3 +173,7 @@ def test_cli_snapshot_colours_by_the_stored_H(tmp_path, monkeypatch):
     method = json.loads(out.with_suffix(".json").read_text())["H_estimator"]
     assert seen["label"] == f"H ({method})"
     assert np.abs(stored - helfrich.mean_curvature(helfrich.read(out), "regularized")).max() > 1e-3  # a real difference
+
+
+if __name__ == "__main__":  # python tests/test_viz.py: rewrite the reference image (see docs/architecture.md)
+    print(reference_scene(DATA / "reference_ellipsoid_top.png"))
