@@ -6,13 +6,15 @@ on structured and irregular spheres, ellipsoids and tori from ~1k to >1M faces.
 For each mesh and method: relative L2 error of the nodal H (area-weighted), max error of H
 (relative to max |H_exact|), relative error of the bending energy (exact values of
 docs/references.md) and the median wall time of ``--repeat`` runs of "mean curvature +
-bending energy" (peers: their curvature + the same energy sum). Everything timed in one run,
+bending energy" (peers: their curvature + the same energy sum): the minimum over ``--blocks``
+blocks of the median of ``--repeat`` runs, so that one slow block (a busy machine) cannot put a
+spike into the chart. Everything timed in one run,
 BLAS on one thread. Writes accuracy_vs_time.{json,md} and one Pareto chart per surface family,
 accuracy_vs_time_{sphere,ellipsoid,torus}.png (energy error and L2(H) error against time,
 structured and irregular).
 
 Peers ``libigl_cotan``, ``libigl_quadric`` (2-ring fit) and ``trimesh_ball`` (ball of radius
-2h), converted to H = (k1 + k2)/2 with outward normals by helfrich.peers.peer_mean_curvature;
+max(2h, sqrt(h R0)/2), which converges; a fixed 2h does not), converted to H = (k1 + k2)/2 with outward normals by helfrich.peers.peer_mean_curvature;
 their energies use W = 2 sum_i A_i H_i^2 with barycentric vertex areas A_i. trimesh queries an
 r-tree per vertex and is timed once (not ``--repeat`` times) above ``--trimesh-repeat-faces``.
 """
@@ -66,13 +68,18 @@ def available_peers():
     return out
 
 
-def measure(job, repeat):
-    times, out = [], None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = job()
-        times.append(time.perf_counter() - t)
-    return out, statistics.median(times), times
+def measure(job, repeat, blocks=1):
+    """(result, minimum over blocks of the block medians, all times)."""
+    times, medians, out = [], [], None
+    for _ in range(blocks):
+        block = []
+        for _ in range(repeat):
+            t = time.perf_counter()
+            out = job()
+            block.append(time.perf_counter() - t)
+        medians.append(statistics.median(block))
+        times += block
+    return out, min(medians), times
 
 
 def errors(mesh, family, H, W):
@@ -86,7 +93,8 @@ def errors(mesh, family, H, W):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--max-faces", type=int, default=1_400_000)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per block (median)")
+    ap.add_argument("--blocks", type=int, default=3, help="blocks (minimum of their medians)")
     ap.add_argument("--trimesh-repeat-faces", type=int, default=100_000,
                     help="above this many faces trimesh_ball is timed once")
     ap.add_argument("--families", default="sphere,ellipsoid,torus")
@@ -106,15 +114,16 @@ def main(argv=None):
                     mesh.topology.pattern  # built once per mesh, as in a relaxation; not timed
                     for method in OURS + tuple(peers):
                         job = helfrich_job(mesh, method) if method in OURS else peer_job(mesh, method)
-                        rep = 1 if method == "trimesh_ball" and mesh.n_faces > args.trimesh_repeat_faces else args.repeat
-                        (H, W), t, times = measure(job, rep)
+                        once = method == "trimesh_ball" and mesh.n_faces > args.trimesh_repeat_faces
+                        rep, blocks = (1, 1) if once else (args.repeat, args.blocks)
+                        (H, W), t, times = measure(job, rep, blocks)
                         row = {"family": family, "kind": "irregular" if irregular else "structured", "method": method,
                                "n_vertices": mesh.n_vertices, "n_faces": mesh.n_faces, "seconds": t, "times": times,
-                               "repeats": rep, **errors(mesh, family, H, W)}
+                               "repeats": rep, "blocks": blocks, **errors(mesh, family, H, W)}
                         rows.append(row)
                         print(f"{family:9s} {row['kind']:10s} {mesh.n_faces:8d} {method:15s} {t:8.3f} s  "
                               f"E {row['energy']:+.2e}  L2(H) {row['l2_H']:.2e}  max(H) {row['max_H']:.2e}", flush=True)
-    meta = machine(repeat=args.repeat, peers=peers)
+    meta = machine(repeat=args.repeat, blocks=args.blocks, peers=peers)
     (out / "accuracy_vs_time.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     table = markdown(rows)
     (out / "accuracy_vs_time.md").write_text(table)
@@ -157,12 +166,14 @@ def chart(rows, family, path):
             ax.grid(True, which="both", alpha=0.3)
             ax.set_ylabel(label)
             if j == 1:
-                ax.set_xlabel("wall time of curvature + energy (s, median)")
-    axes[0, 0].legend(fontsize=8)
+                ax.set_xlabel("wall time of curvature + energy (s, min of block medians)")
+    # one legend for the figure, below the panels: inside a panel it hid the libigl quadric line
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=9, frameon=False)
     sizes = sorted({r["n_faces"] for r in rows})
     fig.suptitle(f"{family}: accuracy against time, {sizes[0]}-{sizes[-1]} faces (one marker per size); "
                  "lower left is better")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     fig.savefig(path, dpi=100)
     plt.close(fig)
 

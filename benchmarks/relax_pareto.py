@@ -139,7 +139,7 @@ def chart(rows, refs, path):
             ax.loglog([p[0] for p in pts], [p[1] for p in pts], "o-" if opt != "coarse-to-fine" else "s--",
                       color=colors[opt], lw=2, label=f"{opt}: final (labels: vertices)")
             for t, e, n in pts:
-                ax.annotate(str(n), (t, e), fontsize=7, xytext=(3, 3), textcoords="offset points")
+                ax.annotate(f"{n} v", (t, e), fontsize=7, xytext=(3, 3), textcoords="offset points")
             for r in sel:
                 if r["optimizer"] == opt and r["trajectory"]:
                     tr = [(t, max(abs(e / e_ref - 1), 1e-7)) for t, e in r["trajectory"] if t > 0]

@@ -1,6 +1,7 @@
 """Time per relaxation iteration against mesh size (log-log, fitted exponent) and peak memory.
 
     python benchmarks/scaling.py [--max-level 7] [--iterations 40] [--repeat 3]
+    python benchmarks/scaling.py --chart-only      (redraw scaling.png from scaling.json)
 
 Prolate v = 0.9 from the (1, 1, 1.6) ellipsoid at icosphere levels 3 .. max-level; each run does
 ``--iterations`` L-BFGS iterations at the target (the homotopy is skipped by starting at the
@@ -64,7 +65,12 @@ def main(argv=None):
     ap.add_argument("--iterations", type=int, default=40)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    ap.add_argument("--chart-only", action="store_true", help="redraw the chart from the recorded scaling.json")
     args = ap.parse_args(argv)
+    if args.chart_only:
+        rec = json.loads((Path(args.out) / "scaling.json").read_text())
+        chart(rec["rows"], rec["exponent"], Path(args.out) / "scaling.png")
+        return
     rows = []
     for level in range(3, args.max_level + 1):
         runs = [run_in_child(level, args.iterations) for _ in range(args.repeat)]
@@ -106,12 +112,14 @@ def chart(rows, fit, path):
     ax[0].set(xlabel="faces", ylabel="s per L-BFGS iteration", title="time per iteration")
     ax[1].loglog(f, [r["rss_peak_MiB"] for r in rows], "s-", label="peak RSS")
     ax[1].loglog(f, [max(r["traced_peak_MiB"], 1e-3) for r in rows], "^-", label="NumPy/SciPy arrays (tracemalloc)")
-    ax[1].set(xlabel="faces", ylabel="MiB", title="peak memory")
+    # "MiB" at 100 dpi read as "MIB": a larger label, spelled out
+    ax[1].set(xlabel="faces", title="peak memory")
+    ax[1].set_ylabel("memory (MiB = 2**20 bytes)", fontsize=11)
     for a in ax:
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=130)
     plt.close(fig)
 
 

@@ -58,7 +58,9 @@ def history_chart(history, path, *, title: str | None = None, e_reference: float
     ax[0].set(xlabel="iteration", ylabel="e = W / (8 pi kappa_b)", title="bending energy")
     ax[1].plot(it, [h["reduced_volume"] for h in history], lw=1.5, color="tab:green")
     ax[1].set(xlabel="iteration", ylabel="reduced volume v", title="constraint")
-    ax[2].semilogy(it, [max(h["gradient_norm"], 1e-300) for h in history], lw=1, color="tab:red")
+    # JSON histories hold null where a figure was not defined (NaN in memory)
+    gnorm = [np.nan if h["gradient_norm"] is None else max(h["gradient_norm"], 1e-300) for h in history]
+    ax[2].semilogy(it, gnorm, lw=1, color="tab:red")
     ax[2].set(xlabel="iteration", ylabel="dual norm of constrained gradient", title="stationarity")
     for a in ax:
         a.grid(alpha=0.3)
@@ -94,9 +96,9 @@ def pareto_chart(rows, path, *, title: str | None = None,
         pts = sorted((r["seconds"], abs(r["rel_error"]), r["n_vertices"]) for r in rows if r["method"] == method)
         ax.loglog([p[0] for p in pts], [p[1] for p in pts], "o-", label=method)
         for t, e, n in pts:
-            ax.annotate(f"{n}", (t, e), fontsize=7, xytext=(3, 3), textcoords="offset points")
-    ax.set(xlabel=xlabel, ylabel="|relative energy error|",
-           title=title or "accuracy against time (labels: vertices)")
+            ax.annotate(f"{n} v", (t, e), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    ax.set(xlabel=xlabel, ylabel="|relative energy error|", title=title or "accuracy against time")
+    ax.text(0.01, 0.01, "point labels: mesh vertices (v)", transform=ax.transAxes, fontsize=8, color="0.35")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=9)
     return _save(fig, path)

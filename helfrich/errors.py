@@ -1,6 +1,6 @@
 """Exceptions and warnings raised by helfrich."""
 
-__all__ = ["MeshError", "MeshOrientationWarning", "HelfrichError"]
+__all__ = ["MeshError", "MeshOrientationWarning", "HelfrichError", "CheckpointError"]
 
 
 class HelfrichError(Exception):
@@ -10,6 +10,11 @@ class HelfrichError(Exception):
 class MeshError(HelfrichError, ValueError):
     """A mesh cannot be used: the message names the problem, how many entities
     are affected, the first offending indices and how to fix it."""
+
+
+class CheckpointError(HelfrichError, ValueError):
+    """A checkpoint cannot be resumed: unreadable, incomplete, or written for another mesh or
+    other parameters. The message says which and what to do."""
 
 
 class MeshOrientationWarning(UserWarning):

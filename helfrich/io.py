@@ -21,7 +21,7 @@ import numpy as np
 from .errors import MeshError
 from .mesh import Mesh
 
-__all__ = ["read", "write", "atomic_path", "write_text_atomic", "write_json", "write_jsonl", "file_sha256",
+__all__ = ["read", "write", "atomic_path", "write_text_atomic", "write_json", "write_jsonl", "json_safe", "file_sha256",
            "SUPPORTED_READ", "SUPPORTED_WRITE"]
 
 SUPPORTED_READ = {".vtu": "vtu", ".vtk": "vtk", ".ply": "ply", ".obj": "obj", ".stl": "stl", ".off": "off"}
@@ -60,14 +60,30 @@ def write_text_atomic(path, text: str) -> Path:
     return Path(path)
 
 
+def json_safe(obj):
+    """``obj`` with every non-finite float (NaN, inf) replaced by None, and NumPy scalars and
+    arrays by Python numbers and lists: strict JSON, which bare NaN is not."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
 def write_json(path, obj) -> Path:
-    """Write ``obj`` as indented JSON atomically."""
-    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=True, allow_nan=True) + "\n")
+    """Write ``obj`` as indented strict JSON atomically (NaN and inf become null)."""
+    return write_text_atomic(path, json.dumps(json_safe(obj), indent=2, sort_keys=True, allow_nan=False) + "\n")
 
 
 def write_jsonl(path, records) -> Path:
-    """Write one JSON object per line, atomically."""
-    return write_text_atomic(path, "".join(json.dumps(rec) + "\n" for rec in records))
+    """Write one strict JSON object per line, atomically (NaN and inf become null)."""
+    return write_text_atomic(path, "".join(json.dumps(json_safe(rec), allow_nan=False) + "\n" for rec in records))
 
 
 def file_sha256(path) -> str:

@@ -14,6 +14,7 @@ Index conventions (used by every module):
 
 from __future__ import annotations
 
+import hashlib
 import warnings
 from dataclasses import dataclass
 from functools import cached_property
@@ -244,7 +245,8 @@ def _as_faces(faces, n: int) -> np.ndarray:
             f = f.astype(np.int64)
         else:
             raise MeshError(f"faces must hold integer vertex indices, got dtype {f.dtype}")
-    f = np.ascontiguousarray(f, dtype=np.int64)
+    f = np.array(f, dtype=np.int64, order="C")  # a copy: later edits of the caller's array cannot reach the mesh
+    f.flags.writeable = False
     bad = np.flatnonzero(((f < 0) | (f >= n)).any(axis=1))
     if bad.size:
         raise MeshError(
@@ -352,6 +354,14 @@ class Mesh:
     @property
     def n_faces(self) -> int:
         return self._topology.n_faces
+
+    def fingerprint(self) -> str:
+        """SHA-256 (hex) of the vertex coordinates and faces: equal for equal meshes, different
+        for any moved vertex or changed face (used to match checkpoints to their input)."""
+        h = hashlib.sha256()
+        h.update(np.ascontiguousarray(self._vertices).tobytes())
+        h.update(np.ascontiguousarray(self.faces).tobytes())
+        return h.hexdigest()
 
     def with_vertices(self, vertices) -> Mesh:
         """Same connectivity, new positions (n, 3): no re-validation of topology.

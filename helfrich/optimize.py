@@ -30,6 +30,7 @@ import json
 import logging
 import math
 import time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,7 +39,7 @@ import numpy as np
 from .assembly import mass_matrix, stiffness_matrix
 from .constraints import Targets, retract
 from .energy import EnergyTerms, energy
-from .errors import MeshError
+from .errors import CheckpointError, MeshError
 from .geometry import corner_angles, face_normals_and_areas, vertex_normals
 from .gradient import energy_and_gradient
 from .intersections import self_intersections
@@ -72,6 +73,8 @@ FAIRED_DEG = 30.0  # ... from a smooth stand-in (fairing, for non-star-shaped in
 QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribution on demand)
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
+CHECKPOINT_KEYS = ("vertices", "faces", "A_t", "V_t", "iteration", "history", "targets", "options", "input_sha256")
+RUN_LENGTH_OPTIONS = ("max_iter", "progress_every", "checkpoint_every")  # may change on resume
 
 
 @dataclass
@@ -240,8 +243,11 @@ class Relaxation:
     """
 
     def __init__(self, mesh, options: RelaxOptions, targets: Targets, *, callback=None, checkpoint=None,
-                 resume=None):
+                 resume=None, input_sha256: str | None = None, resume_with_new_options: bool = False):
         self.options, self.targets = options, targets
+        self.input_sha256 = input_sha256 or mesh.fingerprint()
+        self.resume_with_new_options = resume_with_new_options
+        self.notes: list = []  # facts about the run the result must carry (a resume with new options)
         self.callback, self.checkpoint = callback, checkpoint
         self.penalty = options.penalty
         self.estimator = options.estimator
@@ -291,16 +297,32 @@ class Relaxation:
         return X
 
     def _resume(self, mesh, path):
-        ck = np.load(path, allow_pickle=False)
+        ck = _read_checkpoint(path)
+        if str(ck["input_sha256"]) != self.input_sha256:
+            raise CheckpointError(f"checkpoint '{path}' was written for another input mesh (its SHA-256 of vertices and "
+                                  "faces differs): resume with the mesh that run started from, or start afresh")
         if ck["vertices"].shape != mesh.vertices.shape or ck["faces"].shape != mesh.faces.shape:
-            raise MeshError(f"checkpoint '{path}' belongs to a mesh with other connectivity "
-                            f"({ck['vertices'].shape[0]} vertices, {ck['faces'].shape[0]} faces)")
+            raise CheckpointError(f"checkpoint '{path}' belongs to a mesh with other connectivity "
+                                  f"({ck['vertices'].shape[0]} vertices, {ck['faces'].shape[0]} faces)")
+        self._check_resumed_options(path, json.loads(str(ck["options"])))
         # edge flips may have changed the connectivity on the same vertices
         X = mesh.with_vertices(ck["vertices"]) if np.array_equal(ck["faces"], mesh.faces) else Mesh(ck["vertices"], ck["faces"])
         self.A_t, self.V_t = float(ck["A_t"]), float(ck["V_t"])
         self.it0 = int(ck["iteration"])
         self.history = json.loads(str(ck["history"]))
         return X
+
+    def _check_resumed_options(self, path, stored: dict) -> None:
+        now = self.options.to_dict()
+        changed = sorted(k for k in now if k not in RUN_LENGTH_OPTIONS and stored.get(k) != now[k])
+        if not changed:
+            return
+        diff = ", ".join(f"{k} {stored.get(k)!r} -> {now[k]!r}" for k in changed)
+        if not self.resume_with_new_options:
+            raise CheckpointError(f"checkpoint '{path}' was written with other options ({diff}); resume with the same "
+                                  "options, or allow the change explicitly (resume_with_new_options=True, "
+                                  "--resume-with-new-options)")
+        self.notes.append(f"resumed from '{path}' with changed options: {diff}")
 
     # --- evaluations -----------------------------------------------------------------------------
 
@@ -538,8 +560,9 @@ class Relaxation:
                 if stop:
                     status, message = stop
                     break
-        except KeyboardInterrupt:
-            status, message = "interrupted", "interrupted (Ctrl-C); the last accepted mesh is returned"
+        except KeyboardInterrupt as exc:
+            how = getattr(exc, "signal_name", "Ctrl-C")
+            status, message = "interrupted", f"interrupted ({how}); the last accepted mesh is returned"
         self.save_checkpoint(it)
         return self.result(status, message)
 
@@ -548,7 +571,7 @@ class Relaxation:
             _atomic_save_npz(Path(self.checkpoint), vertices=self.mesh.vertices, faces=self.mesh.faces,
                              A_t=self.A_t, V_t=self.V_t, iteration=iteration, history=json.dumps(self.history),
                              targets=np.array([self.targets.area, self.targets.volume]),
-                             options=json.dumps(self.options.to_dict()))
+                             options=json.dumps(self.options.to_dict()), input_sha256=self.input_sha256)
 
     def result(self, status: str, message: str) -> "RelaxResult":
         o, X = self.options, self.mesh
@@ -562,11 +585,13 @@ class Relaxation:
             wall_time_s=time.perf_counter() - self.started, targets=self.targets, history=self.history, quality=q,
             gradient_norm=self.gradient_norm, relative_energy_change=self.relative_change, multipliers=self.lam,
             sigma=self.current.sigma, H=self.current.state.kappa, e_check=check.e,
-            warnings=_result_warnings(terms.e, check.e, q, self_intersections(X).shape[0]), options=o)
+            # an interrupted run is not at an equilibrium: the estimators' disagreement says nothing there
+            warnings=self.notes + _result_warnings(terms.e, check.e if status != "interrupted" else math.nan, q,
+                                                   self_intersections(X).shape[0]), options=o)
 
 
 def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, checkpoint=None, resume=None,
-          **changes) -> RelaxResult:
+          resume_with_new_options: bool = False, **changes) -> RelaxResult:
     """Relax ``mesh`` to an equilibrium of W = 2 kappa_b int (H - H0)^2 at fixed area and volume.
 
     Parameters
@@ -585,7 +610,12 @@ def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, ch
         ``.npz`` file rewritten atomically every ``checkpoint_every`` iterations and at the end
         (vertices, faces, homotopy state, history, options); pass it as ``resume`` to continue.
     resume : path, optional
-        Continue from a checkpoint of a run on the same start mesh.
+        Continue from a checkpoint of a run on the same start mesh (checked by the SHA-256 of its
+        vertices and faces) with the same options (``max_iter``, ``progress_every`` and
+        ``checkpoint_every`` may change). An unreadable, incomplete or foreign checkpoint raises
+        :class:`helfrich.errors.CheckpointError`.
+    resume_with_new_options : bool
+        Allow resuming with other options; the result's ``warnings`` then name the changes.
 
     Returns
     -------
@@ -620,7 +650,9 @@ def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, ch
     """
     opts = RelaxOptions.coerce(options, **changes)
     targets = opts.targets(mesh)
-    first = Relaxation(mesh, opts, targets, callback=callback, checkpoint=checkpoint, resume=resume).run()
+    fingerprint = mesh.fingerprint()  # of the user's start: a restart's checkpoint still matches it
+    first = Relaxation(mesh, opts, targets, callback=callback, checkpoint=checkpoint, resume=resume,
+                       input_sha256=fingerprint, resume_with_new_options=resume_with_new_options).run()
     if not (first.status == "stalled" and opts.remesh and resume is None and max_dihedral_deg(mesh) > CREASE_DEG):
         return first
     # a creased start that still ends in collapsed triangles: a start is only a guess and the
@@ -630,12 +662,36 @@ def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, ch
     smooth, star = onto_moment_ellipsoid(mesh)
     how = "projected onto its moment ellipsoid" if star else "with its creases faired"
     start = smooth if star else fair(mesh, max_dihedral=FAIRED_DEG)[0]
-    again = Relaxation(start, opts, targets, callback=callback, checkpoint=checkpoint).run()
+    again = Relaxation(start, opts, targets, callback=callback, checkpoint=checkpoint, input_sha256=fingerprint).run()
     again.message += (f" (restarted from the input {how}, after the first attempt stalled "
                       f"at e = {first.e:.4f} in {first.iterations} iterations)")
     again.wall_time_s += first.wall_time_s
     again.restarted_from = first
     return again
+
+def _read_checkpoint(path) -> dict:
+    """The arrays of a checkpoint, or :class:`CheckpointError` saying why it cannot be one."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in CHECKPOINT_KEYS if k not in data.files]
+            if missing:
+                raise CheckpointError(f"'{path}' is not a complete helfrich checkpoint (missing {', '.join(missing)}); "
+                                      "it may come from an older version or another program: start afresh")
+            return {k: data[k] for k in CHECKPOINT_KEYS}
+    except CheckpointError:
+        raise
+    except FileNotFoundError:
+        raise CheckpointError(f"checkpoint '{path}' does not exist") from None
+    except Exception as exc:  # truncated, bad CRC, not a zip, an object array: all mean unusable
+        if not zipfile.is_zipfile(path):
+            why = "not a .npz file"
+        elif "pickle" in str(exc):
+            why = "it holds Python objects, which are never loaded"
+        else:
+            why = f"damaged: {type(exc).__name__}"
+        raise CheckpointError(f"'{path}' is not a readable helfrich checkpoint ({why}); delete it and "
+                              "start afresh") from None
+
 
 DISAGREEMENT = 0.02
 

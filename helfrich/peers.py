@@ -12,7 +12,17 @@ import trimesh
 
 from .geometry import vertex_areas, vertex_normals
 
-__all__ = ["PEERS", "peer_mean_curvature", "peer_bending_energy"]
+__all__ = ["PEERS", "peer_mean_curvature", "peer_bending_energy", "trimesh_ball_radius"]
+
+
+def trimesh_ball_radius(mesh) -> float:
+    """Ball radius of the ``"trimesh_ball"`` peer: r = max(2h, sqrt(h R0) / 2), h the mean edge
+    scale sqrt(|S| / m), R0 = sqrt(|S| / 4 pi). The ball average is biased by O(r^2) and noisy
+    like h / r; a radius proportional to h keeps the noise fixed (measured on the irregular
+    (1, 1.5, 0.8) ellipsoid with r = 2h: L2 error of H 5.8 % at 2.5k, 10k and 41k vertices), while
+    r ~ sqrt(h) sends both to zero (4.7 %, 2.8 %, 1.7 %) at a cost that grows like n^1.5."""
+    h = math.sqrt(mesh.area / mesh.n_faces)
+    return max(2.0 * h, 0.5 * math.sqrt(h * math.sqrt(mesh.area / (4 * math.pi))))
 
 
 def _igl():
@@ -34,8 +44,8 @@ def peer_mean_curvature(mesh, method: str) -> np.ndarray:
     the position is -2 H n); ``"libigl_quadric"``: quadric fitting (``principal_curvature`` over
     2 rings, its smallest and least biased fit; its default 5-ring fit is 5-20 % biased below
     10^4 faces), H = (k1 + k2)/2; ``"trimesh_ball"``: trimesh's
-    ``discrete_mean_curvature_measure`` over a ball of radius r = 2h, an integral, divided by
-    pi r^2. Needs ``pip install libigl`` / ``rtree``."""
+    ``discrete_mean_curvature_measure`` over a ball of radius r, an integral, divided by
+    pi r^2, with r = :func:`trimesh_ball_radius`. Needs ``pip install libigl`` / ``rtree``."""
     V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     if method == "libigl_cotan":
         igl = _igl()
@@ -47,7 +57,7 @@ def peer_mean_curvature(mesh, method: str) -> np.ndarray:
         _, _, k1, k2, *_ = igl.principal_curvature(V, F, radius=2)
         return 0.5 * (k1 + k2)
     if method == "trimesh_ball":
-        r = 2.0 * math.sqrt(mesh.area / mesh.n_faces)
+        r = trimesh_ball_radius(mesh)
         return trimesh.curvature.discrete_mean_curvature_measure(trimesh.Trimesh(V, F, process=False), V, r) / (math.pi * r * r)
     raise ValueError(f"unknown peer {method!r}; choose one of {', '.join(PEERS + ('libigl_cotan',))}")
 

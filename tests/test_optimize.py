@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import helfrich
+from helfrich.errors import CheckpointError
 from helfrich.optimize import STATUSES
 
 
@@ -145,7 +146,7 @@ def test_keyboard_interrupt_returns_last_mesh(tmp_path):
 def test_resume_refuses_other_connectivity(tmp_path):
     ck = tmp_path / "ck.npz"
     helfrich.relax(helfrich.icosphere(1), max_iter=2, checkpoint=ck)
-    with pytest.raises(helfrich.MeshError, match="other connectivity"):
+    with pytest.raises(CheckpointError, match="written for another input mesh"):
         helfrich.relax(helfrich.icosphere(2), resume=ck)
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
 import sys
 import time
@@ -23,7 +24,7 @@ from ..energy import energy
 from ..errors import MeshError
 from ..estimators import DEFAULT_SMOOTHING, METHODS
 from ..geometry import vertex_areas
-from ..io import SUPPORTED_READ, file_sha256, read, write, write_json, write_jsonl, write_text_atomic
+from ..io import SUPPORTED_READ, SUPPORTED_WRITE, file_sha256, read, write, write_json, write_jsonl, write_text_atomic
 from ..optimize import relax, relax_coarse_to_fine
 from ..options import CONSTRAINTS, OPTIMIZERS, RelaxOptions
 from ..validate import finite_number, integer
@@ -150,7 +151,10 @@ def _output_arguments(p) -> None:
     out.add_argument("--series-every", type=int, default=10, help="iterations between time-series frames (default 10)")
     out.add_argument("--checkpoint", help="resumable checkpoint (.npz; default: output path with .checkpoint.npz)")
     out.add_argument("--checkpoint-every", type=int, help=f"iterations between checkpoints (default {DEFAULTS.checkpoint_every})")
-    out.add_argument("--resume", help="continue from a checkpoint written by an earlier run on the same input")
+    out.add_argument("--resume", help="continue from a checkpoint written by an earlier run on the same input "
+                     "with the same options (the run length may change)")
+    out.add_argument("--resume-with-new-options", action="store_true",
+                     help="allow --resume with other options; the summary's warnings name the changes")
     out.add_argument("--progress", type=int, help=f"log a progress line every N iterations (default {CLI_PROGRESS_EVERY})")
 
 
@@ -283,11 +287,26 @@ class _Run:
             finite_number("--accuracy", args.accuracy, positive=True)
         if args.refine and args.resume:
             raise ValueError("--resume continues a single-level run; it cannot be combined with --refine")
+        if args.resume and self.options.max_iter == 0:
+            raise ValueError("--resume continues a relaxation; it needs --max-iter > 0")
+        _check_generator_arguments(args)
+        _check_pictures(args)
         self.mesh, self.source = _load(args, source)
         self.options.targets(self.mesh)  # impossible targets fail before any output is written
         stem = Path(args.mesh).stem if args.mesh else args.generate
         self.out = Path(args.output) if args.output else Path.cwd() / f"{stem}-helfrich.vtu"
+        if self.out.suffix.lower() not in SUPPORTED_WRITE:
+            raise ValueError(f"-o {str(self.out)!r}: cannot write '{self.out.suffix}' meshes; use one of "
+                             f"{', '.join(sorted(SUPPORTED_WRITE))} (.vtu keeps the point data best)")
         self.summary_path = Path(args.summary) if args.summary else self.out.with_suffix(".json")
+        self.history_path = Path(args.history) if args.history else self.out.with_suffix(".history.jsonl")
+        self.checkpoint = Path(args.checkpoint) if args.checkpoint else self.out.with_suffix(".checkpoint.npz")
+        relaxing = self.options.max_iter > 0
+        outputs = {"-o/--output": self.out, "--summary": self.summary_path, "--snapshot": args.snapshot,
+                   "--chart": args.chart, "--series": args.series}
+        if relaxing:
+            outputs.update({"--history": self.history_path, "--checkpoint": self.checkpoint})
+        check_outputs(outputs, self.source.get("path"), resume=args.resume)
 
     def summary(self, mesh, terms, status, message, iterations, H) -> dict:
         o = self.options
@@ -320,8 +339,7 @@ class _Run:
 
     def relax(self) -> int:
         args, o = self.args, self.options
-        history_path = Path(args.history) if args.history else self.out.with_suffix(".history.jsonl")
-        checkpoint = Path(args.checkpoint) if args.checkpoint else self.out.with_suffix(".checkpoint.npz")
+        history_path, checkpoint = self.history_path, self.checkpoint
         series = _Series(Path(args.series), args.series_every) if args.series else None
         # a kill (SIGTERM) ends the run like Ctrl-C: the last accepted mesh and a checkpoint are written
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)
@@ -330,7 +348,8 @@ class _Run:
                 res = relax_coarse_to_fine(self.mesh, o, levels=args.refine, accuracy=args.accuracy, callback=series,
                                            checkpoint=checkpoint)
             else:
-                res = relax(self.mesh, o, callback=series, checkpoint=checkpoint, resume=args.resume)
+                res = relax(self.mesh, o, callback=series, checkpoint=checkpoint, resume=args.resume,
+                            resume_with_new_options=args.resume_with_new_options)
         finally:
             signal.signal(signal.SIGTERM, previous)
         self._write_result(res, history_path, checkpoint)
@@ -387,8 +406,80 @@ def _pictures(args, mesh, H, method, history, title) -> None:
             print(f"{PROG}: warning: no chart: {exc}", file=sys.stderr)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C (state saved) but reported as what it was."""
+
+    signal_name = "SIGTERM"
+
+
 def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
+    raise Terminated
+
+
+def _check_generator_arguments(args) -> None:
+    """Generated-input options, before any work."""
+    if args.generate is None:
+        return
+    finite_number("--radius", args.radius, positive=True)
+    finite_number("--jitter", args.jitter, nonnegative=True)
+    if args.jitter >= 0.5:
+        raise ValueError(f"--jitter must be below 0.5 mean edge lengths (vertices would cross), got {args.jitter}")
+    if args.generate.endswith("torus"):
+        integer("--resolution", args.resolution, minimum=3)
+        if args.resolution > 2000:
+            raise ValueError(f"--resolution {args.resolution} tube segments is beyond what fits in memory (at most 2000)")
+    else:
+        integer("--resolution", args.resolution, minimum=0)
+        if args.resolution > 9:
+            raise ValueError(f"--resolution {args.resolution} would make {10 * 4 ** args.resolution + 2:,} vertices; "
+                             "at most 9 (2.6 million)")
+
+
+def _check_pictures(args) -> None:
+    views = [v.strip() for v in args.views.split(",")]
+    bad = [v for v in views if v not in ("iso", "top", "side", "end")]
+    if bad or not views:
+        raise ValueError(f"--views: unknown view(s) {', '.join(bad) or '(none)'}; use iso, top, side, end")
+    for flag, path in (("--snapshot", args.snapshot), ("--chart", args.chart)):
+        if path is not None and Path(path).suffix.lower() != ".png":
+            raise ValueError(f"{flag} writes a PNG picture; give a path ending in .png, got {path!r}")
+
+
+def check_outputs(outputs: dict, input_path: str | None, resume: str | None = None) -> None:
+    """Refuse, before any work, output paths that would overwrite the input (or the checkpoint
+    being resumed, except the checkpoint itself), collide with each other, are folders, or
+    cannot be created. ``outputs`` maps flag -> path (None: not written)."""
+    protected = {}
+    if input_path:
+        protected[Path(input_path).resolve()] = "the input mesh"
+    seen: dict = {}
+    for flag, path in outputs.items():
+        if path is None:
+            continue
+        p = Path(path).expanduser().resolve()
+        if p in protected:
+            raise ValueError(f"{flag} {str(path)!r} is {protected[p]}; helfrich never overwrites its input: "
+                             "choose another path")
+        if p in seen:
+            raise ValueError(f"{flag} and {seen[p]} are the same file {str(path)!r}; give them different paths")
+        seen[p] = flag
+        if resume and p == Path(resume).resolve() and flag != "--checkpoint":
+            raise ValueError(f"{flag} {str(path)!r} is the checkpoint being resumed; choose another path")
+        _check_writable(flag, p, folder=flag == "--series")
+
+
+def _check_writable(flag: str, p: Path, folder: bool) -> None:
+    if len(p.name.encode()) > 255:
+        raise ValueError(f"{flag}: file name too long ({len(p.name.encode())} bytes, at most 255): {p.name[:40]}...")
+    if p.is_dir() and not folder:
+        raise ValueError(f"{flag} {str(p)!r} is a folder; give a file path")
+    if p.exists() and not folder and not os.access(p, os.W_OK):
+        raise ValueError(f"{flag} {str(p)!r} exists and is not writable")
+    parent = p if folder else p.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag}: cannot write in {str(parent)!r} (not a writable folder)")
 
 
 def run(args) -> int:

@@ -1,0 +1,185 @@
+"""Faults a user hits, replayed for real: the command runs in a subprocess, files are corrupted
+on disk, signals are sent. Each test names the failure it guards against (issue: "nothing lost,
+nothing mixed up"); the list is kept in docs/relax.md."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import helfrich
+
+ENV = dict(os.environ, PYTHONPATH=os.path.dirname(os.path.dirname(helfrich.__file__)))
+
+
+def run(*argv, timeout=180):
+    return subprocess.run([sys.executable, "-m", "helfrich", "relax", *map(str, argv)], capture_output=True,
+                          text=True, env=ENV, timeout=timeout)
+
+
+@pytest.fixture
+def start(tmp_path):
+    path = helfrich.write(tmp_path / "start.vtu", helfrich.ellipsoid(1, 1, 1.6, resolution=1))
+    return path, path.read_bytes()
+
+
+@pytest.mark.parametrize("flag", ["--summary", "--history", "--checkpoint", "-o"])
+def test_no_output_may_overwrite_the_input(flag, start, tmp_path):
+    """Each of these, pointed at the input mesh, overwrote it before (exit 0)."""
+    src, before = start
+    argv = [src, "--reduced-volume", "0.9", "--max-iter", "3", "-o", tmp_path / "out.vtu"]
+    argv += [flag, src] if flag != "-o" else ["-o", src]
+    proc = run(*argv)
+    assert proc.returncode == 2, proc.stderr
+    assert "never overwrites its input" in proc.stderr and proc.stderr.count("\n") == 1
+    assert src.read_bytes() == before
+
+
+def test_outputs_of_one_run_must_differ(start, tmp_path):
+    src, _ = start
+    out = tmp_path / "out.vtu"
+    proc = run(src, "--max-iter", "3", "-o", out, "--summary", out)
+    assert proc.returncode == 2 and "are the same file" in proc.stderr
+    assert not out.exists()  # refused before any work
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["-o", "x.docx"], "cannot write '.docx' meshes"),
+    (["--views", "front"], "--views: unknown view(s) front"),
+    (["--snapshot", "p.jpg"], "--snapshot writes a PNG picture"),
+    (["--checkpoint-every", "0"], "--checkpoint-every must be an integer >= 1"),
+    (["--gtol", "-1"], "--gtol must be >= 0"),
+    (["--smoothing", "0"], "--smoothing must be > 0"),
+    (["--summary", "afile/x.json"], "cannot write in"),  # a folder that is a file
+    (["--summary", "a" * 300 + ".json"], "file name too long"),
+])
+def test_bad_options_and_paths_fail_before_any_work(argv, message, tmp_path):
+    (tmp_path / "afile").write_text("not a folder")
+    proc = subprocess.run([sys.executable, "-m", "helfrich", "relax", "--generate", "ellipsoid", "--resolution", "1",
+                           "--reduced-volume", "0.9", *argv], capture_output=True, text=True, env=ENV, timeout=120,
+                          cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
+    assert not list(tmp_path.glob("*.vtu")) and not list(tmp_path.glob("*.npz"))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--generate", "icosphere", "--radius", "-1"], "--radius must be > 0"),
+    (["--generate", "irregular-icosphere", "--jitter", "0.7"], "--jitter must be below 0.5"),
+    (["--generate", "icosphere", "--resolution", "12"], "at most 9"),
+])
+def test_generator_options_checked_up_front(argv, message, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "helfrich", "relax", *argv], capture_output=True, text=True, env=ENV,
+                          timeout=120, cwd=tmp_path)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+
+
+def test_resume_refuses_another_mesh_with_the_same_counts(tmp_path):
+    """Same vertex and face counts, other coordinates: accepted before (wrong e, "converged")."""
+    a = helfrich.write(tmp_path / "a.vtu", helfrich.ellipsoid(1, 1, 1.6, resolution=1))
+    b = helfrich.write(tmp_path / "b.vtu", helfrich.ellipsoid(1, 1.2, 1.4, resolution=1))
+    ck = tmp_path / "a.ck.npz"
+    assert run(a, "--reduced-volume", "0.9", "--max-iter", "3", "-o", tmp_path / "ra.vtu", "--checkpoint", ck,
+               "-q").returncode == 1
+    proc = run(b, "--reduced-volume", "0.9", "--resume", ck, "-o", tmp_path / "rb.vtu", "--checkpoint",
+               tmp_path / "b.ck.npz")
+    assert proc.returncode == 2 and "written for another input mesh" in proc.stderr, proc.stderr
+
+
+def test_resume_refuses_other_physics_unless_allowed(tmp_path):
+    a = helfrich.write(tmp_path / "a.vtu", helfrich.ellipsoid(1, 1, 1.6, resolution=1))
+    ck = tmp_path / "a.ck.npz"
+    base = [a, "--reduced-volume", "0.9", "-o", tmp_path / "r.vtu", "--checkpoint", ck, "-q"]
+    assert run(*base, "--max-iter", "3").returncode == 1
+    proc = run(*base, "--H0", "0.5", "--resume", ck)
+    assert proc.returncode == 2 and "written with other options (H0 0.0 -> 0.5)" in proc.stderr, proc.stderr
+    proc = run(*base, "--H0", "0.5", "--resume", ck, "--resume-with-new-options")
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((tmp_path / "r.json").read_text())
+    assert any("changed options: H0 0.0 -> 0.5" in w for w in summary["warnings"])
+    assert run(*base, "--max-iter", "0", "--resume", ck).returncode == 2  # resume with nothing to do
+
+
+@pytest.mark.slow  # six subprocess pairs
+@pytest.mark.parametrize("damage", ["truncated", "empty", "not_npz", "missing_key", "pickled", "bit_flip"])
+def test_damaged_checkpoint_is_one_line(damage, tmp_path):
+    a = helfrich.write(tmp_path / "a.vtu", helfrich.ellipsoid(1, 1, 1.6, resolution=1))
+    ck = tmp_path / "a.ck.npz"
+    assert run(a, "--reduced-volume", "0.9", "--max-iter", "3", "-o", tmp_path / "r.vtu", "--checkpoint", ck,
+               "-q").returncode == 1
+    data = ck.read_bytes()
+    if damage == "truncated":
+        ck.write_bytes(data[: len(data) // 2])
+    elif damage == "empty":
+        ck.write_bytes(b"")
+    elif damage == "not_npz":
+        ck.write_text("hello")
+    elif damage == "missing_key":
+        with np.load(ck) as z:
+            arrays = {k: z[k] for k in z.files if k != "input_sha256"}
+        np.savez(ck, **arrays)
+    elif damage == "pickled":
+        with np.load(ck) as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays["history"] = np.array([{"a": 1}], dtype=object)
+        np.savez(ck, **arrays)
+    else:  # one flipped byte inside the compressed payload: the zip CRC must catch it
+        i = len(data) // 2
+        ck.write_bytes(data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1:])
+    proc = run(a, "--reduced-volume", "0.9", "--resume", ck, "-o", tmp_path / "r2.vtu", "--checkpoint",
+               tmp_path / "new.npz")
+    assert proc.returncode == 2, proc.stderr
+    err = proc.stderr
+    assert err.startswith("helfrich-relax: error: ") and err.count("\n") == 1, err
+    assert "checkpoint" in err and "allow_pickle" not in err
+
+
+def test_sigterm_is_reported_as_sigterm(tmp_path):
+    out = tmp_path / "k.vtu"
+    proc = subprocess.Popen([sys.executable, "-m", "helfrich", "relax", "--generate", "ellipsoid", "--axes", "1,1,0.35",
+                             "--resolution", "4", "--reduced-volume", "0.6", "--gtol", "0", "--ftol", "0",
+                             "--max-iter", "100000", "-o", str(out), "--progress", "1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    line = proc.stdout.readline()
+    while line and not line.startswith("it"):
+        line = proc.stdout.readline()
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert summary["status"] == "interrupted" and "SIGTERM" in summary["message"] and "Ctrl-C" not in summary["message"]
+    assert not any("estimators disagree" in w for w in summary["warnings"])  # not at an equilibrium: no verdict
+
+
+def test_json_outputs_are_strict(tmp_path):
+    """No bare NaN: the first history record has no gradient-norm change yet, and evaluation-only
+    summaries have no multipliers; both must be null, which every JSON parser accepts."""
+    out = tmp_path / "p.vtu"
+    assert run("--generate", "ellipsoid", "--resolution", "1", "--reduced-volume", "0.9", "--max-iter", "5",
+               "-o", out, "-q").returncode == 1
+    for path in (out.with_suffix(".json"), out.with_suffix(".history.jsonl")):
+        text = path.read_text()
+        assert "NaN" not in text and "Infinity" not in text
+        for chunk in ([text] if path.suffix == ".json" else text.splitlines()):
+            json.loads(chunk, parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c} in {path.name}"))
+
+
+def test_mesh_owns_its_arrays():
+    """Editing the caller's arrays after construction must not change a validated mesh."""
+    ico = helfrich.icosphere(1)
+    V, F = ico.vertices.copy(), ico.faces.copy()
+    m = helfrich.Mesh(V, F)
+    F[0] = F[0, ::-1]  # would break the orientation
+    V[0] += 10.0
+    assert np.array_equal(m.faces, ico.faces) and np.array_equal(m.vertices, ico.vertices)
+    assert V.flags.writeable and F.flags.writeable  # the caller's arrays stay theirs
+    with pytest.raises(ValueError):
+        m.faces[0, 0] = 1
+    with pytest.raises(ValueError):
+        m.vertices[0, 0] = 1.0
