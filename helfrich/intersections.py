@@ -3,9 +3,10 @@
 A relaxation moves vertices only locally, so its fold checks cannot see two distant parts
 of the membrane passing through each other (a closing stomatocyte neck, the two sheets of a
 discocyte at very low reduced volume). This module finds such face pairs: a uniform grid
-proposes candidate pairs (cells of the median face size), bounding boxes filter them, and exact
-segment-triangle tests decide: two triangles in general position intersect iff an edge of
-one crosses the other.
+proposes candidate pairs (cells of the median face size; much larger faces are compared by
+boxes directly), bounding boxes filter them, and the interval test of Moller decides: two
+triangles cross iff each straddles the other's plane and their intervals on the planes' common
+line overlap.
 """
 
 from __future__ import annotations
@@ -56,29 +57,63 @@ def _grid_pairs(lo: np.ndarray, hi: np.ndarray, cell: float) -> np.ndarray:
     return np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)
 
 
-def _segment_hits_triangle(p, q, a, b, c, eps):
-    """Does segment p->q cross triangle abc (all (k, 3)) in its interior? Moller-Trumbore with
-    both the segment parameter and the barycentrics strictly inside by ``eps``."""
-    d = q - p
-    e1, e2 = b - a, c - a
-    h = np.cross(d, e2)
-    det = np.einsum("ij,ij->i", e1, h)
-    ok = np.abs(det) > 1e-300
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    s = p - a
-    u = inv * np.einsum("ij,ij->i", s, h)
-    qv = np.cross(s, e1)
-    v = inv * np.einsum("ij,ij->i", d, qv)
-    t = inv * np.einsum("ij,ij->i", e2, qv)
-    return ok & (u > eps) & (v > eps) & (u + v < 1 - eps) & (t > eps) & (t < 1 - eps)
+def _plane_distances(T, S):
+    """Signed distances (k, 3) of the corners of triangles S from the planes of triangles T,
+    and T's unit normals (k, 3); T, S (k, 3, 3)."""
+    n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    return np.einsum("kd,kjd->kj", n, S - T[:, None, 0, :]), n
+
+
+def _interval_on_line(P, d, D):
+    """Interval (lo, hi) (k,) where triangles P (k, 3, 3) meet the other triangle's plane,
+    projected on the line direction D (k, 3); d (k, 3) the corners' signed distances (zeros
+    exact). An edge whose ends are on opposite sides (or on the plane) contributes its crossing."""
+    x = np.einsum("kjd,kd->kj", P, D)
+    lo = np.full(P.shape[0], np.inf)
+    hi = np.full(P.shape[0], -np.inf)
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        di, dj = d[:, i], d[:, j]
+        cross = (di * dj <= 0) & (di != dj)
+        w = np.where(cross, di / np.where(cross, di - dj, 1.0), 0.0)
+        t = x[:, i] + w * (x[:, j] - x[:, i])
+        lo = np.where(cross, np.minimum(lo, t), lo)
+        hi = np.where(cross, np.maximum(hi, t), hi)
+        on = (di == 0) & (dj == 0)  # an edge lying in the plane: both ends belong to the interval
+        lo = np.where(on, np.minimum(lo, np.minimum(x[:, i], x[:, j])), lo)
+        hi = np.where(on, np.maximum(hi, np.maximum(x[:, i], x[:, j])), hi)
+    return lo, hi
+
+
+def _triangles_cross(A, B, eps):
+    """Do triangles A and B (k, 3, 3) cross along a segment of positive length? The interval
+    test of Moller (1997): each triangle must straddle the other's plane, and their intervals
+    on the planes' common line must overlap by more than ``eps`` (relative to the edge scale).
+    Unlike edge-through-triangle tests it sees crossings where edges meet edges, as in a
+    mirror-symmetric pair. Coplanar pairs are left out (``False``)."""
+    scale = np.maximum(np.abs(A - A[:, :1]).max(axis=(1, 2)), np.abs(B - B[:, :1]).max(axis=(1, 2)))
+    dB, nA = _plane_distances(A, B)
+    dA, nB = _plane_distances(B, A)
+    tol = 1e-12 * scale[:, None]
+    dB = np.where(np.abs(dB) <= tol, 0.0, dB)
+    dA = np.where(np.abs(dA) <= tol, 0.0, dA)
+    straddle = ~(np.all(dB > 0, axis=1) | np.all(dB < 0, axis=1) | np.all(dA > 0, axis=1) | np.all(dA < 0, axis=1))
+    D = np.cross(nA, nB)
+    coplanar = np.linalg.norm(D, axis=1) < 1e-12
+    loA, hiA = _interval_on_line(A, dA, D)
+    loB, hiB = _interval_on_line(B, dB, D)
+    overlap = np.minimum(hiA, hiB) - np.maximum(loA, loB)
+    return straddle & ~coplanar & (overlap > eps * scale)
 
 
 def self_intersections(mesh, eps: float = 1e-9) -> np.ndarray:
     """Pairs of faces that intersect and share no vertex, shape (k, 2) int64 (face indices,
     first < second); empty for an embedded surface.
 
-    Touching within ``eps`` (relative, in barycentric and segment parameters) does not count;
-    coplanar overlaps are not detected (they do not arise from a relaxation).
+    Two faces intersect when they cross along a segment longer than ``eps`` times their edge
+    scale: faces that merely touch at a point do not count, faces that cross where their edges
+    meet do (mirror-symmetric crossings). Coplanar overlaps are not detected (a relaxation,
+    whose faces keep their orientation, does not produce them).
 
     Examples
     --------
@@ -92,10 +127,7 @@ def self_intersections(mesh, eps: float = 1e-9) -> np.ndarray:
         return np.empty((0, 2), dtype=np.int64)
     P = V[F]  # (m, 3, 3)
     lo, hi = P.min(axis=1), P.max(axis=1)
-    # cells of the typical face size: few faces per cell; the rare larger faces enter
-    # every cell their box touches
-    cell = float(np.median(np.max(hi - lo, axis=1)))
-    pairs = _grid_pairs(lo, hi, cell if cell > 0 else 1.0)
+    pairs = _candidate_pairs(lo, hi)
     if pairs.size == 0:
         return pairs
     fa, fb = F[pairs[:, 0]], F[pairs[:, 1]]
@@ -103,12 +135,33 @@ def self_intersections(mesh, eps: float = 1e-9) -> np.ndarray:
     pairs = pairs[~shares]
     if pairs.size == 0:
         return pairs
-    A, B = P[pairs[:, 0]], P[pairs[:, 1]]
-    hit = np.zeros(pairs.shape[0], dtype=bool)
-    for S, T in ((A, B), (B, A)):
-        for k in range(3):  # the three edges of S against triangle T
-            hit |= _segment_hits_triangle(S[:, k], S[:, (k + 1) % 3], T[:, 0], T[:, 1], T[:, 2], eps)
-    return pairs[hit]
+    return pairs[_triangles_cross(P[pairs[:, 0]], P[pairs[:, 1]], eps)]
+
+
+LARGE_FACE_CELLS = 3  # faces whose box spans more grid cells than this are paired by boxes directly
+
+
+def _candidate_pairs(lo, hi) -> np.ndarray:
+    """Face pairs (k, 2), i < j, with overlapping boxes. Grid cells of the median face size hold
+    the typical faces; the few much larger ones (whose many cells made the grid cost explode:
+    4 s for one long face among 5k) are compared with every box directly, in chunks."""
+    cell = float(np.median(np.max(hi - lo, axis=1)))
+    cell = cell if cell > 0 else 1.0
+    big = np.flatnonzero(np.max(np.floor(hi / cell) - np.floor(lo / cell), axis=1) > LARGE_FACE_CELLS)
+    small = np.setdiff1d(np.arange(lo.shape[0]), big)
+    pairs = [small[_grid_pairs(lo[small], hi[small], cell)]] if small.size > 1 else []
+    chunk = max(1, 2_000_000 // lo.shape[0])
+    for start in range(0, big.size, chunk):  # a loop over chunks of the rare large faces
+        b = big[start:start + chunk]
+        ov = np.all((lo[b][:, None, :] <= hi[None, :, :]) & (lo[None, :, :] <= hi[b][:, None, :]), axis=2)
+        i, j = np.nonzero(ov)
+        i = b[i]
+        keep = (i != j) & ~(np.isin(j, big) & (j < i))  # big-big pairs once
+        pairs.append(np.stack([np.minimum(i[keep], j[keep]), np.maximum(i[keep], j[keep])], axis=1))
+    if not pairs:
+        return np.empty((0, 2), dtype=np.int64)
+    out = np.concatenate(pairs)
+    return out.reshape(-1, 2).astype(np.int64)
 
 
 def intersects_itself(mesh) -> bool:
