@@ -52,7 +52,12 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--gradient-max-iter", type=int, default=1500)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    ap.add_argument("--chart-only", action="store_true", help="redraw relax_pareto.png from the recorded relax_pareto.json")
     args = ap.parse_args(argv)
+    if args.chart_only:
+        rec = json.loads((Path(args.out) / "relax_pareto.json").read_text())
+        chart(rec["rows"], rec["references"], Path(args.out) / "relax_pareto.png")
+        return
     L = args.max_level
     rows, refs = [], {}
     with threadpool_limits(1):
