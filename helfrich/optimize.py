@@ -62,7 +62,8 @@ __all__ = ["RelaxResult", "Relaxation", "relax", "relax_coarse_to_fine", "STATUS
 
 logger = logging.getLogger(__name__)
 
-STATUSES = ("converged", "max_iterations", "stalled", "line_search_failed", "non_finite", "mesh_degenerate", "interrupted")
+STATUSES = ("converged", "max_iterations", "stalled", "line_search_failed", "non_finite", "mesh_degenerate",
+            "self_intersecting", "interrupted")
 # an energy that stops changing with a dual gradient norm above STALL_GNORM on triangles that
 # have collapsed below STALL_ANGLE_DEG has stalled (a fine mesh of an irregular start can keep a
 # dual norm near 1 at its converged shape, with good triangles: that is not a stall)
@@ -84,7 +85,8 @@ class RelaxResult:
     ``mesh`` is the last accepted mesh and every figure is computed on it. ``status`` is one
     of ``converged``, ``max_iterations``, ``stalled`` (the energy stopped changing while the
     gradient is still large: a degenerate mesh or a crease), ``line_search_failed``,
-    ``non_finite``, ``mesh_degenerate``, ``interrupted``. ``history`` has one dict per iteration.
+    ``non_finite``, ``mesh_degenerate``, ``self_intersecting`` (it would have converged, but the
+    surface passes through itself), ``interrupted``. ``history`` has one dict per iteration.
     """
 
     mesh: object
@@ -580,6 +582,10 @@ class Relaxation:
         check_method = "regularized" if o.method != "regularized" else "lumped"
         check = energy(X, o.kappa_b, o.H0, method=check_method, smoothing=o.smoothing)
         q = quality(X)
+        crossings = self_intersections(X).shape[0]
+        if crossings and status == "converged":  # an equilibrium of a surface that passes through itself
+            status, message = "self_intersecting", (f"{message}, but the surface intersects itself ({crossings} pairs of "
+                                                    "crossing faces): not an embedded membrane")
         return RelaxResult(
             mesh=X, terms=terms, status=status, message=message, iterations=len(self.history),
             wall_time_s=time.perf_counter() - self.started, targets=self.targets, history=self.history, quality=q,
@@ -587,7 +593,7 @@ class Relaxation:
             sigma=self.current.sigma, H=self.current.state.kappa, e_check=check.e,
             # an interrupted run is not at an equilibrium: the estimators' disagreement says nothing there
             warnings=self.notes + _result_warnings(terms.e, check.e if status != "interrupted" else math.nan, q,
-                                                   self_intersections(X).shape[0]), options=o)
+                                                   crossings), options=o)
 
 
 def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, checkpoint=None, resume=None,
@@ -649,7 +655,14 @@ def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, ch
     ('converged', 0.9)
     """
     opts = RelaxOptions.coerce(options, **changes)
+    n_components = mesh.topology.components[0]
+    if n_components > 1:
+        raise MeshError(f"the mesh has {n_components} connected components; relax() holds one area and one volume, so "
+                        "they would trade area and volume with each other: relax each component on its own")
     targets = opts.targets(mesh)
+    if targets.reduced_volume >= 1.0 - 1e-12:
+        raise ValueError("reduced volume 1 is the round sphere, which no polyhedron reaches exactly (an icosphere of "
+                         "162 vertices has v = 0.994): ask for v < 1, or evaluate a sphere without relaxing (max_iter=0)")
     fingerprint = mesh.fingerprint()  # of the user's start: a restart's checkpoint still matches it
     first = Relaxation(mesh, opts, targets, callback=callback, checkpoint=checkpoint, resume=resume,
                        input_sha256=fingerprint, resume_with_new_options=resume_with_new_options).run()

@@ -137,8 +137,9 @@ def _validate(reduced_volumes, H0s, kappa_bs, shapes):
     if not reduced_volumes:
         raise ValueError("give at least one reduced volume")
     for v in reduced_volumes:
-        if not finite_number("reduced volume", v, positive=True) <= 1:
-            raise ValueError(f"reduced volumes must be in (0, 1], got {v!r}")
+        if not finite_number("reduced volume", v, positive=True) < 1:
+            raise ValueError(f"reduced volumes must be in (0, 1) (1 is the round sphere, which a mesh cannot reach), "
+                             f"got {v!r}")
     for kb in kappa_bs:
         finite_number("kappa_b", kb, positive=True)
     for h in H0s:

@@ -183,3 +183,23 @@ def test_mesh_owns_its_arrays():
         m.faces[0, 0] = 1
     with pytest.raises(ValueError):
         m.vertices[0, 0] = 1.0
+
+
+def test_evaluation_reports_self_intersections(tmp_path):
+    """--max-iter 0 runs the crossing test too: two overlapping spheres are flagged, not just scored."""
+    a = helfrich.icosphere(2)
+    two = helfrich.Mesh(np.vstack([a.vertices, a.vertices + [1.0, 0, 0]]), np.vstack([a.faces, a.faces + a.n_vertices]))
+    src = helfrich.write(tmp_path / "two.vtu", two)
+    proc = run(src, "--max-iter", "0", "-o", tmp_path / "e.vtu", "-q")
+    assert proc.returncode == 0 and "intersects itself (34 pairs" in proc.stderr, proc.stderr
+    assert json.loads((tmp_path / "e.json").read_text())["self_intersections"] == 34
+
+
+def test_rewriting_an_output_keeps_its_permissions(tmp_path):
+    out = tmp_path / "e.vtu"
+    base = ["--generate", "icosphere", "--resolution", "1", "--max-iter", "0", "-o", out, "-q"]
+    assert run(*base).returncode == 0
+    os.chmod(out, 0o640)
+    os.chmod(out.with_suffix(".json"), 0o600)
+    assert run(*base).returncode == 0
+    assert (out.stat().st_mode & 0o777, out.with_suffix(".json").stat().st_mode & 0o777) == (0o640, 0o600)

@@ -124,10 +124,20 @@ def test_bent_prolate_crosses_itself_only_when_the_ends_meet():
 
 
 def test_relax_flags_a_self_intersecting_result(monkeypatch):
-    """The relaxation's final report carries the crossing count (forced here: its result for a
-    prolate start is embedded, so the check is stubbed to a positive count)."""
+    """A converged run whose surface crosses itself is not called converged: status
+    ``self_intersecting`` (forced here: its result for a prolate start is embedded, so the check
+    is stubbed to a positive count)."""
     import helfrich.optimize as opt
 
     monkeypatch.setattr(opt, "self_intersections", lambda m: np.zeros((3, 2), dtype=np.int64))
     r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.4, resolution=2), reduced_volume=0.95)
+    assert r.status == "self_intersecting" and not r.converged and "intersects itself (3 pairs" in r.message
     assert any("intersects itself (3 pairs" in w for w in r.warnings)
+
+
+def test_several_components_are_refused():
+    """Two spheres under one area and one volume constraint would trade area silently."""
+    a = helfrich.icosphere(2)
+    two = helfrich.Mesh(np.vstack([a.vertices, a.vertices + [3.0, 0, 0]]), np.vstack([a.faces, a.faces + a.n_vertices]))
+    with pytest.raises(helfrich.MeshError, match="2 connected components.*relax each component on its own"):
+        helfrich.relax(two, reduced_volume=0.9)

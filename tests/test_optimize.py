@@ -110,6 +110,7 @@ def test_targets_absolute_and_fractions():
         ({"area": 1.0, "volume": 10.0}, r"unreachable targets: no closed surface of area 1 encloses volume 10 \(reduced volume .* > 1"),
         ({"volume": 1.0, "reduced_volume": 0.8}, "at most one of volume"),
         ({"optimizer": "newton"}, "unknown optimizer 'newton'"),
+        ({"reduced_volume": 1.0}, "reduced volume 1 is the round sphere"),
         ({"reduced_volume": -0.5}, "reduced_volume must be > 0"),
         ({"max_iter": 2.5}, "max_iter must be an integer >= 0"),
         ({"optimiser": "lbfgs"}, "unknown relax option 'optimiser' \\(did you mean 'optimizer'\\?\\)"),

@@ -115,7 +115,7 @@ def test_report_and_cli(done, tmp_path, capsys):
 
 
 def test_bad_grids():
-    with pytest.raises(ValueError, match=r"reduced volumes must be in \(0, 1\]"):
+    with pytest.raises(ValueError, match=r"reduced volumes must be in \(0, 1\)"):
         S.sweep("unused", [1.2])
     with pytest.raises(ValueError, match="kappa_b must be > 0"):
         S.sweep("unused", [0.8], kappa_bs=[-1.0])

@@ -24,6 +24,7 @@ from ..energy import energy
 from ..errors import MeshError
 from ..estimators import DEFAULT_SMOOTHING, METHODS
 from ..geometry import vertex_areas
+from ..intersections import self_intersections
 from ..io import SUPPORTED_READ, SUPPORTED_WRITE, file_sha256, read, write, write_json, write_jsonl, write_text_atomic
 from ..optimize import relax, relax_coarse_to_fine
 from ..options import CONSTRAINTS, OPTIMIZERS, RelaxOptions
@@ -329,8 +330,14 @@ class _Run:
         t = self.options.targets(mesh) if (o.c_A > 0 or o.c_V > 0) else None
         terms = energy(mesh, o.kappa_b, o.H0, t.area if t else None, t.volume if t else None, o.c_A, o.c_V, state=st)
         write(self.out, mesh, point_data={"H": st.kappa, "H_minus_H0": st.kappa - o.H0, "vertex_area": st.vertex_areas})
-        write_json(self.summary_path, self.summary(mesh, terms, "evaluated", "curvature and energy evaluated", 0,
-                                                   st.kappa))
+        crossings = self_intersections(mesh).shape[0]
+        warnings = ([f"the surface intersects itself ({crossings} pairs of crossing faces): its energy is that of a "
+                     "surface that is not an embedded membrane"] if crossings else [])
+        summary = self.summary(mesh, terms, "evaluated", "curvature and energy evaluated", 0, st.kappa)
+        summary.update({"self_intersections": crossings, "warnings": warnings})
+        write_json(self.summary_path, summary)
+        for w in warnings:
+            print(f"{PROG}: warning: {w}", file=sys.stderr)
         _pictures(args, mesh, st.kappa, o.method, None, f"e = {terms.e:.4f}, v = {terms.reduced_volume:.4f}")
         logger.info("%d vertices, %d faces: W = %.10g, e = %.8f, A = %.8g, V = %.8g, v = %.6f", mesh.n_vertices,
                     mesh.n_faces, terms.bending, terms.e, terms.area, terms.volume, terms.reduced_volume)
