@@ -45,6 +45,7 @@ logger = logging.getLogger(__name__)
 
 SHAPES = ("sphere", "prolate", "oblate")
 DONE_STATUSES = ("converged",)
+RERUN_STATUSES = ("interrupted",)  # points stopped by a signal are not results: the next run redoes them
 
 
 def _start_mesh(shape: str, v: float, resolution: int):
@@ -75,10 +76,38 @@ def classify_shape(mesh, H) -> str:
     return "prolate" if a[1] - a[0] < a[2] - a[1] else "oblate"
 
 
-def point_id(shape: str, H0: float, kappa_b: float, v: float) -> str:
+POINT_FREE_OPTIONS = ("kappa_b", "H0", "reduced_volume", "progress_every", "checkpoint_every")
+"""Options that do not enter a point's identity: set per point by the grid, or not changing results."""
+
+
+def settings_digest(options: RelaxOptions, resolution: int, continuation: bool, shapes=()) -> str:
+    """Digest of every sweep-wide setting that changes a point's result: the relaxation options,
+    the start resolution, continuation, the contents of mesh-file starts and the version."""
+    settings = {k: v for k, v in options.to_dict().items() if k not in POINT_FREE_OPTIONS}
+    settings.update(resolution=resolution, continuation=continuation, version=__version__,
+                    inputs={s: file_sha256(s) for s in shapes if s not in SHAPES})
+    return hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def point_id(shape: str, H0: float, kappa_b: float, v: float, settings: str = "") -> str:
+    """Folder name of a grid point: readable parameters and a digest that also covers the
+    sweep's ``settings`` (:func:`settings_digest`), so other settings never reuse old points."""
     label = Path(shape).stem if shape not in SHAPES else shape
-    digest = hashlib.sha1(f"{shape}|{H0!r}|{kappa_b!r}|{v!r}".encode()).hexdigest()[:8]
+    digest = hashlib.sha1(f"{shape}|{H0!r}|{kappa_b!r}|{v!r}|{settings}".encode()).hexdigest()[:8]
     return f"{label}_H0={H0:g}_kb={kappa_b:g}_v={v:g}_{digest}"
+
+
+def _load_summary(path: Path):
+    """A point's summary, or None (with a warning naming the file) when it is truncated or empty:
+    the point is then recomputed."""
+    try:
+        s = json.loads(path.read_text())
+        if isinstance(s, dict) and "status" in s:
+            return s
+    except (OSError, ValueError):
+        pass
+    logger.warning("%s is damaged (truncated or empty): recomputing that point", path)
+    return None
 
 
 def point_options(options: RelaxOptions, point: dict) -> RelaxOptions:
@@ -93,8 +122,8 @@ def _run_chain(out_dir: str, chain: list, resolution: int, continuation: bool, o
     for p in chain:
         folder = Path(out_dir) / "points" / p["id"]
         summary_path = folder / "summary.json"
-        if summary_path.exists() and not p.get("rerun"):
-            s = json.loads(summary_path.read_text())
+        s = _load_summary(summary_path) if summary_path.exists() and not p.get("rerun") else None
+        if s is not None and s["status"] not in RERUN_STATUSES:
             records.append(s)
             if continuation and s["status"] in DONE_STATUSES and (folder / "mesh.vtu").exists():
                 previous = read(folder / "mesh.vtu")
@@ -123,13 +152,13 @@ def _run_chain(out_dir: str, chain: list, resolution: int, continuation: bool, o
     return records
 
 
-def sweep_points(reduced_volumes, H0s=(0.0,), kappa_bs=(1.0,), shapes=("prolate", "oblate")) -> list:
+def sweep_points(reduced_volumes, H0s=(0.0,), kappa_bs=(1.0,), shapes=("prolate", "oblate"), settings: str = "") -> list:
     """The grid as a list of point dicts (shape, H0, kappa_b, v, id), chains in order."""
     pts = []
     for shape, H0, kb in itertools.product(shapes, H0s, kappa_bs):
         for v in sorted(reduced_volumes, reverse=True):
             pts.append({"shape": shape, "H0": float(H0), "kappa_b": float(kb), "v": float(v),
-                        "id": point_id(shape, float(H0), float(kb), float(v))})
+                        "id": point_id(shape, float(H0), float(kb), float(v), settings)})
     return pts
 
 
@@ -229,24 +258,34 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
     reduced_volumes, H0s, kappa_bs, shapes = list(reduced_volumes), list(H0s), list(kappa_bs), list(shapes)
     _validate(reduced_volumes, H0s, kappa_bs, shapes)
     options = RelaxOptions.coerce(options, **changes)
-    pts = sweep_points(reduced_volumes, H0s, kappa_bs, shapes)
+    settings = settings_digest(options, resolution, continuation, shapes)
+    pts = sweep_points(reduced_volumes, H0s, kappa_bs, shapes, settings)
     for p in pts:  # conflicting options (a fixed volume, ...) fail here, not in every worker
         point_options(options, p)
     out = Path(out_dir)
     (out / "points").mkdir(parents=True, exist_ok=True)
+    with SweepLock(out):
+        return _sweep_locked(out, pts, settings, reduced_volumes, H0s, kappa_bs, shapes, resolution, continuation,
+                             workers, scheduler, retry_failed, options)
+
+
+def _sweep_locked(out, pts, settings, reduced_volumes, H0s, kappa_bs, shapes, resolution, continuation, workers,
+                  scheduler, retry_failed, options) -> dict:
     records = {}
     for p in pts:
         f = out / "points" / p["id"] / "summary.json"
-        if f.exists():
-            s = json.loads(f.read_text())
-            if retry_failed and s["status"] not in DONE_STATUSES:
-                p["rerun"] = True
-            else:
-                records[p["id"]] = s
+        s = _load_summary(f) if f.exists() else None
+        if s is None or s["status"] in RERUN_STATUSES:
+            continue
+        if retry_failed and s["status"] not in DONE_STATUSES:
+            p["rerun"] = True
+        else:
+            records[p["id"]] = s
     inputs = {s: file_sha256(s) for s in shapes if s not in SHAPES}
     meta = {"version": __version__, "numpy": np.__version__, "python": platform.python_version(),
             "parameters": {"reduced_volumes": reduced_volumes, "H0s": H0s, "kappa_bs": kappa_bs, "shapes": shapes,
-                           "resolution": resolution, "continuation": continuation, "relax": options.to_dict()},
+                           "resolution": resolution, "continuation": continuation, "relax": options.to_dict(),
+                           "settings_digest": settings},
             "input_sha256": inputs, "backend": "dask" if scheduler is not None else "processes"}
     _write_manifest(out, meta, records)
     chains = {}
@@ -270,6 +309,49 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
     finally:
         pool.close()
     return records
+
+
+class SweepLock:
+    """Exclusive use of a sweep folder: ``OUT/.lock`` holds the owner's host and pid. A lock of a
+    process that no longer runs (on this host) is taken over; a live one is an error."""
+
+    def __init__(self, folder: Path):
+        self.path = Path(folder) / ".lock"
+
+    def __enter__(self):
+        me = f"{platform.node()} {os.getpid()}"
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                owner = self.path.read_text().split() if self.path.exists() else []
+                host, pid = (owner + ["?", "0"])[:2]
+                alive = host != platform.node() or _running(int(pid) if pid.isdigit() else 0)
+                if alive:
+                    raise ValueError(f"another sweep (pid {pid} on {host}) is writing '{self.path.parent}'; wait for "
+                                     f"it, or delete {self.path} if that process is gone") from None
+                self.path.unlink(missing_ok=True)  # stale: its owner died
+                continue
+            with os.fdopen(fd, "w") as fh:
+                fh.write(me)
+            return self
+        raise ValueError(f"could not lock '{self.path.parent}'")
+
+    def __exit__(self, *exc):
+        self.path.unlink(missing_ok=True)
+        return False
+
+
+def _running(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def sweep_report(out_dir, chart: str | None = None) -> str:

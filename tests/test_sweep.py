@@ -148,3 +148,80 @@ def test_classify_shape_stomatocyte_needs_negative_H_and_asymmetry():
     # ... and negative H on an up-down symmetric shape is not one either
     prolate = helfrich.ellipsoid(1, 1, 2.0, resolution=3)
     assert S.classify_shape(prolate, -helfrich.mean_curvature(prolate)) == "prolate"
+
+
+def test_other_settings_never_reuse_old_points(done, tmp_path):
+    """A rerun with another resolution (or any result-changing option) computes new points: the
+    old ones reused them before, and the manifest claimed the new settings."""
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(done[0], out)
+    old = {p.parent.name for p in out.glob("points/*/summary.json")}
+    recs = S.sweep(out, [0.9], shapes=("prolate",), resolution=1, workers=1)
+    (pid, r), = recs.items()
+    assert pid not in old and r["n_vertices"] == 42  # level 1: a new, coarser point
+    recs2 = S.sweep(out, [0.9], shapes=("prolate",), resolution=2, workers=1, gtol=1e-6)
+    assert set(recs2).isdisjoint(old | {pid})
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["parameters"]["resolution"] == 2 and m["parameters"]["relax"]["gtol"] == 1e-6
+
+
+def test_damaged_summary_is_recomputed(done, tmp_path, caplog):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(done[0], out)
+    bad = next(out.glob("points/prolate*v=0.8*/summary.json"))
+    bad.write_text('{"status": "conv')  # truncated by a crash
+    with caplog.at_level(logging.WARNING, logger="helfrich.sweep"):
+        recs = S.sweep(out, V, shapes=("prolate", "oblate"), resolution=2, workers=1)
+    assert any(str(bad) in r.getMessage() and "recomputing" in r.getMessage() for r in caplog.records)
+    assert json.loads(bad.read_text())["status"] == "converged" and len(recs) == 6
+
+
+def test_interrupted_points_rerun(done, tmp_path):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(done[0], out)
+    f = next(out.glob("points/oblate*v=0.7*/summary.json"))
+    s = json.loads(f.read_text())
+    f.write_text(json.dumps({**s, "status": "interrupted"}))
+    recs = S.sweep(out, V, shapes=("prolate", "oblate"), resolution=2, workers=1)
+    assert recs[f.parent.name]["status"] == "converged"
+
+
+def test_a_live_lock_refuses_a_second_sweep(tmp_path):
+    import platform
+
+    out = tmp_path / "locked"
+    (out / "points").mkdir(parents=True)
+    (out / ".lock").write_text(f"{platform.node()} {os.getpid()}")  # this test process: alive
+    with pytest.raises(ValueError, match=r"another sweep \(pid \d+ on .*\) is writing"):
+        S.sweep(out, [0.9], shapes=("prolate",), resolution=1, workers=1)
+    dead = subprocess_pid_that_exited()
+    (out / ".lock").write_text(f"{platform.node()} {dead}")  # stale: taken over
+    recs = S.sweep(out, [0.9], shapes=("prolate",), resolution=1, workers=1)
+    assert len(recs) == 1 and not (out / ".lock").exists()
+
+
+def subprocess_pid_that_exited() -> int:
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_cli_exit_code_names_failed_points(tmp_path, capsys):
+    import meshio
+
+    ico = helfrich.icosphere(1)
+    bad = tmp_path / "open.vtu"
+    meshio.write(bad, meshio.Mesh(ico.vertices, [("triangle", ico.faces[1:])]))
+    code = sweep_cli.main([str(tmp_path / "s"), "--reduced-volume", "0.9", "--shapes", f"prolate,{bad}",
+                           "--resolution", "1", "--workers", "1", "-q"])
+    err = capsys.readouterr().err
+    assert code == 1 and "1 point(s) did not converge: open_" in err

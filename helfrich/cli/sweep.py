@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..options import RelaxOptions
 from ..sweep import sweep, sweep_report
-from .common import EXIT_OK, add_common_arguments, run_command
+from .common import EXIT_FAILED, EXIT_OK, add_common_arguments, run_command
 
 __all__ = ["main", "build_parser"]
 
@@ -49,10 +49,19 @@ def run(args) -> int:
         options = RelaxOptions.from_json(args.config) if args.config else RelaxOptions()
         if args.max_iter is not None:
             options = options.replace(max_iter=args.max_iter)
-        sweep(args.out, args.reduced_volume, H0s=args.H0, kappa_bs=args.kappa_b, shapes=args.shapes.split(","),
-              resolution=args.resolution, continuation=not args.no_continuation, workers=args.workers,
-              scheduler=args.scheduler, retry_failed=args.retry_failed, options=options)
+        records = sweep(args.out, args.reduced_volume, H0s=args.H0, kappa_bs=args.kappa_b,
+                        shapes=args.shapes.split(","), resolution=args.resolution,
+                        continuation=not args.no_continuation, workers=args.workers, scheduler=args.scheduler,
+                        retry_failed=args.retry_failed, options=options)
+    else:
+        records = {}
     print(sweep_report(args.out, chart=str(Path(args.out) / "phase.png")))
+    failed = sorted(pid for pid, r in records.items() if r.get("status") != "converged")
+    if failed:
+        shown = ", ".join(failed[:5]) + (f" and {len(failed) - 5} more" if len(failed) > 5 else "")
+        print(f"{PROG}: {len(failed)} point(s) did not converge: {shown} (see OUT/points/<id>/summary.json; "
+              "rerun them with --retry-failed)", file=sys.stderr)
+        return EXIT_FAILED
     return EXIT_OK
 
 
