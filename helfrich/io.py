@@ -13,6 +13,7 @@ import json
 import os
 import tempfile
 import warnings
+from glob import escape as glob_escape
 from pathlib import Path
 
 import meshio
@@ -35,7 +36,12 @@ def atomic_path(path, suffix: str | None = None):
     file system), on any exception it is removed and ``path`` keeps its old content."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix, dir=path.parent)
+    end = path.suffix if suffix is None else suffix
+    for stale in path.parent.glob(f".{glob_escape(path.name)}.*{glob_escape(end)}"):
+        # left by a process killed mid-write (SIGKILL runs no cleanup): nobody else writes this path
+        with contextlib.suppress(OSError):
+            stale.unlink()
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=end, dir=path.parent)
     os.close(fd)
     try:
         yield tmp

@@ -42,6 +42,7 @@ from .energy import EnergyTerms, energy
 from .errors import CheckpointError, MeshError
 from .geometry import corner_angles, face_normals_and_areas, vertex_normals
 from .gradient import energy_and_gradient
+from .interrupts import deferred_interrupts
 from .intersections import self_intersections
 from .io import atomic_path
 from .mesh import Mesh
@@ -565,8 +566,13 @@ class Relaxation:
         except KeyboardInterrupt as exc:
             how = getattr(exc, "signal_name", "Ctrl-C")
             status, message = "interrupted", f"interrupted ({how}); the last accepted mesh is returned"
-        self.save_checkpoint(it)
-        return self.result(status, message)
+        # a second signal must not lose the report of the first (or of a finished run)
+        with deferred_interrupts() as late:
+            self.save_checkpoint(it)
+            result = self.result(status, message)
+        if late and result.status != "interrupted":
+            result.status, result.message = "interrupted", f"interrupted ({late.name}) while finishing; {result.message}"
+        return result
 
     def save_checkpoint(self, iteration: int) -> None:
         if self.checkpoint is not None:

@@ -203,3 +203,35 @@ def test_rewriting_an_output_keeps_its_permissions(tmp_path):
     os.chmod(out.with_suffix(".json"), 0o600)
     assert run(*base).returncode == 0
     assert (out.stat().st_mode & 0o777, out.with_suffix(".json").stat().st_mode & 0o777) == (0o640, 0o600)
+
+
+def test_a_second_signal_does_not_lose_the_outputs(tmp_path):
+    """SIGTERM stops the run; a SIGINT right after lands while it finishes (report, checkpoint,
+    mesh, summary, history). Before, only the checkpoint survived that."""
+    out = tmp_path / "k.vtu"
+    proc = subprocess.Popen([sys.executable, "-m", "helfrich", "relax", "--generate", "ellipsoid", "--axes", "1,1,0.35",
+                             "--resolution", "4", "--reduced-volume", "0.6", "--gtol", "0", "--ftol", "0",
+                             "--max-iter", "100000", "-o", str(out), "--progress", "1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    line = proc.stdout.readline()
+    while line and not line.startswith("it"):
+        line = proc.stdout.readline()
+    proc.send_signal(signal.SIGTERM)
+    time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    for path in (out, out.with_suffix(".json"), out.with_suffix(".history.jsonl"), out.with_suffix(".checkpoint.npz")):
+        assert path.exists(), (path.name, err)
+    assert json.loads(out.with_suffix(".json").read_text())["status"] == "interrupted"
+
+
+def test_temporary_files_of_a_killed_run_are_removed(tmp_path):
+    """SIGKILL runs no cleanup: the next write of the same output removes what it left."""
+    out = tmp_path / "e.vtu"
+    stale = [tmp_path / ".e.vtu.k1l2m3.vtu", tmp_path / ".e.json.x9y8z7.json"]
+    for f in stale:
+        f.write_text("half-written")
+    assert run("--generate", "icosphere", "--resolution", "1", "--max-iter", "0", "-o", out, "-q").returncode == 0
+    assert not any(f.exists() for f in stale) and out.exists()
+    assert not list(tmp_path.glob(".*"))  # and leaves none of its own

@@ -24,6 +24,7 @@ from ..energy import energy
 from ..errors import MeshError
 from ..estimators import DEFAULT_SMOOTHING, METHODS
 from ..geometry import vertex_areas
+from ..interrupts import Terminated, deferred_interrupts
 from ..intersections import self_intersections
 from ..io import SUPPORTED_READ, SUPPORTED_WRITE, file_sha256, read, write, write_json, write_jsonl, write_text_atomic
 from ..optimize import relax, relax_coarse_to_fine
@@ -359,7 +360,11 @@ class _Run:
                             resume_with_new_options=args.resume_with_new_options)
         finally:
             signal.signal(signal.SIGTERM, previous)
-        self._write_result(res, history_path, checkpoint)
+        with deferred_interrupts() as late:  # Ctrl-C now would lose the mesh, summary and history
+            self._write_result(res, history_path, checkpoint)
+        if late:
+            print(f"{PROG}: interrupted ({late.name}) after the run; its outputs are written", file=sys.stderr)
+            return EXIT_INTERRUPTED
         _pictures(args, res.mesh, res.H, o.method, res.history, f"e = {res.e:.4f}, v = {res.reduced_volume:.4f}")
         logger.info("%s: %s", res.status, res.message)
         logger.info("e = %.6f (check %.6f), v = %.8f, %d iterations, %.1f s", res.e, res.e_check,
@@ -411,12 +416,6 @@ def _pictures(args, mesh, H, method, history, title) -> None:
             logger.info("wrote %s", args.chart)
         except ImportError as exc:  # matplotlib missing: the viz extra
             print(f"{PROG}: warning: no chart: {exc}", file=sys.stderr)
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, handled like Ctrl-C (state saved) but reported as what it was."""
-
-    signal_name = "SIGTERM"
 
 
 def _raise_interrupt(signum, frame):

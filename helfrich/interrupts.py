@@ -1,0 +1,51 @@
+"""Ctrl-C and SIGTERM at awkward moments: a critical section that must finish (the final writes
+of a run, the report of an interrupted one) defers them and lets the caller know afterwards."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+
+__all__ = ["Terminated", "deferred_interrupts"]
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C (state saved) but reported as what it was."""
+
+    signal_name = "SIGTERM"
+
+
+class _Pending:
+    def __init__(self):
+        self.signals: list = []
+
+    def __bool__(self):
+        return bool(self.signals)
+
+    @property
+    def name(self) -> str:
+        return "SIGTERM" if signal.SIGTERM in self.signals else "Ctrl-C"
+
+
+@contextlib.contextmanager
+def deferred_interrupts():
+    """Run the block with SIGINT and SIGTERM recorded instead of raised; yields a record that is
+    true if one arrived (``.name`` says which). Outside the main thread, where Python cannot
+    install handlers, the block runs unprotected."""
+    pending = _Pending()
+    if threading.current_thread() is not threading.main_thread():
+        yield pending
+        return
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def record(signum, frame):
+        pending.signals.append(signum)
+
+    for s in previous:
+        signal.signal(s, record)
+    try:
+        yield pending
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
