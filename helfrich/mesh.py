@@ -410,11 +410,14 @@ def _check_faces(v: np.ndarray, f: np.ndarray) -> None:
             f"{int((counts[counts > 1] - 1).sum())} duplicate face(s) (same three vertices), first "
             f"repeated faces: {_first(dup)}; remove the duplicates"
         )
-    d1 = v[f[:, 1]] - v[f[:, 0]]
-    d2 = v[f[:, 2]] - v[f[:, 0]]
+    # relative to the mesh's extent, in normalized coordinates: squares of 1e-160 or 1e+160
+    # lengths under- or overflow, which made every face of a tiny or huge mesh "zero area"
+    scale = np.ptp(v, axis=0).max()
+    u = (v - v.min(axis=0)) / scale if scale > 0 else v
+    d1 = u[f[:, 1]] - u[f[:, 0]]
+    d2 = u[f[:, 2]] - u[f[:, 0]]
     area2 = np.linalg.norm(np.cross(d1, d2), axis=1)
-    scale = max(np.ptp(v, axis=0).max(), np.finfo(float).tiny)
-    zero = np.flatnonzero(area2 <= 1e-14 * scale**2)
+    zero = np.flatnonzero(area2 <= 1e-14)
     if zero.size:
         raise MeshError(
             f"{zero.size} degenerate face(s) with zero area (collinear or coincident corners), first "

@@ -665,6 +665,10 @@ def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, ch
     if n_components > 1:
         raise MeshError(f"the mesh has {n_components} connected components; relax() holds one area and one volume, so "
                         "they would trade area and volume with each other: relax each component on its own")
+    L = _extreme_scale(mesh)
+    if L is not None:
+        return _relax_rescaled(mesh, opts, L, callback=callback, checkpoint=checkpoint, resume=resume,
+                               resume_with_new_options=resume_with_new_options)
     targets = opts.targets(mesh)
     if targets.reduced_volume >= 1.0 - 1e-12:
         raise ValueError("reduced volume 1 is the round sphere, which no polyhedron reaches exactly (an icosphere of "
@@ -687,6 +691,66 @@ def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, ch
     again.wall_time_s += first.wall_time_s
     again.restarted_from = first
     return again
+
+SAFE_SCALE = (1e-30, 1e30)  # radii outside this range are relaxed in rescaled coordinates
+
+
+def _extreme_scale(mesh):
+    """The radius ``R0 = sqrt(|S| / 4 pi)`` of a mesh whose coordinates are so large or small that
+    products in the energy would over- or underflow (computed in normalized coordinates), else None."""
+    V = mesh.vertices
+    s = float(np.ptp(V, axis=0).max())
+    u = (V - V.min(axis=0)) / s
+    R = s * math.sqrt(float(face_normals_and_areas(u, mesh.faces)[1].sum()) / (4 * math.pi))
+    return R if not (SAFE_SCALE[0] <= R <= SAFE_SCALE[1]) else None
+
+
+def _relax_rescaled(mesh, opts: RelaxOptions, L: float, **kwargs) -> RelaxResult:
+    """relax() of ``mesh`` / L (radius ~1) with the options in those units, the result back in
+    the mesh's units: W is scale invariant when H0 scales like 1/length, c_A like 1/length^4 and
+    c_V like 1/length^6. Quantities beyond float64 (a volume of 1e450) come back as inf."""
+    def up(p):  # L**p, inf when float64 cannot hold it (a volume of 1e450)
+        try:
+            return L**p
+        except OverflowError:
+            return math.inf
+
+    def per(x, p):  # x / L**p in Python floats: beyond float64 it is +-inf (or 0), never a warning
+        d = up(p)
+        x = float(x)
+        if d == 0.0:
+            return math.copysign(math.inf, x) if x else 0.0
+        return x / d
+
+    def scaled(x, power):
+        if x is None or x == 0:
+            return x
+        y = x / up(power) if power > 0 else x * up(-power)
+        if not math.isfinite(y) or (x != 0 and y == 0):
+            raise ValueError(f"option value {x!r} cannot be expressed at this mesh's scale (radius {L:.3g}); "
+                             "rescale the mesh to ordinary units")
+        return y
+
+    c = mesh.vertices.mean(axis=0)
+    unit = mesh.with_vertices((mesh.vertices - c) / L)
+    o = opts.replace(area=scaled(opts.area, 2), volume=scaled(opts.volume, 3), H0=opts.H0 * L,
+                     c_A=scaled(opts.c_A, -4), c_V=scaled(opts.c_V, -6))
+    r = relax(unit, o, **kwargs)
+    r.mesh = r.mesh.with_vertices(c + L * r.mesh.vertices)
+    t = r.terms
+    r.terms = EnergyTerms(**{**t.as_dict(), "area": float(t.area) * up(2), "volume": float(t.volume) * up(3), "H0": opts.H0})
+    r.targets = Targets(r.targets.area * up(2), r.targets.volume * up(3))
+    r.H = None if r.H is None else r.H * (1.0 / L)
+    r.sigma = None if r.sigma is None else r.sigma * (1.0 / L)
+    r.multipliers = (per(r.multipliers[0], 2), per(r.multipliers[1], 3))
+    for rec in r.history:
+        rec.update(area=float(rec["area"]) * up(2), volume=float(rec["volume"]) * up(3), lambda_area=per(rec["lambda_area"], 2),
+                   lambda_volume=per(rec["lambda_volume"], 3))
+    r.options = opts
+    r.warnings.append(f"the mesh's radius {L:.3g} is outside [{SAFE_SCALE[0]:g}, {SAFE_SCALE[1]:g}]: relaxed in "
+                      "coordinates scaled to radius 1 and scaled back")
+    return r
+
 
 def _read_checkpoint(path) -> dict:
     """The arrays of a checkpoint, or :class:`CheckpointError` saying why it cannot be one."""

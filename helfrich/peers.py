@@ -17,7 +17,7 @@ __all__ = ["PEERS", "peer_mean_curvature", "peer_bending_energy", "trimesh_ball_
 
 def trimesh_ball_radius(mesh) -> float:
     """Ball radius of the ``"trimesh_ball"`` peer: r = max(2h, sqrt(h R0) / 2), h the mean edge
-    scale sqrt(|S| / m), R0 = sqrt(|S| / 4 pi). The ball average is biased by O(r^2) and noisy
+    scale ``sqrt(|S| / m)``, ``R0 = sqrt(|S| / 4 pi)``. The ball average is biased by O(r^2) and noisy
     like h / r; a radius proportional to h keeps the noise fixed (measured on the irregular
     (1, 1.5, 0.8) ellipsoid with r = 2h: L2 error of H 5.8 % at 2.5k, 10k and 41k vertices), while
     r ~ sqrt(h) sends both to zero (4.7 %, 2.8 %, 1.7 %) at a cost that grows like n^1.5."""

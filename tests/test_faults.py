@@ -28,6 +28,7 @@ def start(tmp_path):
     return path, path.read_bytes()
 
 
+@pytest.mark.slow  # one subprocess per case
 @pytest.mark.parametrize("flag", ["--summary", "--history", "--checkpoint", "-o"])
 def test_no_output_may_overwrite_the_input(flag, start, tmp_path):
     """Each of these, pointed at the input mesh, overwrote it before (exit 0)."""
@@ -48,6 +49,7 @@ def test_outputs_of_one_run_must_differ(start, tmp_path):
     assert not out.exists()  # refused before any work
 
 
+@pytest.mark.slow  # one subprocess per case
 @pytest.mark.parametrize("argv, message", [
     (["-o", "x.docx"], "cannot write '.docx' meshes"),
     (["--views", "front"], "--views: unknown view(s) front"),
@@ -68,6 +70,7 @@ def test_bad_options_and_paths_fail_before_any_work(argv, message, tmp_path):
     assert not list(tmp_path.glob("*.vtu")) and not list(tmp_path.glob("*.npz"))
 
 
+@pytest.mark.slow  # one subprocess per case
 @pytest.mark.parametrize("argv, message", [
     (["--generate", "icosphere", "--radius", "-1"], "--radius must be > 0"),
     (["--generate", "irregular-icosphere", "--jitter", "0.7"], "--jitter must be below 0.5"),
@@ -235,3 +238,20 @@ def test_temporary_files_of_a_killed_run_are_removed(tmp_path):
     assert run("--generate", "icosphere", "--resolution", "1", "--max-iter", "0", "-o", out, "-q").returncode == 0
     assert not any(f.exists() for f in stale) and out.exists()
     assert not list(tmp_path.glob(".*"))  # and leaves none of its own
+
+
+@pytest.mark.parametrize("scale", [1e150, 1e40, 1e-40, 1e-160])
+def test_huge_and_tiny_meshes_relax_like_ordinary_ones(scale):
+    """Coordinates of 1e150 overflowed ("Factor is exactly singular"), of 1e-160 were "zero area".
+    W is scale invariant (H0 scaled like 1/length), so the run must match the unit one: same e to
+    1e-12, same iterations, multipliers scaled by 1/L^2, areas by L^2 where float64 holds them."""
+    base = helfrich.ellipsoid(1, 1, 1.4, resolution=2)
+    ref = helfrich.relax(base, reduced_volume=0.9, H0=0.3, max_iter=300)
+    r = helfrich.relax(helfrich.Mesh(base.vertices * scale, base.faces), reduced_volume=0.9, H0=0.3 / scale,
+                       max_iter=300)
+    assert r.status == "converged" and r.iterations == ref.iterations
+    assert r.e == pytest.approx(ref.e, rel=1e-12) and r.terms.H0 == 0.3 / scale
+    if scale > 1e-100:  # at 1e-160 the area (1e-320) is a denormal float: only a few digits left
+        assert r.terms.area == pytest.approx(ref.terms.area * scale**2, rel=1e-12)
+        assert r.multipliers[0] == pytest.approx(ref.multipliers[0] / scale**2, rel=1e-10)
+    assert any("scaled to radius 1" in w for w in r.warnings)
