@@ -1,6 +1,6 @@
 """Exceptions and warnings raised by helfrich."""
 
-__all__ = ["MeshError", "MeshOrientationWarning", "HelfrichError", "CheckpointError"]
+__all__ = ["MeshError", "MeshOrientationWarning", "HelfrichError", "CheckpointError", "SolverError"]
 
 
 class HelfrichError(Exception):
@@ -15,6 +15,11 @@ class MeshError(HelfrichError, ValueError):
 class CheckpointError(HelfrichError, ValueError):
     """A checkpoint cannot be resumed: unreadable, incomplete, or written for another mesh or
     other parameters. The message says which and what to do."""
+
+
+class SolverError(HelfrichError, RuntimeError):
+    """A sparse linear solve failed: conjugate gradients did not converge, or a factor is
+    exactly singular (a degenerate geometry)."""
 
 
 class MeshOrientationWarning(UserWarning):

@@ -39,7 +39,7 @@ import numpy as np
 from .assembly import mass_matrix, stiffness_matrix
 from .constraints import Targets, retract
 from .energy import EnergyTerms, energy
-from .errors import CheckpointError, MeshError
+from .errors import CheckpointError, MeshError, SolverError
 from .geometry import corner_angles, face_normals_and_areas, vertex_normals
 from .gradient import energy_and_gradient
 from .interrupts import deferred_interrupts
@@ -64,7 +64,7 @@ __all__ = ["RelaxResult", "Relaxation", "relax", "relax_coarse_to_fine", "STATUS
 logger = logging.getLogger(__name__)
 
 STATUSES = ("converged", "max_iterations", "stalled", "line_search_failed", "non_finite", "mesh_degenerate",
-            "self_intersecting", "interrupted")
+            "self_intersecting", "solver_failed", "interrupted")
 # an energy that stops changing with a dual gradient norm above STALL_GNORM on triangles that
 # have collapsed below STALL_ANGLE_DEG has stalled (a fine mesh of an irregular start can keep a
 # dual norm near 1 at its converged shape, with good triangles: that is not a stall)
@@ -87,7 +87,8 @@ class RelaxResult:
     of ``converged``, ``max_iterations``, ``stalled`` (the energy stopped changing while the
     gradient is still large: a degenerate mesh or a crease), ``line_search_failed``,
     ``non_finite``, ``mesh_degenerate``, ``self_intersecting`` (it would have converged, but the
-    surface passes through itself), ``interrupted``. ``history`` has one dict per iteration.
+    surface passes through itself), ``solver_failed`` (a linear solve failed; the message says
+    which), ``interrupted``. ``history`` has one dict per iteration.
     """
 
     mesh: object
@@ -563,6 +564,8 @@ class Relaxation:
                 if stop:
                     status, message = stop
                     break
+        except (SolverError, np.linalg.LinAlgError) as exc:  # the last accepted mesh is still good
+            status, message = "solver_failed", f"a linear solve failed at iteration {it}: {exc}"
         except KeyboardInterrupt as exc:
             how = getattr(exc, "signal_name", "Ctrl-C")
             status, message = "interrupted", f"interrupted ({how}); the last accepted mesh is returned"
@@ -586,7 +589,10 @@ class Relaxation:
         # the loop's last evaluation is of this mesh: its state gives the reported terms
         terms = energy(X, o.kappa_b, o.H0, state=self.current.state, **self.penalty_terms)
         check_method = "regularized" if o.method != "regularized" else "lumped"
-        check = energy(X, o.kappa_b, o.H0, method=check_method, smoothing=o.smoothing)
+        try:
+            e_check = energy(X, o.kappa_b, o.H0, method=check_method, smoothing=o.smoothing).e
+        except SolverError:  # the cross-check is a diagnostic: its failure must not hide the result
+            e_check = math.nan
         q = quality(X)
         crossings = self_intersections(X).shape[0]
         if crossings and status == "converged":  # an equilibrium of a surface that passes through itself
@@ -596,9 +602,9 @@ class Relaxation:
             mesh=X, terms=terms, status=status, message=message, iterations=len(self.history),
             wall_time_s=time.perf_counter() - self.started, targets=self.targets, history=self.history, quality=q,
             gradient_norm=self.gradient_norm, relative_energy_change=self.relative_change, multipliers=self.lam,
-            sigma=self.current.sigma, H=self.current.state.kappa, e_check=check.e,
+            sigma=self.current.sigma, H=self.current.state.kappa, e_check=e_check,
             # an interrupted run is not at an equilibrium: the estimators' disagreement says nothing there
-            warnings=self.notes + _result_warnings(terms.e, check.e if status != "interrupted" else math.nan, q,
+            warnings=self.notes + _result_warnings(terms.e, e_check if status != "interrupted" else math.nan, q,
                                                    crossings), options=o)
 
 

@@ -11,6 +11,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from threadpoolctl import ThreadpoolController
 
+from .errors import SolverError
+
 __all__ = ["SPDSolver", "DIRECT_MAX_UNKNOWNS", "stiffness_solver_method"]
 
 DIRECT_MAX_UNKNOWNS = 250_000
@@ -66,7 +68,10 @@ class SPDSolver:
         self.iterations: list[int] = []
         if method == "direct":
             # MMD on A^T A: factors as fast as COLAMD and solves ~10x faster on these matrices
-            self._lu = spla.splu(self.A.tocsc(), permc_spec=ordering)
+            try:
+                self._lu = spla.splu(self.A.tocsc(), permc_spec=ordering)
+            except RuntimeError as exc:  # SuperLU: "Factor is exactly singular"
+                raise SolverError(f"sparse factorization failed ({exc}): the geometry is degenerate") from None
         else:
             self._dinv = 1.0 / self.A.diagonal()
 
@@ -103,4 +108,4 @@ def _pcg(A, b, dinv, rtol, x0, log, maxiter=5000):
         p *= rz_new / rz
         p += z
         rz = rz_new
-    raise RuntimeError(f"conjugate gradients did not reach rtol={rtol} in {maxiter} iterations")
+    raise SolverError(f"conjugate gradients did not reach rtol={rtol} in {maxiter} iterations")

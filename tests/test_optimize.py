@@ -303,3 +303,23 @@ def test_step_collapse_is_line_search_failed(monkeypatch):
     r = helfrich.relax(r0.mesh)
     assert r.status == "line_search_failed" and "no step decreased the energy" in r.message
     np.testing.assert_allclose(r.mesh.vertices, helfrich.relax(r0.mesh, max_iter=0).mesh.vertices)
+
+
+def test_a_failing_solve_is_a_status_not_a_traceback(monkeypatch):
+    """CG that stops converging mid-run ends the run 'solver_failed' with the last accepted mesh."""
+    import helfrich.solvers as S
+    from helfrich.errors import SolverError
+
+    real, calls = S._pcg, [0]
+
+    def failing(*a, **kw):
+        calls[0] += 1
+        if calls[0] > 40:
+            raise SolverError("conjugate gradients did not reach rtol=1e-10 in 5000 iterations")
+        return real(*a, **kw)
+
+    monkeypatch.setattr(S, "_pcg", failing)
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    r = helfrich.relax(start, reduced_volume=0.9, method="regularized", max_iter=50)
+    assert r.status == "solver_failed" and "conjugate gradients did not reach" in r.message
+    assert np.all(np.isfinite(r.mesh.vertices)) and r.iterations >= 1
