@@ -688,9 +688,13 @@ def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, ch
     # targets come from the input, so restart once from a smooth stand-in. The moment ellipsoid
     # keeps the proportions and is smooth at every resolution; fairing rounds a box's edges over
     # ~2h only (measured: not enough at 6k vertices)
-    smooth, star = onto_moment_ellipsoid(mesh)
-    how = "projected onto its moment ellipsoid" if star else "with its creases faired"
-    start = smooth if star else fair(mesh, max_dihedral=FAIRED_DEG)[0]
+    try:
+        smooth, star = onto_moment_ellipsoid(mesh)
+        how = "projected onto its moment ellipsoid" if star else "with its creases faired"
+        start = smooth if star else fair(mesh, max_dihedral=FAIRED_DEG)[0]
+    except (MeshError, SolverError) as exc:  # e.g. a self-intersecting start whose stand-in folds
+        first.message += f" (no restart: a smooth stand-in of the input could not be built: {exc})"
+        return first
     again = Relaxation(start, opts, targets, callback=callback, checkpoint=checkpoint, input_sha256=fingerprint).run()
     again.message += (f" (restarted from the input {how}, after the first attempt stalled "
                       f"at e = {first.e:.4f} in {first.iterations} iterations)")

@@ -121,6 +121,23 @@ def test_stalled_creased_start_restarts_from_a_smooth_stand_in(monkeypatch):
     assert_sane(r)
 
 
+def test_restart_that_cannot_be_built_keeps_the_first_result(monkeypatch):
+    """A start whose smooth stand-in is not a valid mesh (a self-intersecting start folds under
+    the projection: 'inconsistent orientation') used to reach the user as that internal error."""
+    import helfrich.optimize as opt
+
+    monkeypatch.setattr(opt, "STALL_GNORM", 0.0)
+    monkeypatch.setattr(opt, "STALL_ANGLE_DEG", 180.0)
+
+    def folded(mesh):
+        raise helfrich.MeshError("12 edge(s) have inconsistent orientation")
+
+    monkeypatch.setattr(opt, "onto_moment_ellipsoid", folded)
+    r = helfrich.relax(box_start((1, 1, 3), 2), gtol=1e-12)
+    assert r.status == "stalled" and "no restart: a smooth stand-in of the input could not be built" in r.message
+    assert r.restarted_from is None and np.all(np.isfinite(r.mesh.vertices))
+
+
 def test_moment_ellipsoid_projection():
     """Star-shaped input: vertices land on an ellipsoid whose axes have the ratios of the
     surface's second moments, connectivity kept; a non-star-shaped input is left alone. For the
