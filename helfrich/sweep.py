@@ -16,12 +16,17 @@ is recorded with its status and error and never stops the sweep.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import ctypes.util
 import hashlib
 import itertools
 import json
 import logging
 import os
 import platform
+import signal
+import sys
 import time
 import traceback
 from concurrent.futures import ProcessPoolExecutor
@@ -178,11 +183,27 @@ def _validate(reduced_volumes, H0s, kappa_bs, shapes):
             raise ValueError(f"shape {s!r} is neither one of {', '.join(SHAPES)} nor a mesh file")
 
 
+def _worker_setup() -> None:
+    """In each local worker: leave Ctrl-C to the parent (which stops the workers itself, without
+    a traceback from each), and on Linux die with the parent, so that a killed sweep (even by
+    SIGKILL) does not leave workers computing for minutes."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a forked worker inherits the parent's SIGTERM handler, which raises inside the task: the
+    # executor would report that as the task's exception and the worker would carry on
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            libc.prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+        if os.getppid() == 1:  # the parent died before prctl took effect
+            os._exit(1)
+
+
 class _LocalPool:
-    """Local processes with the interface the sweep needs (submit, as_completed, close)."""
+    """Local processes with the interface the sweep needs (submit, as_completed, close, abort)."""
 
     def __init__(self, workers):
-        self.pool = ProcessPoolExecutor(max_workers=workers)
+        self.pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_setup)
 
     def submit(self, fn, *args):
         return self.pool.submit(fn, *args)
@@ -192,6 +213,14 @@ class _LocalPool:
 
     def close(self):
         self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def abort(self):
+        """Stop now: the points in flight are lost (their summaries are not written, so the next
+        run redoes them)."""
+        for proc in list(getattr(self.pool, "_processes", {}).values()):  # no public API before 3.14
+            with contextlib.suppress(OSError):
+                proc.terminate()
+        self.pool.shutdown(wait=False, cancel_futures=True)
 
 
 class _DaskPool:
@@ -214,6 +243,9 @@ class _DaskPool:
     def close(self):
         if self.own:
             self.client.close()
+
+    def abort(self):
+        self.close()
 
 
 def _write_manifest(out: Path, meta: dict, records: dict) -> None:
@@ -306,8 +338,11 @@ def _sweep_locked(out, pts, settings, reduced_volumes, H0s, kappa_bs, shapes, re
                 records[s["id"]] = s
                 logger.info("  %s: %s%s", s["id"], s["status"], f", e = {s['e']:.4f}" if "e" in s else f" ({s['message']})")
             _write_manifest(out, meta, records)
-    finally:
-        pool.close()
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop the workers instead of waiting for them
+        pool.abort()
+        _write_manifest(out, meta, records)
+        raise
+    pool.close()
     return records
 
 

@@ -255,3 +255,57 @@ def test_huge_and_tiny_meshes_relax_like_ordinary_ones(scale):
         assert r.terms.area == pytest.approx(ref.terms.area * scale**2, rel=1e-12)
         assert r.multipliers[0] == pytest.approx(ref.multipliers[0] / scale**2, rel=1e-10)
     assert any("scaled to radius 1" in w for w in r.warnings)
+
+
+def _children(pid):
+    """Live (not zombie) processes whose parent is ``pid``, from /proc."""
+    out = []
+    for stat in os.listdir("/proc"):
+        if stat.isdigit():
+            try:
+                with open(f"/proc/{stat}/stat") as fh:
+                    fields = fh.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and fields[0] != "Z":
+                out.append(int(stat))
+    return out
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            state = fh.read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.slow  # three real sweeps
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
+def test_killed_sweep_leaves_no_workers(sig, tmp_path):
+    """A sweep stopped by SIGTERM or Ctrl-C stops its workers and says so in one line; killed by
+    SIGKILL (no cleanup possible in the parent), its workers die with it. Before, they computed
+    on for minutes."""
+    proc = subprocess.Popen([sys.executable, "-m", "helfrich", "sweep", str(tmp_path / "s"), "--reduced-volume",
+                             "0.9,0.8,0.7,0.6", "--shapes", "prolate,oblate", "--resolution", "4", "--workers", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    deadline = time.time() + 60
+    workers = []
+    while time.time() < deadline and len(workers) < 2:
+        time.sleep(0.2)
+        workers = _children(proc.pid)
+    assert len(workers) >= 2, "the sweep did not start its workers"
+    time.sleep(1.0)  # the workers are relaxing now
+    proc.send_signal(sig)
+    proc.wait(timeout=60)  # not communicate(): orphaned workers would hold the pipes open
+    err = proc.stderr.read() if sig != signal.SIGKILL else ""
+    proc.stdout.close(), proc.stderr.close()
+    if sig != signal.SIGKILL:
+        assert proc.returncode == 130 and err.strip().endswith("helfrich-sweep: interrupted"), err
+        assert "Traceback" not in err
+    deadline = time.time() + 20
+    while time.time() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.2)
+    assert not any(_alive(w) for w in workers), [w for w in workers if _alive(w)]

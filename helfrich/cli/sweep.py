@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
+from ..interrupts import Terminated
 from ..options import RelaxOptions
 from ..sweep import sweep, sweep_report
 from .common import EXIT_FAILED, EXIT_OK, add_common_arguments, run_command
@@ -45,6 +47,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
+    # a kill (SIGTERM) stops the sweep like Ctrl-C: workers are stopped, finished points kept
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        return _run(args)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args) -> int:
     if not args.report:
         options = RelaxOptions.from_json(args.config) if args.config else RelaxOptions()
         if args.max_iter is not None:
@@ -63,6 +74,10 @@ def run(args) -> int:
               "rerun them with --retry-failed)", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated
 
 
 def main(argv=None) -> int:
