@@ -667,10 +667,7 @@ def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, ch
     ('converged', 0.9)
     """
     opts = RelaxOptions.coerce(options, **changes)
-    n_components = mesh.topology.components[0]
-    if n_components > 1:
-        raise MeshError(f"the mesh has {n_components} connected components; relax() holds one area and one volume, so "
-                        "they would trade area and volume with each other: relax each component on its own")
+    _check_start(mesh)
     L = _extreme_scale(mesh)
     if L is not None:
         return _relax_rescaled(mesh, opts, L, callback=callback, checkpoint=checkpoint, resume=resume,
@@ -684,10 +681,21 @@ def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, ch
                        input_sha256=fingerprint, resume_with_new_options=resume_with_new_options).run()
     if not (first.status == "stalled" and opts.remesh and resume is None and max_dihedral_deg(mesh) > CREASE_DEG):
         return first
-    # a creased start that still ends in collapsed triangles: a start is only a guess and the
-    # targets come from the input, so restart once from a smooth stand-in. The moment ellipsoid
-    # keeps the proportions and is smooth at every resolution; fairing rounds a box's edges over
-    # ~2h only (measured: not enough at 6k vertices)
+    return _restart_from_stand_in(mesh, first, opts, targets, fingerprint, callback=callback, checkpoint=checkpoint)
+
+
+def _check_start(mesh) -> None:
+    n_components = mesh.topology.components[0]
+    if n_components > 1:
+        raise MeshError(f"the mesh has {n_components} connected components; relax() holds one area and one volume, so "
+                        "they would trade area and volume with each other: relax each component on its own")
+
+
+def _restart_from_stand_in(mesh, first: RelaxResult, opts, targets, fingerprint, **run) -> RelaxResult:
+    """The one restart of a creased start that still ends in collapsed triangles: a start is only a
+    guess and the targets come from the input, so restart from a smooth stand-in. The moment
+    ellipsoid keeps the proportions and is smooth at every resolution; fairing rounds a box's
+    edges over ~2h only (measured: not enough at 6k vertices)."""
     try:
         smooth, star = onto_moment_ellipsoid(mesh)
         how = "projected onto its moment ellipsoid" if star else "with its creases faired"
@@ -695,12 +703,13 @@ def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, ch
     except (MeshError, SolverError) as exc:  # e.g. a self-intersecting start whose stand-in folds
         first.message += f" (no restart: a smooth stand-in of the input could not be built: {exc})"
         return first
-    again = Relaxation(start, opts, targets, callback=callback, checkpoint=checkpoint, input_sha256=fingerprint).run()
+    again = Relaxation(start, opts, targets, input_sha256=fingerprint, **run).run()
     again.message += (f" (restarted from the input {how}, after the first attempt stalled "
                       f"at e = {first.e:.4f} in {first.iterations} iterations)")
     again.wall_time_s += first.wall_time_s
     again.restarted_from = first
     return again
+
 
 SAFE_SCALE = (1e-30, 1e30)  # radii outside this range are relaxed in rescaled coordinates
 
