@@ -154,7 +154,13 @@ def _run_chain(out_dir: str, chain: list, resolution: int, continuation: bool, o
         s["host"] = platform.node()
         write_json(summary_path, s)  # last: marks the point as done
         records.append(s)
+        # as each point finishes (local workers log to the parent's output; Dask keeps worker logs)
+        logger.info("  %s", _point_line(s))
     return records
+
+
+def _point_line(s: dict) -> str:
+    return f"{s['id']}: {s['status']}" + (f", e = {s['e']:.4f}" if "e" in s else f" ({s['message']})")
 
 
 def sweep_points(reduced_volumes, H0s=(0.0,), kappa_bs=(1.0,), shapes=("prolate", "oblate"), settings: str = "") -> list:
@@ -336,7 +342,8 @@ def _sweep_locked(out, pts, settings, reduced_volumes, H0s, kappa_bs, shapes, re
         for fut in pool.as_completed(futures):
             for s in fut.result():
                 records[s["id"]] = s
-                logger.info("  %s: %s%s", s["id"], s["status"], f", e = {s['e']:.4f}" if "e" in s else f" ({s['message']})")
+                # local workers already said it as the point finished; a Dask worker's log is its own
+                logger.log(logging.INFO if scheduler is not None else logging.DEBUG, "  %s", _point_line(s))
             _write_manifest(out, meta, records)
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop the workers instead of waiting for them
         pool.abort()

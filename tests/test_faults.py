@@ -309,3 +309,25 @@ def test_killed_sweep_leaves_no_workers(sig, tmp_path):
     while time.time() < deadline and any(_alive(w) for w in workers):
         time.sleep(0.2)
     assert not any(_alive(w) for w in workers), [w for w in workers if _alive(w)]
+
+
+@pytest.mark.slow  # a real sweep
+def test_sweep_reports_each_point_as_it_finishes(tmp_path):
+    """One chain of three points: each point's line must appear as that point finishes (they all
+    came together when the whole chain ended), once."""
+    proc = subprocess.Popen([sys.executable, "-m", "helfrich", "sweep", str(tmp_path / "s"), "--reduced-volume",
+                             "0.95,0.9,0.85", "--shapes", "prolate", "--resolution", "3", "--workers", "1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    seen = []
+    for line in proc.stdout:
+        if line.startswith("  prolate_"):
+            seen.append((line.split(":")[0].strip(), time.monotonic()))
+        if len(seen) == 3:
+            break
+    rest, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0
+    assert [s[0].split("_v=")[1].split("_")[0] for s in seen] == ["0.95", "0.9", "0.85"]
+    # relaxing a 642-vertex point takes a good fraction of a second: lines printed together at
+    # the end of the chain would arrive within milliseconds
+    assert seen[2][1] - seen[0][1] > 0.2, "the points were reported together, not as they finished"
+    assert not any(line.startswith("  prolate_") for line in rest.splitlines())  # each once
