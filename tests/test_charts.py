@@ -1,9 +1,6 @@
 import json
 
-import numpy as np
 import pytest
-
-import helfrich
 
 from helfrich import charts, studies
 from helfrich.cli import chart as chart_cli

@@ -128,34 +128,6 @@ def test_relax_option_errors(argv, message, tmp_path, capsys):
     assert message in capsys.readouterr().err
 
 
-def test_sigterm_saves_state(tmp_path):
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    out = tmp_path / "k.vtu"
-    cmd = [sys.executable, "-m", "helfrich", "relax", "--generate", "ellipsoid", "--axes", "1,1,0.35", "--resolution", "4",
-           "--reduced-volume", "0.6", "--gtol", "1e-9", "--ftol", "0", "--max-iter", "100000", "--checkpoint-every", "5",
-           "-o", str(out), "--progress", "1"]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([os.path.dirname(os.path.dirname(helfrich.__file__))]))
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    # wait until it iterates, then kill it politely
-    line = proc.stdout.readline()
-    while line and not line.startswith("it"):
-        line = proc.stdout.readline()
-    time.sleep(0.5)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert "interrupted" in err
-    s = json.loads(out.with_suffix(".json").read_text())
-    assert s["status"] == "interrupted" and s["iterations"] > 0
-    assert out.with_suffix(".checkpoint.npz").exists()
-    assert helfrich.read(out).n_vertices == 2562
-
-
 def test_refine_with_accuracy(tmp_path, capsys):
     out = tmp_path / "c2f.vtu"
     code = main(["--generate", "ellipsoid", "--axes", "1,1,2", "--resolution", "1", "--reduced-volume", "0.8",

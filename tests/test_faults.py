@@ -142,21 +142,30 @@ def test_damaged_checkpoint_is_one_line(damage, tmp_path):
     assert "checkpoint" in err and "allow_pickle" not in err
 
 
-def test_sigterm_is_reported_as_sigterm(tmp_path):
-    out = tmp_path / "k.vtu"
+def long_run(out):
+    """A relaxation that never converges (gtol = ftol = 0), returned once it iterates."""
     proc = subprocess.Popen([sys.executable, "-m", "helfrich", "relax", "--generate", "ellipsoid", "--axes", "1,1,0.35",
                              "--resolution", "4", "--reduced-volume", "0.6", "--gtol", "0", "--ftol", "0",
-                             "--max-iter", "100000", "-o", str(out), "--progress", "1"],
+                             "--max-iter", "100000", "--checkpoint-every", "5", "-o", str(out), "--progress", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     line = proc.stdout.readline()
     while line and not line.startswith("it"):
         line = proc.stdout.readline()
+    return proc
+
+
+def test_sigterm_saves_state_and_is_reported_as_sigterm(tmp_path):
+    out = tmp_path / "k.vtu"
+    proc = long_run(out)
     time.sleep(0.3)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
+    assert "interrupted" in err
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["status"] == "interrupted" and "SIGTERM" in summary["message"] and "Ctrl-C" not in summary["message"]
+    assert summary["iterations"] > 0 and out.with_suffix(".checkpoint.npz").exists()
+    assert helfrich.read(out).n_vertices == 2562  # the last good mesh, written in full
     assert not any("estimators disagree" in w for w in summary["warnings"])  # not at an equilibrium: no verdict
 
 
@@ -212,13 +221,7 @@ def test_a_second_signal_does_not_lose_the_outputs(tmp_path):
     """SIGTERM stops the run; a SIGINT right after lands while it finishes (report, checkpoint,
     mesh, summary, history). Before, only the checkpoint survived that."""
     out = tmp_path / "k.vtu"
-    proc = subprocess.Popen([sys.executable, "-m", "helfrich", "relax", "--generate", "ellipsoid", "--axes", "1,1,0.35",
-                             "--resolution", "4", "--reduced-volume", "0.6", "--gtol", "0", "--ftol", "0",
-                             "--max-iter", "100000", "-o", str(out), "--progress", "1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
-    line = proc.stdout.readline()
-    while line and not line.startswith("it"):
-        line = proc.stdout.readline()
+    proc = long_run(out)
     proc.send_signal(signal.SIGTERM)
     time.sleep(0.02)
     proc.send_signal(signal.SIGINT)
