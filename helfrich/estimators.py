@@ -166,6 +166,12 @@ def _geometry(estimator, mesh) -> CurvatureState:
     return CurvatureState(estimator, None, b, theta, lengths, areas, normals, vertex_areas(V, F, areas))
 
 
+def _vertex_area_bending(st: CurvatureState, kappa_b: float, H0: float) -> float:
+    """W = 2 kappa_b sum_i A_i (kappa_i - H0)^2 with barycentric A_i (the nodal estimators)."""
+    k = st.kappa - H0
+    return float(2.0 * kappa_b * (k @ (st.vertex_areas * k)))
+
+
 def _jump_terms(mesh, st: CurvatureState, S: Scatter, D, w_face, sigma) -> np.ndarray:
     """Add the face-area terms and sigma^T db, then scatter: the tail of every lifted gradient.
 
@@ -191,8 +197,7 @@ class Lumped:
         return st
 
     def bending(self, st, kappa_b, H0):
-        k = st.kappa - H0
-        return float(2.0 * kappa_b * (k @ (st.vertex_areas * k)))
+        return _vertex_area_bending(st, kappa_b, H0)
 
     def bending_gradient(self, mesh, st, kappa_b, H0, D):
         F = mesh.faces
@@ -306,8 +311,7 @@ class Cotan:
         return st
 
     def bending(self, st, kappa_b, H0):
-        k = st.kappa - H0
-        return float(2.0 * kappa_b * (k @ (st.vertex_areas * k)))
+        return _vertex_area_bending(st, kappa_b, H0)
 
     def bending_gradient(self, mesh, st, kappa_b, H0, D):
         """W = 2 kappa_b sum_i A_i (H_i - H0)^2, H_i = n_i . (K X)_i / (2 A_i), ``n_i = N_i / |N_i|``."""

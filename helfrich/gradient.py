@@ -71,9 +71,12 @@ class EnergyGradient:
     volume_penalty_gradient: np.ndarray
     area_gradient: np.ndarray
     volume_gradient: np.ndarray
-    sigma: np.ndarray | None
     state: CurvatureState
-    adjoint: Adjoint | None = None
+    adjoint: Adjoint
+
+    @property
+    def sigma(self) -> np.ndarray | None:
+        return self.adjoint.sigma
 
     def __iter__(self):
         return iter((self.total, self.gradient))
@@ -120,7 +123,7 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
     gV = volume_gradient(mesh)
     gpA = 2.0 * c_A * (terms.area - area) * gA if area is not None and c_A > 0 else np.zeros_like(gA)
     gpV = 2.0 * c_V * (terms.volume - volume) * gV if volume is not None and c_V > 0 else np.zeros_like(gV)
-    return EnergyGradient(terms.total, gW + gpA + gpV, terms, gW, gpA, gpV, gA, gV, adjoint.sigma, st, adjoint)
+    return EnergyGradient(terms.total, gW + gpA + gpV, terms, gW, gpA, gpV, gA, gV, st, adjoint)
 
 
 def shape_gradient(mesh, **kwargs) -> np.ndarray:

@@ -59,7 +59,7 @@ from .remesh import (
 from .solvers import SPDSolver, stiffness_solver_method
 from .validate import finite_number, integer
 
-__all__ = ["RelaxResult", "Relaxation", "relax", "relax_coarse_to_fine", "STATUSES", "OPTIMIZERS"]
+__all__ = ["RelaxResult", "Relaxation", "relax", "relax_coarse_to_fine", "cross_check_method", "STATUSES", "OPTIMIZERS"]
 
 logger = logging.getLogger(__name__)
 
@@ -588,9 +588,8 @@ class Relaxation:
         o, X = self.options, self.mesh
         # the loop's last evaluation is of this mesh: its state gives the reported terms
         terms = energy(X, o.kappa_b, o.H0, state=self.current.state, **self.penalty_terms)
-        check_method = "regularized" if o.method != "regularized" else "lumped"
         try:
-            e_check = energy(X, o.kappa_b, o.H0, method=check_method, smoothing=o.smoothing).e
+            e_check = energy(X, o.kappa_b, o.H0, method=cross_check_method(o.method), smoothing=o.smoothing).e
         except SolverError:  # the cross-check is a diagnostic: its failure must not hide the result
             e_check = math.nan
         q = quality(X)
@@ -796,6 +795,11 @@ def _read_checkpoint(path) -> dict:
 
 
 DISAGREEMENT = 0.02
+
+
+def cross_check_method(method: str) -> str:
+    """The estimator whose e cross-checks a run that minimized ``method`` (``RelaxResult.e_check``)."""
+    return "regularized" if method != "regularized" else "lumped"
 
 
 def _result_warnings(e, e_check, q, n_crossing: int = 0) -> list:

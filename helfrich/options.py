@@ -20,7 +20,7 @@ from .energy import check_parameters
 from .estimators import DEFAULT_SMOOTHING, METHODS, get_estimator
 from .validate import finite_number, integer
 
-__all__ = ["RelaxOptions", "OPTIMIZERS", "CONSTRAINTS"]
+__all__ = ["RelaxOptions", "read_config", "OPTIMIZERS", "CONSTRAINTS"]
 
 OPTIMIZERS = ("lbfgs", "gradient")
 CONSTRAINTS = ("exact", "penalty")
@@ -189,19 +189,7 @@ class RelaxOptions:
     @classmethod
     def from_json(cls, path) -> "RelaxOptions":
         """Options from a JSON file: a run summary (its ``"options"``) or a bare options object."""
-        path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise ValueError(f"config file {str(path)!r} does not exist") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ValueError(f"config file {str(path)!r} is not readable JSON: {exc}") from None
-        if isinstance(data, dict) and isinstance(data.get("options"), dict):
-            data = data["options"]
-        try:
-            return cls.from_dict(data)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"config file {str(path)!r}: {exc}") from None
+        return read_config(path)[0]
 
     @classmethod
     def coerce(cls, options: "RelaxOptions | dict | None" = None, **changes) -> "RelaxOptions":
@@ -218,6 +206,23 @@ class RelaxOptions:
 
 
 FIELDS = tuple(f.name for f in dataclasses.fields(RelaxOptions))
+
+
+def read_config(path) -> tuple[RelaxOptions, dict | None]:
+    """(options, the summary they came from or None) of a JSON file: a run summary (its
+    ``"options"``) or a bare options object. Errors name the file."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"config file {str(path)!r} does not exist") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"config file {str(path)!r} is not readable JSON: {exc}") from None
+    summary = data if isinstance(data, dict) and isinstance(data.get("options"), dict) else None
+    try:
+        return RelaxOptions.from_dict(summary["options"] if summary else data), summary
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"config file {str(path)!r}: {exc}") from None
 
 
 def _check_names(names) -> None:

@@ -24,10 +24,11 @@ from .curvature import mean_curvature
 from .errors import HelfrichError
 from .io import atomic_path
 
-__all__ = ["RenderError", "render_backend", "snapshot", "SCALARS"]
+__all__ = ["RenderError", "render_backend", "snapshot", "SCALARS", "VIEWS"]
 
 WINDOWS = (None, "vtkEGLRenderWindow", "vtkOSOpenGLRenderWindow")
 SCALARS = ("mean_curvature", "H_minus_H0", "none")
+VIEWS = ("iso", "top", "side", "end")
 _BACKEND: dict = {}
 
 INSTALL_HINT = (
@@ -168,7 +169,7 @@ def snapshot(mesh, path, scalars="mean_curvature", *, views=("iso",), window_siz
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise ValueError(f"snapshot writes PNG files; got '{path.name}'")
-    bad = [v for v in views if v not in ("iso", "top", "side", "end")]
+    bad = [v for v in views if v not in VIEWS]
     if bad or not views:
         raise ValueError(f"unknown view(s) {bad}; use 'iso', 'top', 'side' or 'end'")
     label = None

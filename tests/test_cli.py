@@ -169,3 +169,14 @@ def test_bad_config_is_one_line(content, message, tmp_path, capsys):
     assert main(["--generate", "icosphere", "--config", str(cfg), "-o", str(tmp_path / "x.vtu")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("helfrich-relax: error: ") and message in err and "\n" not in err
+
+
+def test_every_relax_option_has_a_flag():
+    """--config and the flags share one mapping, derived from RelaxOptions' fields: a new option
+    without its flag would break every run, so it must fail here first."""
+    from helfrich.cli.relax import OPTION_FLAGS, build_parser
+    from helfrich.options import FIELDS
+
+    args = build_parser().parse_args([])
+    assert sorted(OPTION_FLAGS.values()) == sorted(FIELDS)
+    assert all(hasattr(args, dest) for dest in OPTION_FLAGS)

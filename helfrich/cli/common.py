@@ -62,10 +62,7 @@ def run_command(prog: str, parser: argparse.ArgumentParser, run, argv=None) -> i
     configure_logging(getattr(args, "verbose", False), getattr(args, "quiet", False))
     try:
         return run(args)
-    except (HelfrichError, ValueError, OSError) as exc:
-        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
-        return EXIT_USAGE
-    except ImportError as exc:  # an optional dependency (an extra) is missing
+    except (HelfrichError, ValueError, OSError, ImportError) as exc:  # ImportError: a missing extra
         print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

@@ -6,7 +6,6 @@ Errors in the input become one line on stderr and exit code 2 (see :mod:`helfric
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import signal
@@ -27,10 +26,10 @@ from ..geometry import vertex_areas
 from ..interrupts import Terminated, deferred_interrupts
 from ..intersections import self_intersections
 from ..io import SUPPORTED_READ, SUPPORTED_WRITE, file_sha256, read, write, write_json, write_jsonl, write_text_atomic
-from ..optimize import relax, relax_coarse_to_fine
-from ..options import CONSTRAINTS, OPTIMIZERS, RelaxOptions
+from ..optimize import cross_check_method, relax, relax_coarse_to_fine
+from ..options import CONSTRAINTS, FIELDS, OPTIMIZERS, RelaxOptions, read_config
 from ..validate import finite_number, integer
-from ..viz import RenderError, snapshot
+from ..viz import VIEWS, RenderError, snapshot
 from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, add_common_arguments, finite, run_command
 
 __all__ = ["main", "build_parser", "options_from_args"]
@@ -42,16 +41,9 @@ GENERATORS = ("icosphere", "ellipsoid", "torus", "irregular-icosphere", "irregul
 DEFAULTS = RelaxOptions()
 CLI_PROGRESS_EVERY = 25  # the command line reports progress unless -q; the library is silent by default
 
-# command-line flag (argparse dest) -> RelaxOptions field, for the flags that are options
-OPTION_FLAGS = {
-    "kappa_b": "kappa_b", "H0": "H0", "area": "area", "area_fraction": "area_fraction", "volume": "volume",
-    "volume_fraction": "volume_fraction", "reduced_volume": "reduced_volume", "constraints": "constraints",
-    "c_A": "c_A", "c_V": "c_V", "method": "method", "smoothing": "smoothing", "optimizer": "optimizer",
-    "memory": "memory", "max_iter": "max_iter", "gtol": "gtol", "ftol": "ftol", "max_step": "max_step",
-    "initial_step": "initial_step", "volume_rate": "volume_rate", "normal_motion": "normal_motion",
-    "redistribute_every": "redistribute_every", "remesh": "remesh", "progress": "progress_every",
-    "checkpoint_every": "checkpoint_every",
-}
+# argparse dest -> RelaxOptions field: every option has a flag named after it (--max-iter for
+# max_iter, --no-remesh storing remesh), except progress_every, which is --progress
+OPTION_FLAGS = {("progress" if f == "progress_every" else f): f for f in FIELDS}
 
 
 def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
@@ -193,10 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _read_config(path) -> tuple[dict, dict | None]:
     """(options dict, input record or None) from a summary or a bare options file."""
-    opts = RelaxOptions.from_json(path)  # validates, with the file name in the message
-    data = json.loads(Path(path).read_text())
-    source = data.get("input") if isinstance(data, dict) and isinstance(data.get("options"), dict) else None
-    return opts.to_dict(), source
+    opts, summary = read_config(path)  # validates, with the file name in the message
+    return opts.to_dict(), summary.get("input") if summary else None
 
 
 def options_from_args(args, config: dict | None = None) -> RelaxOptions:
@@ -220,7 +210,7 @@ def _as_flag(message: str, given: dict) -> str:
     field = message.split(" ", 1)[0]
     if field in given and message.startswith(f"{field} must"):
         flag = next(d for d, f in OPTION_FLAGS.items() if f == field)
-        return "--" + ("progress" if flag == "progress" else flag.replace("_", "-")) + message[len(field):]
+        return "--" + flag.replace("_", "-") + message[len(field):]
     return message
 
 
@@ -392,7 +382,7 @@ class _Run:
             "gradient_norm": res.gradient_norm, "relative_energy_change": res.relative_energy_change,
             "multipliers": {"area": res.multipliers[0], "volume": res.multipliers[1],
                             "tension": -res.multipliers[0], "pressure_difference": res.multipliers[1]},
-            "e_check": res.e_check, "e_check_estimator": "regularized" if self.options.method != "regularized" else "lumped",
+            "e_check": res.e_check, "e_check_estimator": cross_check_method(self.options.method),
             "quality": res.quality, "history": str(history_path.resolve()), "checkpoint": str(checkpoint.resolve()),
             "optimizer": self.options.optimizer, "constraints": self.options.constraints,
             "levels": res.levels, "warnings": res.warnings,
@@ -443,9 +433,9 @@ def _check_generator_arguments(args) -> None:
 
 def _check_pictures(args) -> None:
     views = [v.strip() for v in args.views.split(",")]
-    bad = [v for v in views if v not in ("iso", "top", "side", "end")]
+    bad = [v for v in views if v not in VIEWS]
     if bad or not views:
-        raise ValueError(f"--views: unknown view(s) {', '.join(bad) or '(none)'}; use iso, top, side, end")
+        raise ValueError(f"--views: unknown view(s) {', '.join(bad) or '(none)'}; use {', '.join(VIEWS)}")
     for flag, path in (("--snapshot", args.snapshot), ("--chart", args.chart)):
         if path is not None and Path(path).suffix.lower() != ".png":
             raise ValueError(f"{flag} writes a PNG picture; give a path ending in .png, got {path!r}")
