@@ -58,6 +58,7 @@ from .geometry import (
     vertex_normal_sums,
 )
 from .solvers import SPDSolver
+from .validate import finite_number
 
 __all__ = ["Estimator", "CurvatureState", "Regularized", "Consistent", "Lumped", "Cotan", "ESTIMATORS",
            "METHODS", "DEFAULT_SMOOTHING", "get_estimator", "jump_rhs", "smoothing_length2"]
@@ -243,13 +244,7 @@ class Regularized:
     name = "regularized"
 
     def __init__(self, smoothing: float = DEFAULT_SMOOTHING):
-        try:
-            ok = float(smoothing) > 0 and np.isfinite(float(smoothing))
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            raise ValueError(f"smoothing must be > 0 and finite for the regularized lifting, got {smoothing!r}")
-        self.smoothing = float(smoothing)
+        self.smoothing = finite_number("smoothing", smoothing, positive=True)
 
     def state(self, mesh, solver: str = "auto") -> CurvatureState:
         V, topo = mesh.vertices, mesh.topology

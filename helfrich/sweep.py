@@ -85,12 +85,12 @@ POINT_FREE_OPTIONS = ("kappa_b", "H0", "reduced_volume", "progress_every", "chec
 """Options that do not enter a point's identity: set per point by the grid, or not changing results."""
 
 
-def settings_digest(options: RelaxOptions, resolution: int, continuation: bool, shapes=()) -> str:
+def settings_digest(options: RelaxOptions, resolution: int, continuation: bool, inputs: dict | None = None) -> str:
     """Digest of every sweep-wide setting that changes a point's result: the relaxation options,
-    the start resolution, continuation, the contents of mesh-file starts and the version."""
+    the start resolution, continuation, the contents of mesh-file starts (``inputs``: path ->
+    SHA-256) and the version."""
     settings = {k: v for k, v in options.to_dict().items() if k not in POINT_FREE_OPTIONS}
-    settings.update(resolution=resolution, continuation=continuation, version=__version__,
-                    inputs={s: file_sha256(s) for s in shapes if s not in SHAPES})
+    settings.update(resolution=resolution, continuation=continuation, version=__version__, inputs=inputs or {})
     return hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -296,18 +296,19 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
     reduced_volumes, H0s, kappa_bs, shapes = list(reduced_volumes), list(H0s), list(kappa_bs), list(shapes)
     _validate(reduced_volumes, H0s, kappa_bs, shapes)
     options = RelaxOptions.coerce(options, **changes)
-    settings = settings_digest(options, resolution, continuation, shapes)
+    inputs = {s: file_sha256(s) for s in shapes if s not in SHAPES}  # mesh-file starts, read once
+    settings = settings_digest(options, resolution, continuation, inputs)
     pts = sweep_points(reduced_volumes, H0s, kappa_bs, shapes, settings)
     for p in pts:  # conflicting options (a fixed volume, ...) fail here, not in every worker
         point_options(options, p)
     out = Path(out_dir)
     (out / "points").mkdir(parents=True, exist_ok=True)
     with SweepLock(out):
-        return _sweep_locked(out, pts, settings, reduced_volumes, H0s, kappa_bs, shapes, resolution, continuation,
-                             workers, scheduler, retry_failed, options)
+        return _sweep_locked(out, pts, settings, inputs, reduced_volumes, H0s, kappa_bs, shapes, resolution,
+                             continuation, workers, scheduler, retry_failed, options)
 
 
-def _sweep_locked(out, pts, settings, reduced_volumes, H0s, kappa_bs, shapes, resolution, continuation, workers,
+def _sweep_locked(out, pts, settings, inputs, reduced_volumes, H0s, kappa_bs, shapes, resolution, continuation, workers,
                   scheduler, retry_failed, options) -> dict:
     records = {}
     for p in pts:
@@ -319,7 +320,6 @@ def _sweep_locked(out, pts, settings, reduced_volumes, H0s, kappa_bs, shapes, re
             p["rerun"] = True
         else:
             records[p["id"]] = s
-    inputs = {s: file_sha256(s) for s in shapes if s not in SHAPES}
     meta = {"version": __version__, "numpy": np.__version__, "python": platform.python_version(),
             "parameters": {"reduced_volumes": reduced_volumes, "H0s": H0s, "kappa_bs": kappa_bs, "shapes": shapes,
                            "resolution": resolution, "continuation": continuation, "relax": options.to_dict(),

@@ -284,7 +284,7 @@ class _Run:
         _check_generator_arguments(args)
         _check_pictures(args)
         self.mesh, self.source = _load(args, source)
-        self.options.targets(self.mesh)  # impossible targets fail before any output is written
+        self.targets = self.options.targets(self.mesh)  # impossible targets fail before any output is written
         stem = Path(args.mesh).stem if args.mesh else args.generate
         self.out = Path(args.output) if args.output else Path.cwd() / f"{stem}-helfrich.vtu"
         if self.out.suffix.lower() not in SUPPORTED_WRITE:
@@ -318,7 +318,7 @@ class _Run:
     def evaluate(self) -> int:
         o, mesh, args = self.options, self.mesh, self.args
         st = curvature_state(mesh, o.estimator)
-        t = self.options.targets(mesh) if (o.c_A > 0 or o.c_V > 0) else None
+        t = self.targets if (o.c_A > 0 or o.c_V > 0) else None
         terms = energy(mesh, o.kappa_b, o.H0, t.area if t else None, t.volume if t else None, o.c_A, o.c_V, state=st)
         write(self.out, mesh, point_data={"H": st.kappa, "H_minus_H0": st.kappa - o.H0, "vertex_area": st.vertex_areas})
         crossings = self_intersections(mesh).shape[0]
