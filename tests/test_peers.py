@@ -1,20 +1,12 @@
 """Peer adapters: every peer's H converted to our sign convention, and the peers' accuracy in the study."""
 
-import importlib
-import os
-
 import numpy as np
 import pytest
 
 import helfrich
 from helfrich import peers, studies
 
-
-def need(module):
-    """The peers are optional (the bench extra), but CI installs them: there a missing peer fails."""
-    if os.environ.get("CI"):
-        return importlib.import_module(module)
-    return pytest.importorskip(module)
+from conftest import need  # the peers are the bench extra
 
 
 def test_peers_in_the_accuracy_study(tmp_path):

@@ -1,8 +1,7 @@
-"""Off-screen rendering for real. In CI (CI=true) the GL libraries are installed by .ci/run,
-so these tests must render; elsewhere they skip with the install hint when no GL works."""
+"""Off-screen rendering for real. .ci/run installs the GL libraries and the viz extra and sets
+HELFRICH_REQUIRE_OPTIONAL, so there these tests must render; elsewhere they skip with the
+install hint when pyvista or a GL stack is missing."""
 
-import importlib.util
-import os
 from pathlib import Path
 
 import numpy as np
@@ -11,17 +10,18 @@ import pytest
 import helfrich
 from helfrich import viz
 
+from conftest import REQUIRE_OPTIONAL, need
+
 DATA = Path(__file__).parent / "data"
 
 
 @pytest.fixture(scope="module")
 def backend():
-    if importlib.util.find_spec("pyvista") is None:  # the viz extra is not installed (minimum-versions run)
-        pytest.skip("pyvista is not installed (pip install 'helfrich[viz]')")
+    need("pyvista", "pyvista is not installed (pip install 'helfrich[viz]')")
     try:
         return viz.render_backend()
     except viz.RenderError as exc:
-        if os.environ.get("CI"):
+        if REQUIRE_OPTIONAL:
             raise
         pytest.skip(str(exc))
 
@@ -112,8 +112,8 @@ def test_missing_pyvista_is_one_line(monkeypatch):
         viz.render_backend()
 
 
-@pytest.mark.skipif(importlib.util.find_spec("pyvista") is None, reason="pyvista is not installed")
 def test_render_error_names_the_packages(monkeypatch):
+    need("pyvista", "pyvista is not installed")
     monkeypatch.setattr(viz, "_BACKEND", {})
     monkeypatch.setattr(viz, "_PROBE", "import sys; sys.exit(139)")  # what a missing GL stack does
     with pytest.raises(viz.RenderError, match="apt-get install libegl1 libgl1-mesa-dri"):
