@@ -9,7 +9,8 @@ Layout of a sweep folder::
 
 Points are grouped in *chains* (same shape, H0 and kappa_b); with ``continuation`` a chain
 walks its reduced volumes from the largest down, each point starting from its neighbour's
-converged shape. Chains run in parallel. A killed sweep loses at most the points in flight; a
+converged shape. Each point is one task: the manifest is updated as every point finishes, and
+independent chains run in parallel. A killed sweep loses at most the points in flight; a
 rerun skips finished points (and retries failed ones with ``retry_failed``). A failing point
 is recorded with its status and error and never stops the sweep.
 """
@@ -29,8 +30,8 @@ import signal
 import sys
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures import as_completed as futures_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor
+from concurrent.futures import wait as futures_wait
 from pathlib import Path
 
 import numpy as np
@@ -120,43 +121,34 @@ def point_options(options: RelaxOptions, point: dict) -> RelaxOptions:
     return options.replace(kappa_b=point["kappa_b"], H0=point["H0"], reduced_volume=point["v"], progress_every=0)
 
 
-def _run_chain(out_dir: str, chain: list, resolution: int, continuation: bool, options: RelaxOptions) -> list:
-    """Run the points of one chain in order (a task on a worker). Returns their records."""
-    records = []
-    previous = None
-    for p in chain:
-        folder = Path(out_dir) / "points" / p["id"]
-        summary_path = folder / "summary.json"
-        s = _load_summary(summary_path) if summary_path.exists() and not p.get("rerun") else None
-        if s is not None and s["status"] not in RERUN_STATUSES:
-            records.append(s)
-            if continuation and s["status"] in DONE_STATUSES and (folder / "mesh.vtu").exists():
-                previous = read(folder / "mesh.vtu")
-            continue
-        t0 = time.perf_counter()
-        try:
-            start = previous if (continuation and previous is not None) else _start_mesh(p["shape"], p["v"], resolution)
-            r = relax(start, point_options(options, p))
-            folder.mkdir(parents=True, exist_ok=True)
-            write(folder / "mesh.vtu", r.mesh, point_data={"H": r.H})
-            write_jsonl(folder / "history.jsonl", r.history)
-            s = {"id": p["id"], "status": r.status, "message": r.message, "e": r.e, "e_check": r.e_check,
-                 "energy": r.energy, "reduced_volume": r.reduced_volume, "iterations": r.iterations,
-                 "wall_time_s": time.perf_counter() - t0, "warnings": r.warnings, "n_vertices": r.mesh.n_vertices,
-                 "warm_start": bool(continuation and previous is not None), "branch": classify_shape(r.mesh, r.H)}
-            previous = r.mesh if r.status in DONE_STATUSES else previous
-        except Exception as exc:  # a failing point is recorded, never fatal for the sweep
-            folder.mkdir(parents=True, exist_ok=True)
-            s = {"id": p["id"], "status": "error", "message": f"{type(exc).__name__}: {exc}",
-                 "traceback": traceback.format_exc(), "wall_time_s": time.perf_counter() - t0}
-        s.update({k: p[k] for k in ("shape", "H0", "kappa_b", "v")})
-        s["version"] = __version__
-        s["host"] = platform.node()
-        write_json(summary_path, s)  # last: marks the point as done
-        records.append(s)
-        # as each point finishes (local workers log to the parent's output; Dask keeps worker logs)
-        logger.info("  %s", _point_line(s))
-    return records
+def _run_point(out_dir: str, p: dict, resolution: int, previous: str | None, options: RelaxOptions) -> dict:
+    """Relax one grid point (a task on a worker) and write its folder; returns its record.
+
+    ``previous`` is the mesh file of the chain neighbour to start from (continuation), or None
+    for a generated start. A failing point is recorded with its error, never raised."""
+    folder = Path(out_dir) / "points" / p["id"]
+    t0, started = time.perf_counter(), time.time()
+    try:
+        start = read(previous) if previous is not None else _start_mesh(p["shape"], p["v"], resolution)
+        r = relax(start, point_options(options, p))
+        folder.mkdir(parents=True, exist_ok=True)
+        write(folder / "mesh.vtu", r.mesh, point_data={"H": r.H})
+        write_jsonl(folder / "history.jsonl", r.history)
+        s = {"id": p["id"], "status": r.status, "message": r.message, "e": r.e, "e_check": r.e_check,
+             "energy": r.energy, "reduced_volume": r.reduced_volume, "iterations": r.iterations,
+             "warnings": r.warnings, "n_vertices": r.mesh.n_vertices, "warm_start": previous is not None,
+             "branch": classify_shape(r.mesh, r.H)}
+    except Exception as exc:  # a failing point is recorded, never fatal for the sweep
+        folder.mkdir(parents=True, exist_ok=True)
+        s = {"id": p["id"], "status": "error", "message": f"{type(exc).__name__}: {exc}",
+             "traceback": traceback.format_exc()}
+    s.update({k: p[k] for k in ("shape", "H0", "kappa_b", "v")})
+    s.update({"wall_time_s": time.perf_counter() - t0, "started": started, "finished": time.time(),
+              "version": __version__, "host": platform.node()})
+    write_json(folder / "summary.json", s)  # last: marks the point as done
+    # as the point finishes (local workers log to the parent's output; Dask keeps worker logs)
+    logger.info("  %s", _point_line(s))
+    return s
 
 
 def _point_line(s: dict) -> str:
@@ -206,7 +198,7 @@ def _worker_setup() -> None:
 
 
 class _LocalPool:
-    """Local processes with the interface the sweep needs (submit, as_completed, close, abort)."""
+    """Local processes with the interface the sweep needs (submit, wait_any, close, abort)."""
 
     def __init__(self, workers):
         self.pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_setup)
@@ -214,8 +206,10 @@ class _LocalPool:
     def submit(self, fn, *args):
         return self.pool.submit(fn, *args)
 
-    def as_completed(self, futures):
-        return futures_completed(futures)
+    def wait_any(self, futures):
+        """(finished, still running): returns as soon as one task has finished."""
+        done, pending = futures_wait(futures, return_when=FIRST_COMPLETED)
+        return done, pending
 
     def close(self):
         self.pool.shutdown(wait=True, cancel_futures=True)
@@ -241,10 +235,11 @@ class _DaskPool:
     def submit(self, fn, *args):
         return self.client.submit(fn, *args, pure=False)
 
-    def as_completed(self, futures):
-        from distributed import as_completed
+    def wait_any(self, futures):
+        from distributed import wait
 
-        return as_completed(futures)
+        done, pending = wait(list(futures), return_when="FIRST_COMPLETED")
+        return done, pending
 
     def close(self):
         if self.own:
@@ -308,43 +303,77 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
                              continuation, workers, scheduler, retry_failed, options)
 
 
+class _Chain:
+    """One continuation chain, seen from the parent: which point runs next, and from which mesh.
+
+    The chain's points run one task at a time (each warm-starts from its neighbour's converged
+    mesh file), so the parent learns every point as it finishes, and independent chains (other
+    shapes, H0 or kappa_b) run in parallel."""
+
+    def __init__(self, out: Path, points: list, continuation: bool):
+        self.out, self.points, self.continuation = out, points, continuation
+        self.index, self.previous = 0, None
+
+    def finished(self, record: dict) -> None:
+        """Take a point's record (a finished task's or an earlier run's) and move past it."""
+        mesh = self.out / "points" / record["id"] / "mesh.vtu"
+        if self.continuation and record["status"] in DONE_STATUSES and mesh.exists():
+            self.previous = str(mesh)
+        self.index += 1
+
+    def next_point(self, records: dict) -> dict | None:
+        """The first point without a record (skipping those done in an earlier run), or None."""
+        while self.index < len(self.points) and self.points[self.index]["id"] in records:
+            self.finished(records[self.points[self.index]["id"]])
+        return self.points[self.index] if self.index < len(self.points) else None
+
+
 def _sweep_locked(out, pts, settings, inputs, reduced_volumes, H0s, kappa_bs, shapes, resolution, continuation, workers,
                   scheduler, retry_failed, options) -> dict:
     records = {}
     for p in pts:
         f = out / "points" / p["id"] / "summary.json"
         s = _load_summary(f) if f.exists() else None
-        if s is None or s["status"] in RERUN_STATUSES:
+        if s is None or s["status"] in RERUN_STATUSES or (retry_failed and s["status"] not in DONE_STATUSES):
             continue
-        if retry_failed and s["status"] not in DONE_STATUSES:
-            p["rerun"] = True
-        else:
-            records[p["id"]] = s
+        records[p["id"]] = s
     meta = {"version": __version__, "numpy": np.__version__, "python": platform.python_version(),
             "parameters": {"reduced_volumes": reduced_volumes, "H0s": H0s, "kappa_bs": kappa_bs, "shapes": shapes,
                            "resolution": resolution, "continuation": continuation, "relax": options.to_dict(),
                            "settings_digest": settings},
             "input_sha256": inputs, "backend": "dask" if scheduler is not None else "processes"}
     _write_manifest(out, meta, records)
-    chains = {}
+    groups = {}
     for p in pts:
-        chains.setdefault((p["shape"], p["H0"], p["kappa_b"]), []).append(p)
-    todo = [c for c in chains.values() if any(p["id"] not in records for p in c)]
-    if not continuation:  # every point is its own task
-        todo = [[p] for c in todo for p in c if p["id"] not in records]
-    n_run = sum(1 for c in todo for p in c if p["id"] not in records)
-    logger.info("sweep %s: %d points, %d done, %d to run in %d task(s)", out, len(pts), len(records), n_run, len(todo))
-    if not todo:
+        groups.setdefault((p["shape"], p["H0"], p["kappa_b"]) if continuation else p["id"], []).append(p)
+    chains = [_Chain(out, c, continuation) for c in groups.values()]
+    n_run = sum(1 for p in pts if p["id"] not in records)
+    logger.info("sweep %s: %d points, %d done, %d to run in %d chain(s)", out, len(pts), len(records), n_run,
+                sum(1 for c in chains if c.next_point(records) is not None))
+    if not n_run:
         return records
     pool = _DaskPool(scheduler) if scheduler is not None else _LocalPool(workers or os.cpu_count())
+    running = {}  # future -> chain
+
+    def submit_next(chain):
+        p = chain.next_point(records)
+        if p is not None:
+            running[pool.submit(_run_point, str(out), p, resolution, chain.previous, options)] = chain
+
     try:
-        futures = [pool.submit(_run_chain, str(out), c, resolution, continuation, options) for c in todo]
-        for fut in pool.as_completed(futures):
-            for s in fut.result():
+        for chain in chains:
+            submit_next(chain)
+        while running:
+            done, _ = pool.wait_any(running)
+            for fut in done:
+                chain = running.pop(fut)
+                s = fut.result()
                 records[s["id"]] = s
                 # local workers already said it as the point finished; a Dask worker's log is its own
                 logger.log(logging.INFO if scheduler is not None else logging.DEBUG, "  %s", _point_line(s))
-            _write_manifest(out, meta, records)
+                chain.finished(s)
+                submit_next(chain)
+            _write_manifest(out, meta, records)  # after every finished point
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop the workers instead of waiting for them
         pool.abort()
         _write_manifest(out, meta, records)

@@ -225,3 +225,28 @@ def test_cli_exit_code_names_failed_points(tmp_path, capsys):
                            "--resolution", "1", "--workers", "1", "-q"])
     err = capsys.readouterr().err
     assert code == 1 and "1 point(s) did not converge: open_" in err
+
+
+def test_manifest_after_every_point_and_chains_in_parallel(tmp_path, monkeypatch):
+    """One shape, two H0 chains of two points, two workers: the manifest is rewritten as each
+    point finishes (not once per chain), each chain's second point starts from the first's mesh
+    only after it finished, and the two chains overlap in time."""
+    counts = []
+    write_manifest = S._write_manifest
+
+    def spy(out, meta, records):
+        counts.append(len(records))
+        write_manifest(out, meta, records)
+
+    monkeypatch.setattr(S, "_write_manifest", spy)
+    recs = S.sweep(tmp_path, [0.95, 0.9], H0s=(0.0, 0.5), shapes=("prolate",), resolution=1, workers=2)
+    assert len(recs) == 4 and all(r["status"] == "converged" for r in recs.values())
+    assert counts == [0, 1, 2, 3, 4]  # the initial manifest, then one rewrite per finished point
+    chains = {}
+    for r in recs.values():
+        chains.setdefault(r["H0"], {})[r["v"]] = r
+    for c in chains.values():
+        assert c[0.9]["warm_start"] and not c[0.95]["warm_start"]
+        assert c[0.9]["started"] >= c[0.95]["finished"]
+    a, b = chains[0.0], chains[0.5]
+    assert max(a[0.95]["started"], b[0.95]["started"]) < min(a[0.95]["finished"], b[0.95]["finished"])
