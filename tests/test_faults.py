@@ -207,6 +207,23 @@ def test_evaluation_reports_self_intersections(tmp_path):
     assert json.loads((tmp_path / "e.json").read_text())["self_intersections"] == 34
 
 
+@pytest.mark.slow  # a 144-iteration relaxation in a subprocess (about 4 s)
+def test_oblate_start_at_v_03_is_self_intersecting_not_converged(tmp_path):
+    """The case users hit: v = 0.3 from the (1, 1, 0.35) oblate ellipsoid at 642 vertices reaches
+    a small gradient with the two dimples passing through each other (measured: 38 crossing
+    pairs, e 2.7552). It must end ``self_intersecting`` with exit 1, and the pairs it reports
+    must be those an independent brute-force test finds on the written mesh."""
+    from test_intersections import brute_force
+
+    out = tmp_path / "ob.vtu"
+    proc = run("--generate", "ellipsoid", "--axes", "1,1,0.35", "--resolution", "3", "--reduced-volume", "0.3",
+               "-o", out, "-q")
+    summary = json.loads(out.with_suffix(".json").read_text())
+    assert proc.returncode == 1 and summary["status"] == "self_intersecting", proc.stderr
+    pairs = brute_force(helfrich.read(out))
+    assert len(pairs) > 0 and f"intersects itself ({len(pairs)} pairs" in summary["message"]
+
+
 def test_rewriting_an_output_keeps_its_permissions(tmp_path):
     out = tmp_path / "e.vtu"
     base = ["--generate", "icosphere", "--resolution", "1", "--max-iter", "0", "-o", out, "-q"]
