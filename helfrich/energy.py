@@ -1,8 +1,14 @@
-"""Canham-Helfrich-Evans energy of the discrete curvature field, with area and volume
-penalties.
+"""Canham-Helfrich-Evans energy of the discrete curvature field, with the area-difference
+elasticity term and area and volume penalties.
 
     W = 2 kappa_b int (H - H0)^2 dA              (bending; e = W / (8 pi kappa_b))
-    J = W + c_A (``|S|`` - A0)^2 + c_V (``|Omega|`` - V0)^2
+    W_ADE = (2 pi kbar / A) (M - M0)^2 = 8 pi^2 kbar (Delta a - Delta a0)^2
+    J = W + W_ADE + c_A (``|S|`` - A0)^2 + c_V (``|Omega|`` - V0)^2
+
+M = int H dA = 1/2 sum_E theta_E |E| is the total mean curvature of the polyhedron and
+Delta a = M / (4 pi R0), R0 = sqrt(A / 4 pi), the reduced area difference (1 for a sphere).
+W_ADE is Miao et al.'s (kbar pi / (2 A d^2)) (Delta A - Delta A0)^2 with Delta A = 2 d M; it is
+absent unless the ADE modulus kbar > 0.
 
 H0 is in the same sign convention as H (H0 > 0 favours sphere-like bending); Seifert's
 reduced spontaneous curvature is c0 = 2 H0 R0.
@@ -15,18 +21,21 @@ from dataclasses import asdict, dataclass
 
 
 from .estimators import DEFAULT_SMOOTHING, CurvatureState, get_estimator
-from .geometry import enclosed_volume, max_volume, reduced_volume
+from .geometry import enclosed_volume, max_volume, reduced_area_difference, reduced_volume
 from .validate import finite_number
 
-__all__ = ["EnergyTerms", "energy", "bending_energy", "bending_from_state", "check_parameters"]
+__all__ = ["EnergyTerms", "energy", "bending_energy", "bending_from_state", "ade_energy", "check_parameters",
+           "check_ade"]
 
 
 @dataclass(frozen=True)
 class EnergyTerms:
     """All terms of the objective for one mesh (floats).
 
-    ``total = bending + area_penalty + volume_penalty``; ``e = bending / (8 pi kappa_b)``.
-    ``area_error`` and ``volume_error`` are relative to their targets (0 without one).
+    ``total = bending + ade + area_penalty + volume_penalty``; ``e = bending / (8 pi kappa_b)``
+    (the ADE term is not in ``e``). ``area_error`` and ``volume_error`` are relative to their
+    targets (0 without one). ``total_mean_curvature`` M (length) and
+    ``reduced_area_difference`` Delta a are reported in every model.
     """
 
     total: float
@@ -42,6 +51,11 @@ class EnergyTerms:
     kappa_b: float
     H0: float
     method: str
+    total_mean_curvature: float = math.nan
+    reduced_area_difference: float = math.nan
+    ade: float = 0.0
+    ade_modulus: float = 0.0
+    reduced_area_difference0: float | None = None
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -73,6 +87,29 @@ def check_parameters(kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0
     return kappa_b, H0, area, volume, c_A, c_V
 
 
+def check_ade(ade_modulus=0.0, reduced_area_difference0=None):
+    """Validate the ADE parameters kbar (>= 0, energy units) and Delta a0; returns them as floats.
+
+    A modulus > 0 needs Delta a0, and Delta a0 is meaningless without one."""
+    kbar = finite_number("ade_modulus (ADE modulus kbar)", ade_modulus, nonnegative=True)
+    if reduced_area_difference0 is None:
+        if kbar > 0:
+            raise ValueError("ade_modulus > 0 needs the preferred reduced area difference reduced_area_difference0 "
+                             "(Delta a0; 1 is a sphere's)")
+        return kbar, None
+    da0 = finite_number("reduced_area_difference0 (Delta a0)", reduced_area_difference0)
+    if kbar == 0:
+        raise ValueError("reduced_area_difference0 has no effect without ade_modulus > 0 (the ADE modulus kbar)")
+    return kbar, da0
+
+
+def ade_energy(area: float, M: float, ade_modulus: float, reduced_area_difference0: float) -> float:
+    """W_ADE = 8 pi^2 kbar (Delta a - Delta a0)^2 = (2 pi kbar / A) (M - M0)^2, M0 = 4 pi R0 Delta a0."""
+    if ade_modulus == 0:
+        return 0.0
+    return 8.0 * math.pi**2 * ade_modulus * (reduced_area_difference(area, M) - reduced_area_difference0) ** 2
+
+
 def bending_from_state(st: CurvatureState, kappa_b: float = 1.0, H0: float = 0.0) -> float:
     """W = 2 kappa_b int (H - H0)^2 of the discrete field held by ``st`` (its estimator's energy)."""
     return st.estimator.bending(st, kappa_b, H0)
@@ -80,7 +117,8 @@ def bending_from_state(st: CurvatureState, kappa_b: float = 1.0, H0: float = 0.0
 
 def energy(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0, *,
            method: str = "regularized", smoothing: float = DEFAULT_SMOOTHING,
-           state: CurvatureState | None = None) -> EnergyTerms:
+           state: CurvatureState | None = None, ade_modulus: float = 0.0,
+           reduced_area_difference0: float | None = None) -> EnergyTerms:
     """Every term of J for ``mesh`` in one call.
 
     Parameters
@@ -99,6 +137,9 @@ def energy(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0, 
         :mod:`helfrich.estimators`.
     state : CurvatureState, optional
         Reuse an already solved state of the same mesh and method.
+    ade_modulus, reduced_area_difference0 : float, optional
+        ADE modulus kbar (>= 0, energy units) and preferred reduced area difference Delta a0
+        of the term W_ADE (see the module docstring); off by default.
 
     Examples
     --------
@@ -108,14 +149,17 @@ def energy(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0, 
     True
     """
     kappa_b, H0, area, volume, c_A, c_V = check_parameters(kappa_b, H0, area, volume, c_A, c_V)
+    kbar, da0 = check_ade(ade_modulus, reduced_area_difference0)
     st = state if state is not None else get_estimator(method, smoothing).state(mesh)
     W = bending_from_state(st, kappa_b, H0)
     A = st.total_area
+    M = st.total_mean_curvature
     Vol = enclosed_volume(mesh.vertices, mesh.faces)
     pA = c_A * (A - area) ** 2 if area is not None else 0.0
     pV = c_V * (Vol - volume) ** 2 if volume is not None else 0.0
+    W_ade = ade_energy(A, M, kbar, da0)
     return EnergyTerms(
-        total=W + pA + pV,
+        total=W + W_ade + pA + pV,
         bending=W,
         area_penalty=pA,
         volume_penalty=pV,
@@ -128,6 +172,11 @@ def energy(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0, 
         kappa_b=kappa_b,
         H0=H0,
         method=st.method,
+        total_mean_curvature=M,
+        reduced_area_difference=reduced_area_difference(A, M),
+        ade=W_ade,
+        ade_modulus=kbar,
+        reduced_area_difference0=da0,
     )
 
 

@@ -121,6 +121,11 @@ class CurvatureState:
     vertex_normal_sums: np.ndarray | None = None
 
     @property
+    def total_mean_curvature(self) -> float:
+        """M = int H dA = 1/2 sum_E theta_E ``|E|`` (Steiner), the same for every estimator."""
+        return float(0.5 * np.dot(self.theta, self.lengths))
+
+    @property
     def method(self) -> str:
         return self.estimator.name
 

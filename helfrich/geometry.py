@@ -131,6 +131,26 @@ def reduced_volume(area: float, volume: float) -> float:
     return float(6.0 * np.sqrt(np.pi) * volume / area**1.5)
 
 
+def total_mean_curvature(V: np.ndarray, topo) -> float:
+    """M = int H dA of the discrete surface, ``1/2 sum_E theta_E |E|`` (Steiner's formula, exact
+    for the polyhedron: the area-weighted H of a parallel surface at distance d grows as
+    ``A + 2 d M + ...``). 4 pi R on a sphere of radius R (in the limit of fine meshes)."""
+    return float(0.5 * np.dot(dihedral_angles(V, topo), edge_lengths(V, topo.edges)))
+
+
+def reduced_area_difference(area: float, M: float) -> float:
+    """Delta a = M / (4 pi R0) with R0 = sqrt(A / (4 pi)), i.e. M / (2 sqrt(pi A)); 1 for a sphere.
+
+    Seifert's reduced area difference Delta A / (8 pi d R0) for a bilayer of leaflet distance
+    d, since the leaflet areas differ by Delta A = 2 d M (the one place of this formula)."""
+    return float(M / (2.0 * np.sqrt(np.pi * area)))
+
+
+def total_mean_curvature_for(area: float, da: float) -> float:
+    """M with :func:`reduced_area_difference` (area, M) = da (its inverse)."""
+    return float(2.0 * np.sqrt(np.pi * area) * da)
+
+
 def max_volume(area: float) -> float:
     """Volume of the sphere of area ``area``, A^(3/2) / (6 sqrt(pi)): the largest any closed surface encloses."""
     return volume_for_reduced_volume(area, 1.0)

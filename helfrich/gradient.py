@@ -12,10 +12,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .derivatives import Scatter, add_volume_terms, face_area_derivatives
-from .energy import EnergyTerms, check_parameters, energy
+import math
+
+from .derivatives import (Scatter, add_dihedral_terms, add_edge_length_terms, add_volume_terms,
+                          face_area_derivatives)
+from .energy import EnergyTerms, check_ade, check_parameters, energy
 from .estimators import DEFAULT_SMOOTHING, Adjoint, CurvatureState, Estimator, get_estimator
-from .geometry import face_normals_and_areas
+from .geometry import dihedral_angles, edge_lengths, face_normals_and_areas
 
 __all__ = [
     "EnergyGradient",
@@ -23,6 +26,8 @@ __all__ = [
     "shape_gradient",
     "area_gradient",
     "volume_gradient",
+    "total_mean_curvature_gradient",
+    "reduced_area_difference_gradient",
 ]
 
 
@@ -41,6 +46,27 @@ def volume_gradient(mesh) -> np.ndarray:
     return S.result()
 
 
+def total_mean_curvature_gradient(mesh, state: CurvatureState | None = None) -> np.ndarray:
+    """dM/dX (n, 3) of M = 1/2 sum_E theta_E ``|E|``: ``1/2 sum_E (|E| dtheta_E + theta_E d|E|)``.
+
+    ``state`` (any estimator's, of this mesh) supplies the angles, lengths and normals."""
+    V, topo = mesh.vertices, mesh.topology
+    if state is None:
+        normals, areas = face_normals_and_areas(V, mesh.faces)
+        theta, lengths = dihedral_angles(V, topo, normals), edge_lengths(V, topo.edges)
+    else:
+        normals, areas, theta, lengths = state.normals, state.areas, state.theta, state.lengths
+    S = Scatter(topo)
+    add_dihedral_terms(S, V, topo, normals, areas, lengths, 0.5 * lengths)
+    add_edge_length_terms(S, V, topo.edges, lengths, 0.5 * theta)
+    return S.result()
+
+
+def reduced_area_difference_gradient(area: float, M: float, dA: np.ndarray, dM: np.ndarray) -> np.ndarray:
+    """d(Delta a)/dX of Delta a = M / (2 sqrt(pi A)): ``(dM - M dA / (2 A)) / (2 sqrt(pi A))``."""
+    return (dM - (M / (2.0 * area)) * dA) / (2.0 * math.sqrt(math.pi * area))
+
+
 @dataclass
 class EnergyGradient:
     """Objective, its terms and their gradients. Unpacks as ``J, G = result``.
@@ -55,6 +81,10 @@ class EnergyGradient:
     bending_gradient, area_penalty_gradient, volume_penalty_gradient : (n, 3)
     area_gradient, volume_gradient : (n, 3)
         ``d|S|/dX`` and ``d|Omega|/dX`` (for exact constraints).
+    mean_curvature_gradient : (n, 3) or None
+        dM/dX of the total mean curvature (computed with the ADE term, or when asked for).
+    ade_gradient : (n, 3) or None
+        dW_ADE/dX (None without the ADE term).
     sigma : (n,) or None
         Adjoint (energetic conjugate of kappa: the change of W per unit change of the
         jump right-hand side b); None for "cotan", which has no state problem.
@@ -73,6 +103,8 @@ class EnergyGradient:
     volume_gradient: np.ndarray
     state: CurvatureState
     adjoint: Adjoint
+    mean_curvature_gradient: np.ndarray | None = None
+    ade_gradient: np.ndarray | None = None
 
     @property
     def sigma(self) -> np.ndarray | None:
@@ -84,11 +116,15 @@ class EnergyGradient:
 
 def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0, *,
                         method: str | Estimator = "regularized", smoothing: float = DEFAULT_SMOOTHING,
-                        solver: str = "auto", state: CurvatureState | None = None) -> EnergyGradient:
+                        solver: str = "auto", state: CurvatureState | None = None, ade_modulus: float = 0.0,
+                        reduced_area_difference0: float | None = None,
+                        mean_curvature_gradient: bool = False) -> EnergyGradient:
     """Objective J and its exact shape gradient dJ/dX.
 
-    J = 2 kappa_b int (H - H0)^2 + c_A (``|S|`` - A0)^2 + c_V (``|Omega|`` - V0)^2, with the discrete
-    H of ``method`` (see :func:`helfrich.mean_curvature`). The gradient is the derivative of
+    J = 2 kappa_b int (H - H0)^2 + W_ADE + c_A (``|S|`` - A0)^2 + c_V (``|Omega|`` - V0)^2, with
+    the discrete H of ``method`` (see :func:`helfrich.mean_curvature`) and the ADE term
+    W_ADE = 8 pi^2 kbar (Delta a - Delta a0)^2 when ``ade_modulus`` kbar > 0
+    (:func:`helfrich.energy`). The gradient is the derivative of
     exactly the number returned (up to the tolerance of the linear solves, relative 1e-10).
 
     Parameters
@@ -101,6 +137,10 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
         linear solver.
     state : CurvatureState, optional
         An already solved state of this mesh (then method, smoothing and solver are its own).
+    ade_modulus, reduced_area_difference0 : float, optional
+        The ADE term's kbar and Delta a0.
+    mean_curvature_gradient : bool
+        Also return dM/dX (always computed with the ADE term).
 
     Returns
     -------
@@ -115,15 +155,24 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
     ((642, 3), True)
     """
     kappa_b, H0, area, volume, c_A, c_V = check_parameters(kappa_b, H0, area, volume, c_A, c_V)
+    kbar, da0 = check_ade(ade_modulus, reduced_area_difference0)
     st = state if state is not None else get_estimator(method, smoothing).state(mesh, solver)
-    terms = energy(mesh, kappa_b, H0, area, volume, c_A, c_V, state=st)
+    terms = energy(mesh, kappa_b, H0, area, volume, c_A, c_V, state=st, ade_modulus=kbar,
+                   reduced_area_difference0=da0)
     D = face_area_derivatives(mesh.vertices, mesh.faces, st.normals)
     gW, adjoint = st.estimator.bending_gradient(mesh, st, kappa_b, H0, D)
     gA = area_gradient(mesh, D)
     gV = volume_gradient(mesh)
     gpA = 2.0 * c_A * (terms.area - area) * gA if area is not None and c_A > 0 else np.zeros_like(gA)
     gpV = 2.0 * c_V * (terms.volume - volume) * gV if volume is not None and c_V > 0 else np.zeros_like(gV)
-    return EnergyGradient(terms.total, gW + gpA + gpV, terms, gW, gpA, gpV, gA, gV, st, adjoint)
+    G = gW + gpA + gpV
+    gM = total_mean_curvature_gradient(mesh, st) if (mean_curvature_gradient or kbar > 0) else None
+    g_ade = None
+    if kbar > 0:
+        dda = reduced_area_difference_gradient(terms.area, terms.total_mean_curvature, gA, gM)
+        g_ade = 16.0 * math.pi**2 * kbar * (terms.reduced_area_difference - da0) * dda
+        G = G + g_ade
+    return EnergyGradient(terms.total, G, terms, gW, gpA, gpV, gA, gV, st, adjoint, gM, g_ade)
 
 
 def shape_gradient(mesh, **kwargs) -> np.ndarray:

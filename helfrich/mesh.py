@@ -24,7 +24,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .errors import MeshError, MeshOrientationWarning
-from .geometry import enclosed_volume, face_areas, reduced_volume, signed_volume_per_face
+from .geometry import (enclosed_volume, face_areas, reduced_area_difference, reduced_volume, signed_volume_per_face,
+                       total_mean_curvature)
 
 __all__ = ["Mesh", "Topology", "SparsityPattern"]
 
@@ -393,6 +394,16 @@ class Mesh:
     @property
     def reduced_volume(self) -> float:
         return reduced_volume(self.area, self.volume)
+
+    @property
+    def total_mean_curvature(self) -> float:
+        """M = int H dA = 1/2 sum_E theta_E |E| (length units; 4 pi R for a sphere)."""
+        return total_mean_curvature(self._vertices, self.topology)
+
+    @property
+    def reduced_area_difference(self) -> float:
+        """Delta a = M / (4 pi R0), R0 = sqrt(A / 4 pi): 1 for a sphere (bilayer-coupling models)."""
+        return reduced_area_difference(self.area, self.total_mean_curvature)
 
 
 def _check_faces(v: np.ndarray, f: np.ndarray) -> None:

@@ -66,11 +66,11 @@ def taylor_test(mesh, direction=None, *, t0: float | None = None, halvings: int 
         Largest step; default 0.2 % of the mean edge length (per unit max ``|V|``).
     halvings : int
         Number of halvings of t (at least 4 to fit a meaningful slope).
-    term : {"total", "bending", "area_penalty", "volume_penalty", "area", "volume"}
+    term : {"total", "bending", "ade", "area_penalty", "volume_penalty", "area", "volume", "total_mean_curvature"}
         Which quantity to check.
     **energy_kwargs
         Passed to :func:`helfrich.energy_and_gradient` (kappa_b, H0, area, volume, c_A,
-        c_V, method, smoothing).
+        c_V, method, smoothing, ade_modulus, reduced_area_difference0).
 
     Returns
     -------
@@ -94,11 +94,13 @@ def taylor_test(mesh, direction=None, *, t0: float | None = None, halvings: int 
         t0 = 0.002 * float(edge_lengths(mesh.vertices, mesh.topology.edges).mean())
 
     def value_and_grad(m, with_grad):
-        r = energy_and_gradient(m, **energy_kwargs)
-        value = {"total": r.total, "bending": r.terms.bending, "area_penalty": r.terms.area_penalty,
-                 "volume_penalty": r.terms.volume_penalty, "area": r.terms.area, "volume": r.terms.volume}
-        grad = {"total": r.gradient, "bending": r.bending_gradient, "area_penalty": r.area_penalty_gradient,
-                "volume_penalty": r.volume_penalty_gradient, "area": r.area_gradient, "volume": r.volume_gradient}
+        r = energy_and_gradient(m, mean_curvature_gradient=True, **energy_kwargs)
+        value = {"total": r.total, "bending": r.terms.bending, "ade": r.terms.ade, "area_penalty": r.terms.area_penalty,
+                 "volume_penalty": r.terms.volume_penalty, "area": r.terms.area, "volume": r.terms.volume,
+                 "total_mean_curvature": r.terms.total_mean_curvature}
+        grad = {"total": r.gradient, "bending": r.bending_gradient, "ade": r.ade_gradient,
+                "area_penalty": r.area_penalty_gradient, "volume_penalty": r.volume_penalty_gradient,
+                "area": r.area_gradient, "volume": r.volume_gradient, "total_mean_curvature": r.mean_curvature_gradient}
         if term not in value:
             raise ValueError(f"unknown term {term!r}; choose one of {', '.join(value)}")
         return value[term], (grad[term] if with_grad else None)

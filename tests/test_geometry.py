@@ -99,3 +99,32 @@ def test_vertex_areas_and_normals_on_sphere():
     assert A.sum() == pytest.approx(m.area, rel=1e-14)
     n = vertex_normals(m.vertices, m.faces)
     np.testing.assert_allclose(np.einsum("ij,ij->i", n, m.vertices), 1.0, atol=1e-3)
+
+
+def test_total_mean_curvature_converges_at_second_order():
+    """M = 1/2 sum theta |E| against int H dA: 4 pi R on a sphere and 2 pi^2 R on a torus of
+    revolution (H = (R + 2 r cos phi) / (2 r (R + r cos phi)), dA = r (R + r cos phi) dphi dpsi).
+    Both polyhedra converge to their smooth surfaces at second order, and so must M."""
+    from conftest import fitted_rate
+
+    h, es, et = [], [], []
+    for s, n in zip(range(2, 6), (8, 16, 32, 64)):
+        m = helfrich.icosphere(s, radius=1.5)
+        h.append(np.sqrt(m.area / m.n_faces))
+        es.append(m.total_mean_curvature / (4 * np.pi * 1.5) - 1)
+        et.append(helfrich.torus(3.0, 1.0, n).total_mean_curvature / (2 * np.pi**2 * 3.0) - 1)
+    assert fitted_rate(h, es) > 1.9 and abs(es[-1]) < 1e-3
+    assert fitted_rate(1.0 / np.array([8, 16, 32, 64]), et) > 1.9 and abs(et[-1]) < 1e-3
+
+
+def test_reduced_area_difference_is_scale_free_and_one_on_a_sphere():
+    from helfrich.geometry import reduced_area_difference, total_mean_curvature_for
+
+    m = helfrich.icosphere(5)
+    assert abs(m.reduced_area_difference - 1) < 2e-4  # the mesh's M and A, each O(h^2) from the sphere's
+    big = m.with_vertices(7.3 * m.vertices)
+    assert big.total_mean_curvature == pytest.approx(7.3 * m.total_mean_curvature, rel=1e-13)
+    assert big.reduced_area_difference == pytest.approx(m.reduced_area_difference, rel=1e-13)
+    # an ellipsoid's Delta a exceeds 1 (Minkowski's inequality M^2 >= 4 pi A for convex bodies)
+    assert helfrich.ellipsoid(1, 1, 2, resolution=4).reduced_area_difference > 1.02
+    assert reduced_area_difference(5.0, total_mean_curvature_for(5.0, 1.23)) == pytest.approx(1.23, rel=1e-15)

@@ -45,6 +45,42 @@ def test_taylor_second_order(mesh, method, kind, term, seed):
     assert np.all(r.orders > 1.8), str(r)
 
 
+ADE = dict(ade_modulus=0.8, reduced_area_difference0=1.1)
+
+
+@pytest.mark.parametrize("method, term", [(m, "total") for m in METHODS] + [("lumped", "ade"),
+                                                                               ("lumped", "total_mean_curvature")])
+@pytest.mark.parametrize("kind", ["smooth", "nodal"])
+def test_taylor_second_order_with_ade(mesh, method, term, kind):
+    """The ADE term (2 pi kbar / A)(M - M0)^2 and the total mean curvature M = 1/2 sum theta |E|:
+    their gradients are exact (dM through the dihedral and edge-length kernels, d(Delta a)
+    through dM and dA), for every estimator's total."""
+    V = (smooth_direction if kind == "smooth" else nodal_direction)(mesh, seed=zlib.crc32(f"ade{kind}{term}".encode()) % 1000)
+    r = taylor_test(mesh, V, halvings=5, verbose=False, term=term, method=method, solver="direct",
+                    **PHYS, **ADE, **targets(mesh))
+    assert 1.9 <= r.slope <= 2.1, f"{method}/{term}: slope {r.slope:.3f}\n{r}"
+    assert np.all(r.orders > 1.8), str(r)
+
+
+def test_ade_energy_is_miao_et_al_and_zero_at_its_preferred_difference():
+    """W_ADE = (kbar pi / (2 A d^2)) (Delta A - Delta A0)^2 with Delta A = 2 d M, computed from M
+    and A directly; it vanishes where Delta a = Delta a0, and the bending terms are unchanged."""
+    m = helfrich.ellipsoid(1, 1.4, 0.8, resolution=3)
+    A, M, d, kbar = m.area, m.total_mean_curvature, 0.01, 0.8
+    R0 = math.sqrt(A / (4 * math.pi))
+    dA0 = 2 * d * 4 * math.pi * R0 * 1.1  # Delta A0 = 2 d M0, M0 = 4 pi R0 Delta a0
+    t = helfrich.energy(m, method="lumped", **ADE)
+    assert t.ade == pytest.approx(kbar * math.pi / (2 * A * d**2) * (2 * d * M - dA0) ** 2, rel=1e-12)
+    assert t.total == pytest.approx(t.bending + t.ade, rel=1e-15)
+    assert t.bending == helfrich.energy(m, method="lumped").bending
+    at = helfrich.energy(m, method="lumped", ade_modulus=kbar, reduced_area_difference0=m.reduced_area_difference)
+    assert at.ade == pytest.approx(0.0, abs=1e-20)
+    with pytest.raises(ValueError, match="needs the preferred reduced area difference"):
+        helfrich.energy(m, ade_modulus=1.0)
+    with pytest.raises(ValueError, match="no effect without ade_modulus"):
+        helfrich.energy(m, reduced_area_difference0=1.0)
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_central_difference(mesh, method):
     kw = dict(method=method, **PHYS, **targets(mesh))
