@@ -38,7 +38,7 @@ import numpy as np
 
 from .assembly import mass_matrix, stiffness_matrix
 from .constraints import Targets, retract
-from .energy import EnergyTerms, energy
+from .energy import EnergyTerms, ade_energy, energy
 from .errors import CheckpointError, MeshError, SolverError
 from .geometry import corner_angles, face_normals_and_areas, vertex_normals
 from .gradient import energy_and_gradient
@@ -76,6 +76,7 @@ QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribu
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
 CHECKPOINT_KEYS = ("vertices", "faces", "A_t", "V_t", "iteration", "history", "targets", "options", "input_sha256")
+OPTIONAL_CHECKPOINT_KEYS = ("M_t",)  # the bilayer-coupling homotopy state (absent before 0.2)
 RUN_LENGTH_OPTIONS = ("max_iter", "progress_every", "checkpoint_every")  # may change on resume
 
 
@@ -105,7 +106,10 @@ class RelaxResult:
     multipliers: tuple = (math.nan, math.nan)
     """(lambda_A, lambda_V) with ``dW = lambda_A d|S| + lambda_V d|Omega|`` at the equilibrium: for
     ``W + Sigma |S| - dp |Omega|`` stationary, the tension is Sigma = -lambda_A and the pressure
-    difference (inside minus outside) is dp = lambda_V (energy/length^2, energy/length^3)."""
+    difference (inside minus outside) is dp = lambda_V (energy/length^2, energy/length^3). In the
+    bilayer-coupling model a third, lambda_M (energy/length), with ``+ lambda_M dM``: the
+    spontaneous-curvature model at H0 is stationary where a BC one (at H0 = 0) has
+    lambda_M = 4 kappa_b H0, since W_SC = W_BC - 4 kappa_b H0 M + 2 kappa_b H0^2 A."""
     sigma: np.ndarray | None = None
     """Adjoint of the minimized estimator (n,): dW per unit change of the jump right-hand side
     b (None for "cotan"). A diagnostic for developers, not a physical field."""
@@ -258,6 +262,9 @@ class Relaxation:
         self.started = time.perf_counter()
         self.history: list = []
         self.A_t, self.V_t = None, None  # homotopy state: the current constraint values
+        self.M_t = None  # ... and the total mean curvature's, in the bilayer-coupling model (else None)
+        self.bc = targets.total_mean_curvature is not None
+        self.ade = dict(ade_modulus=options.ade_modulus, reduced_area_difference0=options.reduced_area_difference0)
         self.it0 = 0
         self.irregular_input = False
         X = self._prepare(mesh) if resume is None else self._resume(mesh, resume)
@@ -265,13 +272,13 @@ class Relaxation:
         self.scale = 8 * math.pi * options.kappa_b
         self.penalty_terms = (dict(area=targets.area, volume=targets.volume, c_A=options.c_A, c_V=options.c_V)
                               if self.penalty else {})
-        self.directions = None  # smooth constraint-correction fields (H1 representers of dA, dV)
+        self.directions = None  # smooth constraint-correction fields (H1 representers of dA, dV, dM)
         self.step_scale = 1.0  # shrinks when a homotopy step folds the mesh
         self.s_list: list = []
         self.y_list: list = []
         self.step = None  # gradient optimizer's adaptive step
         self.gradient_norm = self.relative_change = math.nan
-        self.lam = (math.nan, math.nan)
+        self.lam = (math.nan,) * (3 if self.bc else 2)
         self.metric, self.metric_it = None, self.it0
         # the sparse factor costs ~n^1.5 against ~n for an iteration: refactor less often on large
         # meshes so that its share stays the same (every 10 iterations up to 40k vertices, 20 at 160k)
@@ -298,6 +305,7 @@ class Relaxation:
                 X = redistribute_tangentially(X, sweeps=3)
             X, _ = delaunay_flips(X)
         self.A_t, self.V_t = targets.area if not self.penalty else X.area, X.volume
+        self.M_t = X.total_mean_curvature if self.bc else None
         return X
 
     def _resume(self, mesh, path):
@@ -312,6 +320,10 @@ class Relaxation:
         # edge flips may have changed the connectivity on the same vertices
         X = mesh.with_vertices(ck["vertices"]) if np.array_equal(ck["faces"], mesh.faces) else Mesh(ck["vertices"], ck["faces"])
         self.A_t, self.V_t = float(ck["A_t"]), float(ck["V_t"])
+        self.M_t = float(ck["M_t"]) if self.bc and "M_t" in ck else None
+        if self.bc and (self.M_t is None or not math.isfinite(self.M_t)):
+            raise CheckpointError(f"checkpoint '{path}' has no bilayer-coupling state (it was written without "
+                                  "reduced_area_difference): resume with the options of that run")
         self.it0 = int(ck["iteration"])
         self.history = json.loads(str(ck["history"]))
         return X
@@ -334,25 +346,40 @@ class Relaxation:
         """Energy and gradient of ``m``, reusing its curvature ``state`` when given."""
         o = self.options
         return energy_and_gradient(m, kappa_b=o.kappa_b, H0=o.H0, method=self.estimator, state=state,
-                                   **self.penalty_terms)
+                                   mean_curvature_gradient=self.bc, **self.ade, **self.penalty_terms)
 
     def trial_energy(self, m):
         """(objective, curvature state) of a trial mesh: one state solve."""
         o = self.options
         st = self.estimator.state(m)
         if self.penalty:
-            return energy(m, o.kappa_b, o.H0, state=st, **self.penalty_terms).total, st
-        return self.estimator.bending(st, o.kappa_b, o.H0), st
+            return energy(m, o.kappa_b, o.H0, state=st, **self.ade, **self.penalty_terms).total, st
+        W = self.estimator.bending(st, o.kappa_b, o.H0)
+        if o.ade_modulus > 0:
+            W += ade_energy(st.total_area, st.total_mean_curvature, o.ade_modulus, o.reduced_area_difference0)
+        return W, st
 
     def objective(self, ev) -> float:
-        return ev.total if self.penalty else ev.terms.bending
+        """The minimized energy: W (+ W_ADE), plus the penalties in penalty mode."""
+        return ev.total if self.penalty else ev.terms.bending + ev.terms.ade
+
+    def objective_gradient(self, ev) -> np.ndarray:
+        if self.penalty:
+            return ev.gradient
+        return ev.bending_gradient if ev.ade_gradient is None else ev.bending_gradient + ev.ade_gradient
+
+    def constraint_gradients(self, ev) -> list:
+        """[d|S|, d|Omega|] (, dM in the bilayer-coupling model), each (n, 3)."""
+        return [ev.area_gradient, ev.volume_gradient] + ([ev.mean_curvature_gradient] if self.bc else [])
 
     def place(self, m):
         """Onto the current constraints (exact mode); penalties need no retraction."""
-        return (m, 0.0) if self.penalty else retract(m, self.A_t, self.V_t, directions=self.directions)
+        return (m, 0.0) if self.penalty else retract(m, self.A_t, self.V_t, total_mean_curvature=self.M_t,
+                                                     directions=self.directions)
 
     def at_target(self) -> bool:
-        return self.penalty or (self.A_t == self.targets.area and self.V_t == self.targets.volume)
+        return self.penalty or (self.A_t == self.targets.area and self.V_t == self.targets.volume
+                                and self.M_t == self.targets.total_mean_curvature)
 
     # --- the steps of one iteration --------------------------------------------------------------
 
@@ -368,20 +395,25 @@ class Relaxation:
         A, V, T = self.A_t, self.V_t, self.targets
         self.A_t = T.area if abs(A - T.area) <= r * A else A + math.copysign(r * A, T.area - A)
         self.V_t = T.volume if abs(V - T.volume) <= r * V else V + math.copysign(r * V, T.volume - V)
+        if self.bc:  # M by at most the same fraction of the sphere's 4 pi R0 (M itself may be near 0)
+            M, dM = self.M_t, r * 2.0 * math.sqrt(math.pi * self.A_t)
+            self.M_t = T.total_mean_curvature if abs(M - T.total_mean_curvature) <= dM else (
+                M + math.copysign(dM, T.total_mean_curvature - M))
 
     def homotopy_step(self):
         """Move the constraints towards the targets by at most ``volume_rate`` and retract;
         a step that folds the mesh is halved, up to 6 times. Returns a stop reason or None."""
         cur, X = self.current, self.mesh
-        ZC = self.metric.solve(np.concatenate([cur.area_gradient, cur.volume_gradient], axis=1))
-        self.directions = (ZC[:, 0:3], ZC[:, 3:6])
-        A_prev, V_prev = self.A_t, self.V_t
+        cons = self.constraint_gradients(cur)
+        ZC = self.metric.solve(np.concatenate(cons, axis=1))
+        self.directions = tuple(ZC[:, 3 * i:3 * i + 3] for i in range(len(cons)))
+        prev = self.A_t, self.V_t, self.M_t
         for _ in range(6):
             self._advance_constraints()
             Xn, res = self.place(X)
             if res <= RETRACTION_TOL and not _folded(X.vertices, Xn.vertices, X.faces):
                 break
-            self.A_t, self.V_t = A_prev, V_prev
+            self.A_t, self.V_t, self.M_t = prev
             self.step_scale *= 0.5
         else:
             return "mesh_degenerate", "constraint homotopy step folded the mesh even when shortened 64x"
@@ -392,18 +424,20 @@ class Relaxation:
     def constrained_gradient(self):
         """Riesz map, multipliers and dual norm of the current gradient (None if not finite)."""
         cur = self.current
-        W, g = self.objective(cur), (cur.gradient if self.penalty else cur.bending_gradient)
+        W, g = self.objective(cur), self.objective_gradient(cur)
         if not (np.isfinite(W) and np.all(np.isfinite(g))):
             return None
-        Z = self.metric.solve(np.concatenate([g, cur.area_gradient, cur.volume_gradient], axis=1))
-        Zg, ZA, ZV = Z[:, 0:3], Z[:, 3:6], Z[:, 6:9]
-        self.directions = (ZA, ZV)
-        gA, gV = cur.area_gradient, cur.volume_gradient
-        gram = np.array([[np.sum(gA * ZA), np.sum(gA * ZV)], [np.sum(gV * ZA), np.sum(gV * ZV)]])
-        lam = (0.0, 0.0) if self.penalty else tuple(np.linalg.solve(gram, [np.sum(gA * Zg), np.sum(gV * Zg)]))
+        cons = self.constraint_gradients(cur)
+        Z = self.metric.solve(np.concatenate([g] + cons, axis=1))
+        Zg, Zc = Z[:, 0:3], [Z[:, 3 * i + 3:3 * i + 6] for i in range(len(cons))]
+        self.directions = tuple(Zc)
+        gram = np.array([[np.sum(a * z) for z in Zc] for a in cons])
+        lam = ((0.0,) * len(cons) if self.penalty
+               else tuple(np.linalg.solve(gram, [np.sum(a * Zg) for a in cons])))
         self.lam = lam
-        gc = g - lam[0] * gA - lam[1] * gV
-        zc = Zg - lam[0] * ZA - lam[1] * ZV
+        gc, zc = g, Zg
+        for li, a, z in zip(lam, cons, Zc):
+            gc, zc = gc - li * a, zc - li * z
         self.gradient_norm = self.R0 * math.sqrt(max(np.sum(gc * zc), 0.0)) / self.scale
         h = self.history
         self.relative_change = (abs(h[-10]["energy"] - W) / max(abs(W), 1e-300)
@@ -467,9 +501,9 @@ class Relaxation:
         new = self.evaluate(trial.mesh, trial.state)
         if self.options.optimizer == "lbfgs":
             # pairs in the metric of the constrained gradients; keep only curvature-positive ones
-            lam = self.lam
-            g_new = new.gradient if self.penalty else new.bending_gradient
-            gc_new = g_new - lam[0] * new.area_gradient - lam[1] * new.volume_gradient
+            gc_new = self.objective_gradient(new)
+            for li, a in zip(self.lam, self.constraint_gradients(new)):
+                gc_new = gc_new - li * a
             s, y = trial.mesh.vertices - self.mesh.vertices, gc_new - cg.gc
             if np.sum(s * y) > 1e-12 * math.sqrt(np.sum(s * s) * np.sum(y * y)):
                 self.s_list.append(s), self.y_list.append(y)
@@ -510,7 +544,12 @@ class Relaxation:
                "reduced_volume": cur.terms.reduced_volume, "area": cur.terms.area, "volume": cur.terms.volume,
                "gradient_norm": self.gradient_norm, "step": t, "at_target": self.at_target(),
                "lambda_area": self.lam[0], "lambda_volume": self.lam[1], "time_s": time.perf_counter() - self.started,
-               "energy_before_redistribution": energy_before_remesh}
+               "energy_before_redistribution": energy_before_remesh,
+               "reduced_area_difference": cur.terms.reduced_area_difference}
+        if self.bc:
+            rec["lambda_mean_curvature"] = self.lam[2]
+        if self.options.ade_modulus > 0:
+            rec["ade"] = cur.terms.ade
         if it % 10 == 0 or it == self.it0 + 1:
             rec.update(quality(self.mesh))
         self.history.append(rec)
@@ -580,14 +619,15 @@ class Relaxation:
     def save_checkpoint(self, iteration: int) -> None:
         if self.checkpoint is not None:
             _atomic_save_npz(Path(self.checkpoint), vertices=self.mesh.vertices, faces=self.mesh.faces,
-                             A_t=self.A_t, V_t=self.V_t, iteration=iteration, history=json.dumps(self.history),
+                             A_t=self.A_t, V_t=self.V_t, M_t=math.nan if self.M_t is None else self.M_t,
+                             iteration=iteration, history=json.dumps(self.history),
                              targets=np.array([self.targets.area, self.targets.volume]),
                              options=json.dumps(self.options.to_dict()), input_sha256=self.input_sha256)
 
     def result(self, status: str, message: str) -> "RelaxResult":
         o, X = self.options, self.mesh
         # the loop's last evaluation is of this mesh: its state gives the reported terms
-        terms = energy(X, o.kappa_b, o.H0, state=self.current.state, **self.penalty_terms)
+        terms = energy(X, o.kappa_b, o.H0, state=self.current.state, **self.ade, **self.penalty_terms)
         try:
             e_check = energy(X, o.kappa_b, o.H0, method=cross_check_method(o.method), smoothing=o.smoothing).e
         except SolverError:  # the cross-check is a diagnostic: its failure must not hide the result
@@ -756,14 +796,19 @@ def _relax_rescaled(mesh, opts: RelaxOptions, L: float, **kwargs) -> RelaxResult
     r = relax(unit, o, **kwargs)
     r.mesh = r.mesh.with_vertices(c + L * r.mesh.vertices)
     t = r.terms
-    r.terms = EnergyTerms(**{**t.as_dict(), "area": float(t.area) * up(2), "volume": float(t.volume) * up(3), "H0": opts.H0})
-    r.targets = Targets(r.targets.area * up(2), r.targets.volume * up(3))
+    r.terms = EnergyTerms(**{**t.as_dict(), "area": float(t.area) * up(2), "volume": float(t.volume) * up(3), "H0": opts.H0,
+                             "total_mean_curvature": float(t.total_mean_curvature) * L})
+    M0 = r.targets.total_mean_curvature
+    r.targets = Targets(r.targets.area * up(2), r.targets.volume * up(3), None if M0 is None else M0 * L)
     r.H = None if r.H is None else r.H * (1.0 / L)
     r.sigma = None if r.sigma is None else r.sigma * (1.0 / L)
-    r.multipliers = (per(r.multipliers[0], 2), per(r.multipliers[1], 3))
+    # lambda_M has units energy / length (M is a length)
+    r.multipliers = (per(r.multipliers[0], 2), per(r.multipliers[1], 3)) + tuple(per(x, 1) for x in r.multipliers[2:])
     for rec in r.history:
         rec.update(area=float(rec["area"]) * up(2), volume=float(rec["volume"]) * up(3), lambda_area=per(rec["lambda_area"], 2),
                    lambda_volume=per(rec["lambda_volume"], 3))
+        if "lambda_mean_curvature" in rec:
+            rec["lambda_mean_curvature"] = per(rec["lambda_mean_curvature"], 1)
     r.options = opts
     r.warnings.append(f"the mesh's radius {L:.3g} is outside [{SAFE_SCALE[0]:g}, {SAFE_SCALE[1]:g}]: relaxed in "
                       "coordinates scaled to radius 1 and scaled back")
@@ -778,7 +823,7 @@ def _read_checkpoint(path) -> dict:
             if missing:
                 raise CheckpointError(f"'{path}' is not a complete helfrich checkpoint (missing {', '.join(missing)}); "
                                       "it may come from an older version or another program: start afresh")
-            return {k: data[k] for k in CHECKPOINT_KEYS}
+            return {k: data[k] for k in CHECKPOINT_KEYS + OPTIONAL_CHECKPOINT_KEYS if k in data.files}
     except CheckpointError:
         raise
     except FileNotFoundError:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .constraints import Targets, resolve_targets
-from .energy import check_parameters
+from .energy import check_ade, check_parameters
 from .estimators import DEFAULT_SMOOTHING, METHODS, get_estimator
 from .validate import finite_number, integer
 
@@ -37,6 +37,12 @@ class RelaxOptions:
         ``area`` or ``area_fraction``: A0 absolute or as a fraction of the input area
         (default: the input area). At most one of ``volume``, ``volume_fraction`` and
         ``reduced_volume`` (v in (0, 1] at the target area); default: the input volume.
+        ``reduced_area_difference``: Delta a = M / (4 pi R0) held exactly (the
+        bilayer-coupling model; M = int H dA); default: free.
+    Area-difference elasticity
+        ``ade_modulus`` kbar (>= 0, energy units) and ``reduced_area_difference0`` Delta a0
+        add W_ADE = 8 pi^2 kbar (Delta a - Delta a0)^2 to the energy (Miao et al.'s ADE
+        model; alpha = kbar / kappa_b); off by default.
     Constraints
         ``constraints="exact"`` holds area and volume at their targets by Lagrange
         multipliers and a Newton retraction; ``"penalty"`` adds c_A (``|S|`` - A0)^2 +
@@ -81,6 +87,9 @@ class RelaxOptions:
     volume: float | None = None
     volume_fraction: float | None = None
     reduced_volume: float | None = None
+    reduced_area_difference: float | None = None
+    ade_modulus: float = 0.0
+    reduced_area_difference0: float | None = None
     constraints: str = "exact"
     c_A: float = 0.0
     c_V: float = 0.0
@@ -141,6 +150,16 @@ class RelaxOptions:
             raise ValueError(f"volume_rate must be in (0, 0.5], got {self.volume_rate}")
         if self.constraints == "penalty" and self.c_A <= 0 and self.c_V <= 0:
             raise ValueError("constraints='penalty' needs c_A > 0 and/or c_V > 0")
+        kbar, da0 = check_ade(self.ade_modulus, self.reduced_area_difference0)
+        put("ade_modulus", kbar), put("reduced_area_difference0", da0)
+        if self.reduced_area_difference is not None:
+            put("reduced_area_difference", finite_number("reduced_area_difference", self.reduced_area_difference))
+            if self.penalty:
+                raise ValueError("reduced_area_difference (the bilayer-coupling constraint) is held exactly: use "
+                                 "constraints='exact'")
+            if kbar > 0:
+                raise ValueError("give either reduced_area_difference (bilayer coupling: Delta a fixed) or ade_modulus "
+                                 "with reduced_area_difference0 (ADE: Delta a penalised), not both")
 
     # --- derived -------------------------------------------------------------------------------
 
@@ -156,7 +175,8 @@ class RelaxOptions:
     def targets(self, mesh) -> Targets:
         """Target area and volume of this run on the start ``mesh`` (absolute units)."""
         t = resolve_targets(mesh, area=self.area, volume=self.volume, reduced_volume=self.reduced_volume,
-                            area_fraction=self.area_fraction, volume_fraction=self.volume_fraction)
+                            area_fraction=self.area_fraction, volume_fraction=self.volume_fraction,
+                            reduced_area_difference=self.reduced_area_difference)
         if self.penalty:
             check_parameters(self.kappa_b, self.H0, t.area, t.volume, self.c_A, self.c_V)
         return t

@@ -51,6 +51,8 @@ logger = logging.getLogger(__name__)
 
 SHAPES = ("sphere", "prolate", "oblate")
 DONE_STATUSES = ("converged",)
+POINT_KEYS = ("shape", "H0", "kappa_b", "v", "da", "da0")  # da: Delta a (bilayer coupling), da0: the ADE's Delta a0
+CHAIN_KEYS = ("shape", "H0", "kappa_b", "da", "da0")  # a chain walks v at fixed values of these
 RERUN_STATUSES = ("interrupted",)  # points stopped by a signal are not results: the next run redoes them
 
 
@@ -82,7 +84,8 @@ def classify_shape(mesh, H) -> str:
     return "prolate" if a[1] - a[0] < a[2] - a[1] else "oblate"
 
 
-POINT_FREE_OPTIONS = ("kappa_b", "H0", "reduced_volume", "progress_every", "checkpoint_every")
+POINT_FREE_OPTIONS = ("kappa_b", "H0", "reduced_volume", "reduced_area_difference", "reduced_area_difference0",
+                      "progress_every", "checkpoint_every")
 """Options that do not enter a point's identity: set per point by the grid, or not changing results."""
 
 
@@ -95,12 +98,16 @@ def settings_digest(options: RelaxOptions, resolution: int, continuation: bool, 
     return hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
 
 
-def point_id(shape: str, H0: float, kappa_b: float, v: float, settings: str = "") -> str:
+def point_id(shape: str, H0: float, kappa_b: float, v: float, settings: str = "", da: float | None = None,
+             da0: float | None = None) -> str:
     """Folder name of a grid point: readable parameters and a digest that also covers the
-    sweep's ``settings`` (:func:`settings_digest`), so other settings never reuse old points."""
+    sweep's ``settings`` (:func:`settings_digest`), so other settings never reuse old points.
+    ``da`` / ``da0``: the point's Delta a (bilayer coupling) or Delta a0 (ADE), if on a grid."""
     label = Path(shape).stem if shape not in SHAPES else shape
-    digest = hashlib.sha1(f"{shape}|{H0!r}|{kappa_b!r}|{v!r}|{settings}".encode()).hexdigest()[:8]
-    return f"{label}_H0={H0:g}_kb={kappa_b:g}_v={v:g}_{digest}"
+    extra = (f"|da={da!r}" if da is not None else "") + (f"|da0={da0!r}" if da0 is not None else "")
+    digest = hashlib.sha1(f"{shape}|{H0!r}|{kappa_b!r}|{v!r}|{settings}{extra}".encode()).hexdigest()[:8]
+    tail = (f"_da={da:g}" if da is not None else "") + (f"_da0={da0:g}" if da0 is not None else "")
+    return f"{label}_H0={H0:g}_kb={kappa_b:g}_v={v:g}{tail}_{digest}"
 
 
 def _load_summary(path: Path):
@@ -117,8 +124,14 @@ def _load_summary(path: Path):
 
 
 def point_options(options: RelaxOptions, point: dict) -> RelaxOptions:
-    """The options of one grid point: the sweep's options with its kappa_b, H0 and v."""
-    return options.replace(kappa_b=point["kappa_b"], H0=point["H0"], reduced_volume=point["v"], progress_every=0)
+    """The options of one grid point: the sweep's options with its kappa_b, H0, v and, on a
+    Delta a (or Delta a0) axis, its reduced area difference."""
+    grid = dict(kappa_b=point["kappa_b"], H0=point["H0"], reduced_volume=point["v"], progress_every=0)
+    if point.get("da") is not None:
+        grid["reduced_area_difference"] = point["da"]
+    if point.get("da0") is not None:
+        grid["reduced_area_difference0"] = point["da0"]
+    return options.replace(**grid)
 
 
 def _run_point(out_dir: str, p: dict, resolution: int, previous: str | None, options: RelaxOptions) -> dict:
@@ -137,12 +150,13 @@ def _run_point(out_dir: str, p: dict, resolution: int, previous: str | None, opt
         s = {"id": p["id"], "status": r.status, "message": r.message, "e": r.e, "e_check": r.e_check,
              "energy": r.energy, "reduced_volume": r.reduced_volume, "iterations": r.iterations,
              "warnings": r.warnings, "n_vertices": r.mesh.n_vertices, "warm_start": previous is not None,
-             "branch": classify_shape(r.mesh, r.H)}
+             "branch": classify_shape(r.mesh, r.H), "reduced_area_difference": r.terms.reduced_area_difference,
+             "multipliers": list(r.multipliers)}
     except Exception as exc:  # a failing point is recorded, never fatal for the sweep
         folder.mkdir(parents=True, exist_ok=True)
         s = {"id": p["id"], "status": "error", "message": f"{type(exc).__name__}: {exc}",
              "traceback": traceback.format_exc()}
-    s.update({k: p[k] for k in ("shape", "H0", "kappa_b", "v")})
+    s.update({k: p.get(k) for k in POINT_KEYS})
     s.update({"wall_time_s": time.perf_counter() - t0, "started": started, "finished": time.time(),
               "version": __version__, "host": platform.node()})
     write_json(folder / "summary.json", s)  # last: marks the point as done
@@ -155,17 +169,28 @@ def _point_line(s: dict) -> str:
     return f"{s['id']}: {s['status']}" + (f", e = {s['e']:.4f}" if "e" in s else f" ({s['message']})")
 
 
-def sweep_points(reduced_volumes, H0s=(0.0,), kappa_bs=(1.0,), shapes=("prolate", "oblate"), settings: str = "") -> list:
-    """The grid as a list of point dicts (shape, H0, kappa_b, v, id), chains in order."""
+def sweep_points(reduced_volumes, H0s=(0.0,), kappa_bs=(1.0,), shapes=("prolate", "oblate"), settings: str = "",
+                 area_differences=(None,), area_differences0=(None,)) -> list:
+    """The grid as a list of point dicts (shape, H0, kappa_b, v, da, da0, id), chains in order."""
     pts = []
-    for shape, H0, kb in itertools.product(shapes, H0s, kappa_bs):
+    for shape, H0, kb, da, da0 in itertools.product(shapes, H0s, kappa_bs, area_differences, area_differences0):
+        da = None if da is None else float(da)
+        da0 = None if da0 is None else float(da0)
         for v in sorted(reduced_volumes, reverse=True):
-            pts.append({"shape": shape, "H0": float(H0), "kappa_b": float(kb), "v": float(v),
-                        "id": point_id(shape, float(H0), float(kb), float(v), settings)})
+            pts.append({"shape": shape, "H0": float(H0), "kappa_b": float(kb), "v": float(v), "da": da, "da0": da0,
+                        "id": point_id(shape, float(H0), float(kb), float(v), settings, da, da0)})
     return pts
 
 
-def _validate(reduced_volumes, H0s, kappa_bs, shapes):
+def _validate(reduced_volumes, H0s, kappa_bs, shapes, area_differences, area_differences0, options):
+    for name, axis in (("reduced area differences", area_differences), ("reduced area differences0", area_differences0)):
+        if not axis:
+            raise ValueError(f"give at least one of the {name}, or leave that axis out")
+        for x in axis:
+            if x is not None:
+                finite_number(name, x)
+    if any(x is not None for x in area_differences0) and options.ade_modulus <= 0:
+        raise ValueError("a Delta a0 axis needs the ADE term: give ade_modulus > 0 in the options")
     if not reduced_volumes:
         raise ValueError("give at least one reduced volume")
     for v in reduced_volumes:
@@ -250,7 +275,8 @@ class _DaskPool:
 
 
 def _write_manifest(out: Path, meta: dict, records: dict) -> None:
-    status = {pid: {k: r.get(k) for k in ("status", "e", "reduced_volume", "shape", "H0", "kappa_b", "v", "message")}
+    status = {pid: {k: r.get(k) for k in ("status", "e", "reduced_volume", "reduced_area_difference", "message")
+                    + POINT_KEYS}
               for pid, r in records.items()}
     counts = {}
     for r in records.values():
@@ -259,8 +285,8 @@ def _write_manifest(out: Path, meta: dict, records: dict) -> None:
 
 
 def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("prolate", "oblate"), resolution: int = 3,
-          continuation: bool = True, workers: int | None = None, scheduler=None, retry_failed: bool = False,
-          options: RelaxOptions | dict | None = None, **changes) -> dict:
+          area_differences=(None,), area_differences0=(None,), continuation: bool = True, workers: int | None = None,
+          scheduler=None, retry_failed: bool = False, options: RelaxOptions | dict | None = None, **changes) -> dict:
     """Run (or resume) a sweep; returns {point id: summary dict}.
 
     Parameters
@@ -273,6 +299,11 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
         Initial shape families.
     resolution : int
         Icosphere level of the generated starts (3: 642 vertices).
+    area_differences : sequence of float, optional
+        A grid axis of reduced area differences Delta a held exactly (the bilayer-coupling
+        model); default: free.
+    area_differences0 : sequence of float, optional
+        A grid axis of the ADE term's Delta a0 (needs ``ade_modulus`` > 0 in the options).
     continuation : bool
         Warm-start every point from its chain neighbour (next larger v).
     workers : int, optional
@@ -289,18 +320,21 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
     Progress is logged (logger ``helfrich.sweep``, level INFO).
     """
     reduced_volumes, H0s, kappa_bs, shapes = list(reduced_volumes), list(H0s), list(kappa_bs), list(shapes)
-    _validate(reduced_volumes, H0s, kappa_bs, shapes)
+    area_differences, area_differences0 = list(area_differences), list(area_differences0)
     options = RelaxOptions.coerce(options, **changes)
+    _validate(reduced_volumes, H0s, kappa_bs, shapes, area_differences, area_differences0, options)
     inputs = {s: file_sha256(s) for s in shapes if s not in SHAPES}  # mesh-file starts, read once
     settings = settings_digest(options, resolution, continuation, inputs)
-    pts = sweep_points(reduced_volumes, H0s, kappa_bs, shapes, settings)
+    pts = sweep_points(reduced_volumes, H0s, kappa_bs, shapes, settings, area_differences, area_differences0)
     for p in pts:  # conflicting options (a fixed volume, ...) fail here, not in every worker
         point_options(options, p)
     out = Path(out_dir)
     (out / "points").mkdir(parents=True, exist_ok=True)
     with SweepLock(out):
-        return _sweep_locked(out, pts, settings, inputs, reduced_volumes, H0s, kappa_bs, shapes, resolution,
-                             continuation, workers, scheduler, retry_failed, options)
+        grid = {"reduced_volumes": reduced_volumes, "H0s": H0s, "kappa_bs": kappa_bs, "shapes": shapes,
+                "area_differences": area_differences, "area_differences0": area_differences0}
+        return _sweep_locked(out, pts, settings, inputs, grid, resolution, continuation, workers, scheduler,
+                             retry_failed, options)
 
 
 class _Chain:
@@ -328,8 +362,8 @@ class _Chain:
         return self.points[self.index] if self.index < len(self.points) else None
 
 
-def _sweep_locked(out, pts, settings, inputs, reduced_volumes, H0s, kappa_bs, shapes, resolution, continuation, workers,
-                  scheduler, retry_failed, options) -> dict:
+def _sweep_locked(out, pts, settings, inputs, grid, resolution, continuation, workers, scheduler, retry_failed,
+                  options) -> dict:
     records = {}
     for p in pts:
         f = out / "points" / p["id"] / "summary.json"
@@ -338,14 +372,13 @@ def _sweep_locked(out, pts, settings, inputs, reduced_volumes, H0s, kappa_bs, sh
             continue
         records[p["id"]] = s
     meta = {"version": __version__, "numpy": np.__version__, "python": platform.python_version(),
-            "parameters": {"reduced_volumes": reduced_volumes, "H0s": H0s, "kappa_bs": kappa_bs, "shapes": shapes,
-                           "resolution": resolution, "continuation": continuation, "relax": options.to_dict(),
+            "parameters": {**grid, "resolution": resolution, "continuation": continuation, "relax": options.to_dict(),
                            "settings_digest": settings},
             "input_sha256": inputs, "backend": "dask" if scheduler is not None else "processes"}
     _write_manifest(out, meta, records)
     groups = {}
     for p in pts:
-        groups.setdefault((p["shape"], p["H0"], p["kappa_b"]) if continuation else p["id"], []).append(p)
+        groups.setdefault(tuple(p[k] for k in CHAIN_KEYS) if continuation else p["id"], []).append(p)
     chains = [_Chain(out, c, continuation) for c in groups.values()]
     n_run = sum(1 for p in pts if p["id"] not in records)
     logger.info("sweep %s: %d points, %d done, %d to run in %d chain(s)", out, len(pts), len(records), n_run,
@@ -432,15 +465,22 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
     rows = [json.loads(f.read_text()) for f in sorted((out / "points").glob("*/summary.json"))]
     if not rows:
         raise ValueError(f"no finished points in '{out}'")
-    rows.sort(key=lambda r: (r["shape"], r["H0"], r["kappa_b"], -r["v"]))
-    lines = ["| start | H0 | kappa_b | v | status | branch found | e | e_check | iterations |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    def key(r):
+        return (r["shape"], r["H0"], r["kappa_b"], r.get("da") or 0.0, r.get("da0") or 0.0, -r["v"])
+
+    rows.sort(key=key)
+    axes = [k for k in ("da", "da0") if any(r.get(k) is not None for r in rows)]  # only the axes this sweep has
+    names = {"da": "Delta a", "da0": "Delta a0"}
+    lines = ["| start | H0 | kappa_b | v | " + "".join(f"{names[k]} | " for k in axes)
+             + "status | branch found | e | e_check | Delta a found | iterations |",
+             "|---|---|---|---|" + "---|" * len(axes) + "---|---|---|---|---|---|"]
     for r in rows:
         e = f"{r['e']:.4f}" if "e" in r else "—"
         ec = f"{r['e_check']:.4f}" if "e_check" in r else "—"
-        lines.append(f"| {Path(r['shape']).stem} | {r['H0']:g} | {r['kappa_b']:g} | {r['v']:g} | {r['status']} | "
-                     f"{r.get('branch', '—')} | {e} | {ec} | "
-                     f"{r.get('iterations', '—')} |")
+        da = f"{r['reduced_area_difference']:.4f}" if r.get("reduced_area_difference") is not None else "—"
+        lines.append(f"| {Path(r['shape']).stem} | {r['H0']:g} | {r['kappa_b']:g} | {r['v']:g} | "
+                     + "".join(f"{r[k]:g} | " for k in axes)
+                     + f"{r['status']} | {r.get('branch', '—')} | {e} | {ec} | {da} | {r.get('iterations', '—')} |")
     table = "\n".join(lines) + "\n"
     if chart:
         pts = [(r["v"], r["e"], r["branch"]) for r in rows if r["status"] in DONE_STATUSES and r["H0"] == 0]

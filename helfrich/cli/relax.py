@@ -86,6 +86,14 @@ def _physics_arguments(p) -> None:
     phys.add_argument("--area-fraction", type=finite, help="target area as a fraction of the input area")
     phys.add_argument("--volume", type=finite, help="target volume V0 (length^3; default: the input volume)")
     phys.add_argument("--volume-fraction", type=finite, help="target volume as a fraction of the input volume")
+    phys.add_argument("--reduced-area-difference", type=finite,
+                      help="bilayer coupling: hold Delta a = M / (4 pi R0) at this value exactly (M = int H dA; "
+                           "1 for a sphere; default: free)")
+    phys.add_argument("--ade-modulus", type=finite,
+                      help="area-difference elasticity: add 8 pi^2 kbar (Delta a - Delta a0)^2 with this kbar >= 0, "
+                           "energy units (alpha = kbar / kappa_b; default 0: off)")
+    phys.add_argument("--reduced-area-difference0", type=finite,
+                      help="the ADE term's preferred Delta a0 (needs --ade-modulus)")
     phys.add_argument("--constraints", choices=CONSTRAINTS,
                       help="exact area/volume (Lagrange multipliers, default) or the penalties "
                            "c_A (A - A0)^2 + c_V (V - V0)^2 of the original formulation")
@@ -310,7 +318,8 @@ class _Run:
             "method": o.method, "smoothing": o.smoothing if o.method == "regularized" else None,
             "H_estimator": o.method, "kappa_b": terms.kappa_b, "H0": terms.H0, "energy": terms.bending,
             "total": terms.total, "terms": terms.as_dict(), "e": terms.e, "area": terms.area, "volume": terms.volume,
-            "reduced_volume": terms.reduced_volume, "iterations": iterations,
+            "reduced_volume": terms.reduced_volume, "total_mean_curvature": terms.total_mean_curvature,
+            "reduced_area_difference": terms.reduced_area_difference, "iterations": iterations,
             "wall_time_s": time.perf_counter() - self.t0,
             "mean_curvature": {"min": float(H.min()), "max": float(H.max()), "mean": float(np.mean(H))},
         }
@@ -319,7 +328,8 @@ class _Run:
         o, mesh, args = self.options, self.mesh, self.args
         st = curvature_state(mesh, o.estimator)
         t = self.targets if (o.c_A > 0 or o.c_V > 0) else None
-        terms = energy(mesh, o.kappa_b, o.H0, t.area if t else None, t.volume if t else None, o.c_A, o.c_V, state=st)
+        terms = energy(mesh, o.kappa_b, o.H0, t.area if t else None, t.volume if t else None, o.c_A, o.c_V, state=st,
+                       ade_modulus=o.ade_modulus, reduced_area_difference0=o.reduced_area_difference0)
         write(self.out, mesh, point_data={"H": st.kappa, "H_minus_H0": st.kappa - o.H0, "vertex_area": st.vertex_areas})
         crossings = self_intersections(mesh).shape[0]
         warnings = ([f"the surface intersects itself ({crossings} pairs of crossing faces): its energy is that of a "
@@ -357,8 +367,8 @@ class _Run:
             return EXIT_INTERRUPTED
         _pictures(args, res.mesh, res.H, o.method, res.history, f"e = {res.e:.4f}, v = {res.reduced_volume:.4f}")
         logger.info("%s: %s", res.status, res.message)
-        logger.info("e = %.6f (check %.6f), v = %.8f, %d iterations, %.1f s", res.e, res.e_check,
-                    res.reduced_volume, res.iterations, res.wall_time_s)
+        logger.info("e = %.6f (check %.6f), v = %.8f, Delta a = %.6f, %d iterations, %.1f s", res.e, res.e_check,
+                    res.reduced_volume, res.terms.reduced_area_difference, res.iterations, res.wall_time_s)
         logger.info("wrote %s, %s, %s", self.out, self.summary_path, history_path)
         for w in res.warnings:
             print(f"{PROG}: warning: {w}", file=sys.stderr)
@@ -377,11 +387,13 @@ class _Run:
         summary = self.summary(m, res.terms, res.status, res.message, res.iterations, res.H)
         summary.update({
             "targets": {"area": res.targets.area, "volume": res.targets.volume,
-                        "reduced_volume": res.targets.reduced_volume},
+                        "reduced_volume": res.targets.reduced_volume,
+                        "reduced_area_difference": res.targets.reduced_area_difference},
             "area_error": res.area_error, "volume_error": res.volume_error,
             "gradient_norm": res.gradient_norm, "relative_energy_change": res.relative_energy_change,
             "multipliers": {"area": res.multipliers[0], "volume": res.multipliers[1],
-                            "tension": -res.multipliers[0], "pressure_difference": res.multipliers[1]},
+                            "tension": -res.multipliers[0], "pressure_difference": res.multipliers[1],
+                            "mean_curvature": res.multipliers[2] if len(res.multipliers) > 2 else None},
             "e_check": res.e_check, "e_check_estimator": cross_check_method(self.options.method),
             "quality": res.quality, "history": str(history_path.resolve()), "checkpoint": str(checkpoint.resolve()),
             "optimizer": self.options.optimizer, "constraints": self.options.constraints,
