@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from .io import atomic_path
-from .reference_data import SEIFERT_OBLATE, SEIFERT_PROLATE, STOMATOCYTE_E
+from .reference_data import SEIFERT_OBLATE, SEIFERT_PROLATE, STOMATOCYTE_E, two_sphere_limit
 
-__all__ = ["history_chart", "convergence_chart", "pareto_chart", "phase_diagram_chart"]
+__all__ = ["history_chart", "convergence_chart", "pareto_chart", "phase_diagram_chart", "area_difference_chart"]
 
 VIZ_HINT = "charts need matplotlib: pip install 'helfrich[viz]'"
 
@@ -120,4 +120,28 @@ def phase_diagram_chart(points, path, *, title: str | None = None) -> Path:
     ax.set(xlabel="reduced volume v", ylabel="e = W / (8 pi kappa_b)", title=title or "phase diagram, c0 = 0")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=9)
+    return _save(fig, path)
+
+
+MARKERS = {"prolate": "o", "pear": "P", "oblate": "s", "stomatocyte": "^", "sphere": "*"}
+
+
+def area_difference_chart(points, path, *, title: str | None = None) -> Path:
+    """The bilayer-coupling phase diagram: computed points ``[(v, Delta a, branch), ...]`` in the
+    (v, Delta a) plane, over the exact limit lines of two spheres joined by a neck (budding
+    outside, L_ves; a sphere inside, L_sto) that bound it."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    x = np.linspace(1e-3, 1.0, 200)
+    for inside, name, style in ((False, "limit shapes L_ves (bud outside)", "-"),
+                                (True, "limit shapes L_sto (sphere inside)", "--")):
+        v, da = two_sphere_limit(x, inside)
+        ax.plot(v, da, style, color="0.4", lw=1.2, label=name)
+    for branch in dict.fromkeys(p[2] for p in points):
+        pv = [(p[0], p[1]) for p in points if p[2] == branch]
+        ax.plot(*zip(*pv), MARKERS.get(branch, "D"), ms=7, label=f"helfrich {branch}")
+    ax.set(xlabel="reduced volume v", ylabel="reduced area difference Delta a = M / (4 pi R0)",
+           title=title or "bilayer-coupling phase diagram")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
     return _save(fig, path)

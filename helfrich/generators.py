@@ -245,7 +245,9 @@ def branch_start(family: str, reduced_volume: float, resolution: int = 3) -> Mes
     ``"sphere"``: icosphere. ``"prolate"``: spheroid (1, 1, c) a little rounder than the target,
     so the volume homotopy is short. ``"oblate"``: a flat spheroid (1, 1, max(0.3, v - 0.35)). Measured
     at v = 0.8: a (1, 1, 0.55) start slid onto the lower prolate branch at 162 vertices, and a
-    (1, 1, 0.35) start at 642 vertices; this one stays oblate there.
+    (1, 1, 0.35) start at 642 vertices; this one stays oblate there. ``"pear"``: the prolate start
+    with its upper half stretched 1.4-fold along z, up-down asymmetric (a symmetric start cannot
+    break its symmetry by descent, so pear-shaped equilibria of the bilayer-coupling model need one).
     """
     if family == "sphere":
         return icosphere(resolution)
@@ -253,7 +255,12 @@ def branch_start(family: str, reduced_volume: float, resolution: int = 3) -> Mes
         return ellipsoid(1, 1, 1.0 + 1.3 * max(1 - reduced_volume, 0.05) / 0.2, resolution=resolution)
     if family == "oblate":
         return ellipsoid(1, 1, max(0.3, reduced_volume - 0.35), resolution=resolution)
-    raise ValueError(f"unknown shape family {family!r}; use sphere, prolate or oblate")
+    if family == "pear":
+        m = branch_start("prolate", reduced_volume, resolution)
+        V = m.vertices.copy()
+        V[:, 2] *= np.where(V[:, 2] > 0, 1.4, 1.0)
+        return m.with_vertices(V)
+    raise ValueError(f"unknown shape family {family!r}; use sphere, prolate, oblate or pear")
 
 
 def reference_surface(family: str, n_vertices: int, irregular: bool = False, seed: int = 0) -> Mesh:

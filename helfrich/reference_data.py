@@ -50,3 +50,21 @@ def exact_mean_curvature(family: str, points):
         cos_phi = (np.hypot(X[:, 0], X[:, 1]) - R) / r
         return (R + 2 * r * cos_phi) / (2 * r * (R + r * cos_phi))
     raise ValueError(f"family must be one of {', '.join(REFERENCE_GEOMETRY)}, got {family!r}")
+
+
+def two_sphere_limit(x, inside: bool = False):
+    """(v, Delta a) of the limit shapes of the bilayer-coupling phase diagram: two spheres of radii
+    1 and x (0 < x <= 1) joined by an infinitesimal neck, the small one outside (budding, line
+    L_ves) or inside (stomatocytes, L_sto) with its normal reversed. Exact:
+    A = 4 pi (1 + x^2), V = 4/3 pi (1 +- x^3), M = 4 pi (1 +- x), so
+    v = (1 +- x^3) / (1 + x^2)^(3/2) and Delta a = (1 +- x) / sqrt(1 + x^2).
+
+    Examples
+    --------
+    >>> v, da = two_sphere_limit(1.0)  # two equal spheres: v = 1/sqrt(2), Delta a = sqrt(2)
+    >>> round(float(v), 6), round(float(da), 6)
+    (0.707107, 1.414214)
+    """
+    x = np.asarray(x, dtype=np.float64)
+    s = -1.0 if inside else 1.0
+    return (1 + s * x**3) / (1 + x**2) ** 1.5, (1 + s * x) / np.sqrt(1 + x**2)

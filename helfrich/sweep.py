@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
-from .charts import phase_diagram_chart
+from .charts import area_difference_chart, phase_diagram_chart
 from .generators import branch_start
 from .geometry import vertex_areas
 from .io import file_sha256, read, write, write_json, write_jsonl
@@ -49,7 +49,7 @@ __all__ = ["sweep", "sweep_points", "sweep_report", "classify_shape", "SHAPES"]
 
 logger = logging.getLogger(__name__)
 
-SHAPES = ("sphere", "prolate", "oblate")
+SHAPES = ("sphere", "prolate", "oblate", "pear")
 DONE_STATUSES = ("converged",)
 POINT_KEYS = ("shape", "H0", "kappa_b", "v", "da", "da0")  # da: Delta a (bilayer coupling), da0: the ADE's Delta a0
 CHAIN_KEYS = ("shape", "H0", "kappa_b", "da", "da0")  # a chain walks v at fixed values of these
@@ -60,10 +60,14 @@ def _start_mesh(shape: str, v: float, resolution: int):
     return branch_start(shape, v, resolution) if shape in SHAPES else read(shape)  # else: a user mesh
 
 
+PEAR_SKEW = 0.15  # |skewness| of the vertices along the long axis above which a prolate is a pear
+
+
 def classify_shape(mesh, H) -> str:
     """Branch of a relaxed shape from its principal axes (a0 <= a1 <= a2 = 1) and H:
     "stomatocyte" (a region of negative H covering over 20 % of the area, up-down asymmetric),
-    "sphere", "prolate" (two short axes alike) or "oblate" (two long axes alike).
+    "sphere", "pear" (prolate, asymmetric along its long axis: skewness above 0.15), "prolate"
+    (two short axes alike) or "oblate" (two long axes alike).
 
     Parameters
     ----------
@@ -75,13 +79,18 @@ def classify_shape(mesh, H) -> str:
     evals, evecs = np.linalg.eigh(X.T @ X)
     a = np.sqrt(evals / evals.max())
     A = vertex_areas(mesh.vertices, mesh.faces)
-    z = X @ evecs[:, 0]
-    skew = abs(np.mean(z**3)) / max(np.mean(z**2) ** 1.5, 1e-300)
-    if A[H < 0].sum() > 0.2 * A.sum() and skew > 0.3:
+
+    def skew(axis):
+        z = X @ evecs[:, axis]
+        return abs(np.mean(z**3)) / max(np.mean(z**2) ** 1.5, 1e-300)
+
+    if A[H < 0].sum() > 0.2 * A.sum() and skew(0) > 0.3:
         return "stomatocyte"
     if a[0] > 0.97:
         return "sphere"
-    return "prolate" if a[1] - a[0] < a[2] - a[1] else "oblate"
+    if a[1] - a[0] < a[2] - a[1]:
+        return "pear" if skew(2) > PEAR_SKEW else "prolate"
+    return "oblate"
 
 
 POINT_FREE_OPTIONS = ("kappa_b", "H0", "reduced_volume", "reduced_area_difference", "reduced_area_difference0",
@@ -483,7 +492,12 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
                      + f"{r['status']} | {r.get('branch', '—')} | {e} | {ec} | {da} | {r.get('iterations', '—')} |")
     table = "\n".join(lines) + "\n"
     if chart:
-        pts = [(r["v"], r["e"], r["branch"]) for r in rows if r["status"] in DONE_STATUSES and r["H0"] == 0]
-        if pts:
-            phase_diagram_chart(pts, chart, title=f"sweep {out.name}")
+        done = [r for r in rows if r["status"] in DONE_STATUSES]
+        if any(r.get("da") is not None for r in done):  # a bilayer-coupling sweep: the (v, Delta a) plane
+            area_difference_chart([(r["v"], r["reduced_area_difference"], r["branch"]) for r in done], chart,
+                                  title=f"sweep {out.name}")
+        else:  # e against v over Seifert's branches (c0 = 0)
+            pts = [(r["v"], r["e"], r["branch"]) for r in done if r["H0"] == 0 and r.get("da0") is None]
+            if pts:
+                phase_diagram_chart(pts, chart, title=f"sweep {out.name}")
     return table

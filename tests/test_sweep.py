@@ -119,7 +119,7 @@ def test_bad_grids():
         S.sweep("unused", [1.2])
     with pytest.raises(ValueError, match="kappa_b must be > 0"):
         S.sweep("unused", [0.8], kappa_bs=[-1.0])
-    with pytest.raises(ValueError, match="neither one of sphere, prolate, oblate nor a mesh file"):
+    with pytest.raises(ValueError, match="neither one of sphere, prolate, oblate, pear nor a mesh file"):
         S.sweep("unused", [0.8], shapes=["cube"])
     assert not os.path.exists("unused")
 
@@ -133,6 +133,20 @@ def test_bad_grids():
 ])
 def test_classify_shape_by_axes(mesh, expected):
     assert S.classify_shape(mesh, helfrich.mean_curvature(mesh)) == expected
+
+
+def test_classify_shape_pear_is_a_prolate_asymmetric_along_its_long_axis():
+    """A prolate spheroid whose upper half is stretched (z -> 1.6 z for z > 0) is a pear; the
+    same stretch of both halves is an up-down symmetric prolate."""
+    m = helfrich.ellipsoid(1, 1, 1.6, resolution=3)
+    V = m.vertices.copy()
+    V[V[:, 2] > 0, 2] *= 1.6
+    pear = m.with_vertices(V)
+    assert S.classify_shape(pear, helfrich.mean_curvature(pear)) == "pear"
+    V = m.vertices.copy()
+    V[:, 2] *= 1.6
+    both = m.with_vertices(V)
+    assert S.classify_shape(both, helfrich.mean_curvature(both)) == "prolate"
 
 
 def test_classify_shape_stomatocyte_needs_negative_H_and_asymmetry():

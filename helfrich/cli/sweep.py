@@ -32,7 +32,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reduced-volume", type=_floats, default=[0.9, 0.8, 0.7], help="comma-separated v values")
     p.add_argument("--H0", type=_floats, default=[0.0], help="comma-separated spontaneous curvatures (1/length)")
     p.add_argument("--kappa-b", type=_floats, default=[1.0], help="comma-separated bending moduli")
-    p.add_argument("--shapes", default="prolate,oblate", help="comma-separated: sphere, prolate, oblate or mesh files")
+    p.add_argument("--reduced-area-difference", type=_floats,
+                   help="comma-separated Delta a values held exactly (bilayer-coupling model; a grid axis)")
+    p.add_argument("--reduced-area-difference0", type=_floats,
+                   help="comma-separated Delta a0 values of the ADE term (a grid axis; needs --ade-modulus)")
+    p.add_argument("--ade-modulus", type=float, help="ADE modulus kbar >= 0 of every point (energy units)")
+    p.add_argument("--shapes", default="prolate,oblate", help="comma-separated: sphere, prolate, oblate, pear or mesh files")
     p.add_argument("--resolution", type=int, default=3, help="icosphere level of generated starts (default 3)")
     p.add_argument("--no-continuation", action="store_true", help="start every point from its generated shape")
     p.add_argument("--workers", type=int, help="local processes (default: CPU count)")
@@ -60,7 +65,13 @@ def _run(args) -> int:
         options = RelaxOptions.from_json(args.config) if args.config else RelaxOptions()
         if args.max_iter is not None:
             options = options.replace(max_iter=args.max_iter)
+        if args.ade_modulus is not None:
+            if not args.reduced_area_difference0:
+                raise ValueError("--ade-modulus needs --reduced-area-difference0 (the preferred Delta a0 values)")
+            options = options.replace(ade_modulus=args.ade_modulus, reduced_area_difference0=args.reduced_area_difference0[0])
         records = sweep(args.out, args.reduced_volume, H0s=args.H0, kappa_bs=args.kappa_b,
+                        area_differences=args.reduced_area_difference or (None,),
+                        area_differences0=args.reduced_area_difference0 or (None,),
                         shapes=args.shapes.split(","), resolution=args.resolution,
                         continuation=not args.no_continuation, workers=args.workers, scheduler=args.scheduler,
                         retry_failed=args.retry_failed, options=options)
