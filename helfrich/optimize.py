@@ -526,7 +526,10 @@ class Relaxation:
         # flips change the lumped energy by up to ~1e-2 (connectivity dependence) and break
         # the symmetry of structured meshes: on good inputs only once triangles degrade
         if o.remesh and (self.irregular_input or quality(Xr)["min_angle_deg"] < 15.0):
-            Xr, nflips = delaunay_flips(Xr, max_passes=3)
+            try:
+                Xr, nflips = delaunay_flips(Xr, max_passes=3)
+            except MeshError as exc:  # a repair must never end a run: keep the redistributed mesh
+                logger.debug("edge flips skipped at iteration %d: %s", it, exc)
         Xr, res = self.place(Xr)
         if res > RETRACTION_TOL or _inverted(X.vertices, X.faces, Xr.vertices, Xr.faces):
             return None

@@ -142,7 +142,9 @@ def delaunay_flips(mesh, max_passes: int = 20):
     A flip replaces faces (i, j, k), (j, i, l) by (i, l, k), (l, j, k): the vertices do not
     move and are not renumbered, only the connectivity changes. Flips that would duplicate an
     existing edge, or fold the surface (dihedral angle across the edge beyond 60 degrees), are
-    skipped. Returns (new mesh, number of flips).
+    skipped, and so are flips of one pass that would create the same edge twice or leave a
+    vertex with fewer than three edges (both give a non-manifold mesh). Returns (new mesh,
+    number of flips).
     """
     V = mesh.vertices
     F = mesh.faces.copy()
@@ -174,8 +176,24 @@ def delaunay_flips(mesh, max_passes: int = 20):
         np.minimum.at(best, fl[order], rank[order])
         np.minimum.at(best, fr[order], rank[order])
         chosen = order[(best[fl[order]] == rank[order]) & (best[fr[order]] == rank[order])]
+        chosen = _consistent_flips(chosen, i, j, k, l, t.n_vertices)
+        if chosen.size == 0:
+            break
         F[fl[chosen]] = np.stack([i[chosen], l[chosen], k[chosen]], axis=1)
         F[fr[chosen]] = np.stack([l[chosen], j[chosen], k[chosen]], axis=1)
         total += chosen.size
         m = Mesh(V, F)
     return m, total
+
+
+def _consistent_flips(chosen, i, j, k, l, n):
+    """The flips of one pass that can be applied together: no two create the same edge (k, l)
+    (the first, worst, keeps it), and no vertex is left with fewer than three edges (a valence-2
+    vertex makes two faces on the same three vertices). ``chosen`` is in order of priority."""
+    keys = np.minimum(k[chosen], l[chosen]) * np.int64(n) + np.maximum(k[chosen], l[chosen])
+    _, first = np.unique(keys, return_index=True)
+    chosen = chosen[np.sort(first)]
+    valence = np.bincount(np.concatenate([i, j]), minlength=n)
+    lost = np.bincount(np.concatenate([i[chosen], j[chosen]]), minlength=n)
+    ok = (valence[i[chosen]] - lost[i[chosen]] >= 3) & (valence[j[chosen]] - lost[j[chosen]] >= 3)
+    return chosen[ok]
