@@ -270,14 +270,14 @@ def test_area_difference_axis_chains_along_v_and_reports(tmp_path):
     """A bilayer-coupling sweep: one chain per Delta a walking v down; every point ends at its
     Delta a and v; the report has the axis and the found Delta a, and the chart is the (v, Delta a)
     diagram. A Delta a0 axis without the ADE modulus is refused."""
-    recs = S.sweep(tmp_path, [0.95, 0.9], area_differences=[1.03, 1.05], shapes=("prolate",), resolution=2,
+    recs = S.sweep(tmp_path, [0.9, 0.88], area_differences=[1.04, 1.05], shapes=("prolate",), resolution=2,
                    workers=2)
     assert len(recs) == 4
     for r in recs.values():
         assert r["status"] == "converged", r["message"]
         assert r["reduced_area_difference"] == pytest.approx(r["da"], abs=1e-9)
         assert r["reduced_volume"] == pytest.approx(r["v"], abs=1e-9)
-        assert r["warm_start"] is (r["v"] == 0.9) and len(r["multipliers"]) == 3
+        assert r["warm_start"] is (r["v"] == 0.88) and len(r["multipliers"]) == 3
     table = S.sweep_report(tmp_path)
     assert "| Delta a |" in table and "Delta a found" in table and "| 1.05 |" in table
     with pytest.raises(ValueError, match="needs the ADE term"):
