@@ -124,12 +124,14 @@ def phase_diagram_chart(points, path, *, title: str | None = None) -> Path:
 
 
 MARKERS = {"prolate": "o", "pear": "P", "oblate": "s", "stomatocyte": "^", "sphere": "*"}
+COLORS = {"prolate": "tab:orange", "pear": "tab:green", "oblate": "tab:blue", "stomatocyte": "tab:red",
+          "sphere": "tab:gray"}
 
 
 def area_difference_chart(points, path, *, title: str | None = None) -> Path:
-    """The bilayer-coupling phase diagram: computed points ``[(v, Delta a, branch), ...]`` in the
-    (v, Delta a) plane, over the exact limit lines of two spheres joined by a neck (budding
-    outside, L_ves; a sphere inside, L_sto) that bound it."""
+    """The bilayer-coupling phase diagram: computed points ``[(v, Delta a, branch), ...]`` (one per
+    grid point: the branch of lowest energy) in the (v, Delta a) plane, over the exact limit
+    lines of two spheres joined by a neck (budding outside, L_ves; a sphere inside, L_sto)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
     x = np.linspace(1e-3, 1.0, 200)
@@ -139,7 +141,11 @@ def area_difference_chart(points, path, *, title: str | None = None) -> Path:
         ax.plot(v, da, style, color="0.4", lw=1.2, label=name)
     for branch in dict.fromkeys(p[2] for p in points):
         pv = [(p[0], p[1]) for p in points if p[2] == branch]
-        ax.plot(*zip(*pv), MARKERS.get(branch, "D"), ms=7, label=f"helfrich {branch}")
+        ax.plot(*zip(*pv), MARKERS.get(branch, "D"), color=COLORS.get(branch, "k"), ms=8, label=f"helfrich {branch}")
+    if points:  # the computed region, with the limit lines through it
+        v, da = np.array([p[0] for p in points]), np.array([p[1] for p in points])
+        ax.set_xlim(max(v.min() - 0.08, 0.0), 1.01)
+        ax.set_ylim(min(da.min() - 0.05, 0.98), da.max() + 0.12)
     ax.set(xlabel="reduced volume v", ylabel="reduced area difference Delta a = M / (4 pi R0)",
            title=title or "bilayer-coupling phase diagram")
     ax.grid(alpha=0.3)

@@ -467,6 +467,17 @@ def _running(pid: int) -> bool:
     return True
 
 
+def ground_states(records) -> dict:
+    """{(v, Delta a): the record of lowest e} over converged records of a bilayer-coupling sweep
+    (one per grid point, whichever start reached it)."""
+    best = {}
+    for r in records:
+        key = (r["v"], r.get("da"))
+        if key not in best or r["e"] < best[key]["e"]:
+            best[key] = r
+    return best
+
+
 def sweep_report(out_dir, chart: str | None = None) -> str:
     """Markdown table of a sweep folder (and a phase-diagram PNG with Seifert's branches, which
     needs the ``viz`` extra)."""
@@ -491,11 +502,24 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
                      + "".join(f"{r[k]:g} | " for k in axes)
                      + f"{r['status']} | {r.get('branch', '—')} | {e} | {ec} | {da} | {r.get('iterations', '—')} |")
     table = "\n".join(lines) + "\n"
+    if any(r.get("da") is not None for r in rows):
+        table += ("\n| v | Delta a | lowest-energy branch | e | next branch, gap in e | lower, not converged |\n"
+                  "|---|---|---|---|---|---|\n")
+        done = [r for r in rows if r["status"] in DONE_STATUSES]
+        for (v, da), best in sorted(ground_states(done).items(), key=lambda kv: (-kv[0][0], kv[0][1])):
+            here = [r for r in rows if (r["v"], r.get("da")) == (v, da) and "e" in r]
+            others = sorted((r for r in done if r in here and r["branch"] != best["branch"]), key=lambda r: r["e"])
+            gap = f"{others[0]['branch']}, {others[0]['e'] - best['e']:+.4f}" if others else "—"
+            # a converged state can be a saddle: an unfinished run below it says so
+            lower = sorted((r for r in here if r["status"] not in DONE_STATUSES and r["e"] < best["e"]),
+                           key=lambda r: r["e"])
+            low = f"{lower[0]['branch']} {lower[0]['e']:.4f} ({lower[0]['status']})" if lower else "—"
+            table += f"| {v:g} | {da:g} | {best['branch']} | {best['e']:.4f} | {gap} | {low} |\n"
     if chart:
         done = [r for r in rows if r["status"] in DONE_STATUSES]
         if any(r.get("da") is not None for r in done):  # a bilayer-coupling sweep: the (v, Delta a) plane
-            area_difference_chart([(r["v"], r["reduced_area_difference"], r["branch"]) for r in done], chart,
-                                  title=f"sweep {out.name}")
+            area_difference_chart([(r["v"], r["da"], r["branch"]) for r in ground_states(done).values()], chart,
+                                  title=f"sweep {out.name}: lowest-energy branch found")
         else:  # e against v over Seifert's branches (c0 = 0)
             pts = [(r["v"], r["e"], r["branch"]) for r in done if r["H0"] == 0 and r.get("da0") is None]
             if pts:
