@@ -280,5 +280,6 @@ def test_area_difference_axis_chains_along_v_and_reports(tmp_path):
         assert r["warm_start"] is (r["v"] == 0.88) and len(r["multipliers"]) == 3
     table = S.sweep_report(tmp_path)
     assert "| Delta a |" in table and "Delta a found" in table and "| 1.05 |" in table
+    assert "lowest-energy branch" in table and "| 0.88 | 1.05 | prolate |" in table
     with pytest.raises(ValueError, match="needs the ADE term"):
         S.sweep(tmp_path / "ade", [0.9], area_differences0=[1.1], shapes=("prolate",))
