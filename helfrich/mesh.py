@@ -24,8 +24,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .errors import MeshError, MeshOrientationWarning
-from .geometry import (enclosed_volume, face_areas, reduced_area_difference, reduced_volume, signed_volume_per_face,
-                       total_mean_curvature)
+from .geometry import (cross, enclosed_volume, face_areas, reduced_area_difference, reduced_volume,
+                       signed_volume_per_face, total_mean_curvature)
 
 __all__ = ["Mesh", "Topology", "SparsityPattern"]
 
@@ -135,11 +135,16 @@ class Topology:
     @cached_property
     def components(self) -> tuple[int, np.ndarray]:
         """Number of connected components and the component label of every face."""
-        m = self.n_faces
-        graph = sp.coo_matrix(
-            (np.ones(self.n_edges), (self.edge_faces[:, 0], self.edge_faces[:, 1])), shape=(m, m)
-        )
-        return connected_components(graph, directed=False)
+        # through the edges between vertices: three times faster than the face adjacency graph, and
+        # the same components once every vertex is manifold (no two fans meet at a vertex)
+        n, E = self.n_vertices, self.edges
+        graph = sp.csr_matrix((np.ones(E.shape[0], dtype=np.int8), (E[:, 0], E[:, 1])), shape=(n, n))
+        ncomp, labels = connected_components(graph, directed=True, connection="weak")
+        labels = labels[self.faces[:, 0]]
+        if np.bincount(self.faces.ravel(), minlength=n).min() == 0:  # a vertex of no face is no component
+            _, labels = np.unique(labels, return_inverse=True)
+            ncomp = int(labels.max()) + 1
+        return ncomp, labels.ravel()
 
     @classmethod
     def build(cls, faces: np.ndarray, n_vertices: int) -> Topology:
@@ -150,26 +155,17 @@ class Topology:
         src = faces[:, [1, 2, 0]].ravel()  # half-edge h = 3 f + k is local edge k of face f
         dst = faces[:, [2, 0, 1]].ravel()
         lo, hi = np.minimum(src, dst), np.maximum(src, dst)
-        keys, he_edge, counts = np.unique(lo * np.int64(n) + hi, return_inverse=True, return_counts=True)
-        he_edge = he_edge.ravel()
-
-        bad = np.flatnonzero(counts > 2)
-        if bad.size:
-            pairs = np.stack([keys[bad] // n, keys[bad] % n], axis=1)
-            raise MeshError(
-                f"{bad.size} non-manifold edge(s) shared by more than two faces, first vertex pairs: "
-                f"{_first_pairs(pairs)}. Split the mesh into manifold pieces or remesh it."
-            )
-        bad = np.flatnonzero(counts == 1)
-        if bad.size:
-            pairs = np.stack([keys[bad] // n, keys[bad] % n], axis=1)
-            raise MeshError(
-                f"mesh is open: {bad.size} boundary edge(s) belong to one face only, first vertex pairs: "
-                f"{_first_pairs(pairs)}. Energies need a closed surface: fill the holes "
-                "(e.g. trimesh.repair.fill_holes) or close the mesh in your mesher."
-            )
-
-        order = np.argsort(he_edge, kind="stable")  # the two half-edges of each edge, lower face first
+        key = lo * np.int64(n) + hi
+        # one stable sort pairs the two half-edges of every edge, lower face first (h = 3 f + k)
+        order = np.argsort(key, kind="stable")
+        sk = key[order]
+        paired = sk.size % 2 == 0 and np.array_equal(sk[0::2], sk[1::2]) and bool(np.all(sk[2::2] != sk[1:-1:2]))
+        if paired:  # the common case, a closed edge-manifold: every key exactly twice
+            he_edge = np.empty(src.size, dtype=np.int64)
+            he_edge[order] = np.repeat(np.arange(sk.size // 2), 2)
+        else:
+            keys, counts = np.unique(sk, return_counts=True)
+            _raise_edge_errors(keys, counts, n)
         h_l, h_r = order[0::2], order[1::2]
         same_dir = src[h_l] == src[h_r]
         if np.any(same_dir):
@@ -191,28 +187,60 @@ class Topology:
         return topo
 
 
+def _raise_edge_errors(keys: np.ndarray, counts: np.ndarray, n: int) -> None:
+    """The MeshError for edge keys that do not all occur exactly twice."""
+    bad = np.flatnonzero(counts > 2)
+    if bad.size:
+        pairs = np.stack([keys[bad] // n, keys[bad] % n], axis=1)
+        raise MeshError(
+            f"{bad.size} non-manifold edge(s) shared by more than two faces, first vertex pairs: "
+            f"{_first_pairs(pairs)}. Split the mesh into manifold pieces or remesh it."
+        )
+    bad = np.flatnonzero(counts == 1)
+    pairs = np.stack([keys[bad] // n, keys[bad] % n], axis=1)
+    raise MeshError(
+        f"mesh is open: {bad.size} boundary edge(s) belong to one face only, first vertex pairs: "
+        f"{_first_pairs(pairs)}. Energies need a closed surface: fill the holes "
+        "(e.g. trimesh.repair.fill_holes) or close the mesh in your mesher."
+    )
+
+
 def _first_pairs(pairs: np.ndarray) -> str:
     head = ", ".join(f"({int(a)}, {int(b)})" for a, b in pairs[:_SHOW])
     return head + (", ..." if len(pairs) > _SHOW else "")
 
 
 def _check_vertex_manifold(topo: Topology, h_l: np.ndarray, h_r: np.ndarray) -> None:
-    """Every vertex's faces must form a single fan (a disk), not several touching at the vertex."""
+    """Every vertex's faces must form a single fan (a disk), not several touching at the vertex.
+
+    Corner c = 3 f + k (vertex faces[f, k]) continues around its vertex into the face across the
+    half-edge leaving it (local edge k - 1, from corner k): the corner of that twin half-edge's
+    face at the same vertex. Walking so from one corner of each vertex returns to it after
+    visiting one fan; the vertex is manifold when that fan holds all its corners. All vertices
+    walk at once, and a vertex stops as soon as it is back (total work: the number of corners)."""
     faces = topo.faces
-    m = faces.shape[0]
-    # Corner c = 3 f + k. Across half-edge h (local edge k of f, from corner k+1 to k+2) the corner
-    # at its source vertex continues in the neighbouring face: link those corners.
-    f_l, k_l = h_l // 3, h_l % 3
-    f_r, k_r = h_r // 3, h_r % 3
-    # source of h_l is corner (k_l+1) of f_l and equals the target of h_r, corner (k_r+2) of f_r
-    a = np.concatenate([3 * f_l + (k_l + 1) % 3, 3 * f_l + (k_l + 2) % 3])
-    b = np.concatenate([3 * f_r + (k_r + 2) % 3, 3 * f_r + (k_r + 1) % 3])
-    g = sp.coo_matrix((np.ones(a.size), (a, b)), shape=(3 * m, 3 * m))
-    ncomp, labels = connected_components(g, directed=False)
-    fans_per_vertex = np.bincount(
-        np.unique(faces.ravel() * np.int64(ncomp) + labels) // ncomp, minlength=topo.n_vertices
-    )
-    bad = np.flatnonzero(fans_per_vertex > 1)
+    m, n = faces.shape[0], topo.n_vertices
+    idx = np.int32 if 3 * m < 2**31 else np.int64
+    twin = np.empty(3 * m, dtype=idx)
+    twin[h_l], twin[h_r] = h_r, h_l
+    back_one = np.tile(np.array([2, -1, -1], dtype=idx), m)  # corner k -> k - 1 in its face
+    leaving = twin[np.arange(3 * m, dtype=idx) + back_one]  # twin of the half-edge leaving each corner
+    succ = leaving + back_one[leaving]  # it ends at our vertex: corner (j + 2) = (j - 1) of its face
+    corner_vertex = faces.ravel()
+    valence = np.bincount(corner_vertex, minlength=n)
+    start = np.empty(n, dtype=idx)
+    start[corner_vertex] = np.arange(3 * m, dtype=idx)  # one corner of every vertex
+    fan = np.zeros(n, dtype=np.int64)  # corners in the fan through ``start``
+    walking = np.flatnonzero(valence)  # unreferenced vertices are reported by the caller
+    at = start[walking]
+    step = 0
+    while walking.size:
+        step += 1
+        at = succ[at]
+        back = at == start[walking]
+        fan[walking[back]] = step
+        walking, at = walking[~back], at[~back]
+    bad = np.flatnonzero(fan != valence)
     if bad.size:
         raise MeshError(
             f"{bad.size} non-manifold vertex(es) where separate fans of faces touch, first vertices: "
@@ -290,6 +318,7 @@ class Mesh:
 
     def __init__(self, vertices, faces, *, fix_orientation: bool = True, _topology: Topology | None = None):
         self.point_data: dict = {}
+        self._states: dict = {}  # solved curvature states, by estimator (helfrich.curvature_state)
         v = _as_vertices(vertices)
         if _topology is not None:  # trusted path: same connectivity, new positions
             self._vertices = v
@@ -297,8 +326,12 @@ class Mesh:
             self._vertices.flags.writeable = False
             return
         f = _as_faces(faces, v.shape[0])
-        _check_faces(v, f)
-        topo = Topology.build(f, v.shape[0])
+        face_volume = _check_faces(v, f)
+        try:
+            topo = Topology.build(f, v.shape[0])
+        except MeshError:
+            _check_duplicate_faces(f, v.shape[0])  # the more specific reason, if it is one
+            raise
         unused = np.flatnonzero(np.bincount(f.ravel(), minlength=v.shape[0]) == 0)
         if unused.size:
             raise MeshError(
@@ -309,14 +342,20 @@ class Mesh:
         self._vertices = v
         self._topology = topo
         self._vertices.flags.writeable = False
-        self._orient_outwards(fix_orientation)
+        self._orient_outwards(fix_orientation, face_volume)
 
-    def _orient_outwards(self, fix: bool) -> None:
+    def _orient_outwards(self, fix: bool, face_volume: np.ndarray) -> None:
+        """Flip inward components; ``face_volume`` (m,) signed volumes of any translate and
+        positive scaling of the mesh (their sums per closed component have the true signs)."""
         ncomp, labels = self._topology.components
-        vol = np.bincount(labels, weights=signed_volume_per_face(self._vertices, self.faces), minlength=ncomp)
+        sizes = np.bincount(labels, minlength=ncomp)
+        if np.any(sizes == 2):  # two triangles on all three of each other's edges: a duplicate pair
+            _check_duplicate_faces(self.faces, self._vertices.shape[0])
+        vol = np.bincount(labels, weights=face_volume, minlength=ncomp)
         inward = np.flatnonzero(vol < 0)
         if inward.size == 0:
             return
+        vol = np.bincount(labels, weights=signed_volume_per_face(self._vertices, self.faces), minlength=ncomp)
         if not fix:
             raise MeshError(
                 f"{inward.size} of {ncomp} connected component(s) are oriented inwards (negative "
@@ -364,6 +403,10 @@ class Mesh:
         h.update(np.ascontiguousarray(self.faces).tobytes())
         return h.hexdigest()
 
+    def clear_cache(self) -> None:
+        """Forget the curvature states solved on this mesh (they hold matrices and factors)."""
+        self._states.clear()
+
     def with_vertices(self, vertices) -> Mesh:
         """Same connectivity, new positions (n, 3): no re-validation of topology.
 
@@ -397,7 +440,7 @@ class Mesh:
 
     @property
     def total_mean_curvature(self) -> float:
-        """M = int H dA = 1/2 sum_E theta_E |E| (length units; 4 pi R for a sphere)."""
+        """M = int H dA = 1/2 sum_E theta_E ``|E|`` (length units; 4 pi R for a sphere)."""
         return total_mean_curvature(self._vertices, self.topology)
 
     @property
@@ -406,20 +449,24 @@ class Mesh:
         return reduced_area_difference(self.area, self.total_mean_curvature)
 
 
-def _check_faces(v: np.ndarray, f: np.ndarray) -> None:
+def _face_keys(sorted_faces: np.ndarray, n: int) -> np.ndarray:
+    """One int64 per face from its sorted vertex triple (equal keys = same three vertices)."""
+    a, b, c = sorted_faces[:, 0], sorted_faces[:, 1], sorted_faces[:, 2]
+    if n < 2_000_000:  # n^3 < 2^63
+        return (a * np.int64(n) + b) * np.int64(n) + c
+    # larger meshes: rank the (a, b) pairs first, then combine with c (two sorts instead of one)
+    _, ab = np.unique(a * np.int64(n) + b, return_inverse=True)
+    return ab.ravel() * np.int64(n) + c
+
+
+def _check_faces(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Repeated indices and zero-area faces (MeshError); returns the per-face signed volumes
+    (m,) of the mesh in normalized coordinates (for the orientation check)."""
     repeated = np.flatnonzero((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0]))
     if repeated.size:
         raise MeshError(
             f"{repeated.size} degenerate face(s) repeat a vertex index, first faces: {_first(repeated)} "
             f"(e.g. face {int(repeated[0])} = {f[repeated[0]].tolist()}); remove them"
-        )
-    key = np.sort(f, axis=1)
-    _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
-    if np.any(counts > 1):
-        dup = np.sort(first[counts > 1])
-        raise MeshError(
-            f"{int((counts[counts > 1] - 1).sum())} duplicate face(s) (same three vertices), first "
-            f"repeated faces: {_first(dup)}; remove the duplicates"
         )
     # relative to the mesh's extent, in normalized coordinates: squares of 1e-160 or 1e+160
     # lengths under- or overflow, which made every face of a tiny or huge mesh "zero area"
@@ -427,10 +474,29 @@ def _check_faces(v: np.ndarray, f: np.ndarray) -> None:
     u = (v - v.min(axis=0)) / scale if scale > 0 else v
     d1 = u[f[:, 1]] - u[f[:, 0]]
     d2 = u[f[:, 2]] - u[f[:, 0]]
-    area2 = np.linalg.norm(np.cross(d1, d2), axis=1)
+    c = cross(d1, d2)
+    area2 = np.sqrt(np.einsum("ij,ij->i", c, c))
     zero = np.flatnonzero(area2 <= 1e-14)
     if zero.size:
         raise MeshError(
             f"{zero.size} degenerate face(s) with zero area (collinear or coincident corners), first "
             f"faces: {_first(zero)}; collapse or remove them before computing curvature"
+        )
+    # x_a . (x_b x x_c) = x_a . ((x_b - x_a) x (x_c - x_a)): the signed volumes, for the orientation
+    return np.einsum("ij,ij->i", u[f[:, 0]], c) / 6.0
+
+
+def _check_duplicate_faces(f: np.ndarray, n: int) -> None:
+    """Faces on the same three vertices. Run only where the topology already failed or a
+    two-face component appeared: a duplicate pair breaks the edge structure, or is such a
+    component (two triangles sharing all their edges)."""
+    key = _face_keys(np.sort(f, axis=1), n)
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    if np.any(sk[1:] == sk[:-1]):
+        _, first, counts = np.unique(sk, return_index=True, return_counts=True)
+        dup = np.sort(order[first[counts > 1]])
+        raise MeshError(
+            f"{int((counts[counts > 1] - 1).sum())} duplicate face(s) (same three vertices), first "
+            f"repeated faces: {_first(dup)}; remove the duplicates"
         )

@@ -63,6 +63,16 @@ def test_duplicate_faces():
         Mesh(TET_V, F)
 
 
+def test_duplicate_pair_as_its_own_component():
+    """Two faces on the same three vertices with opposite orientations share all their edges: a
+    closed, consistently oriented two-face component that the edge checks accept. The duplicate
+    test (run for such components) must still name it."""
+    V = np.vstack([TET_V, [[3.0, 0, 0], [4.0, 0, 0], [3.0, 1.0, 0]]])
+    F = np.vstack([TET_F, [[4, 5, 6], [4, 6, 5]]])
+    with pytest.raises(MeshError, match=r"1 duplicate face\(s\).*first repeated faces: 4"):
+        Mesh(V, F)
+
+
 def test_non_manifold_edge():
     V = np.vstack([TET_V, [[0.5, -1.0, 0.5]]])
     F = np.vstack([TET_F, [[0, 1, 4]]])
@@ -171,3 +181,29 @@ def test_with_vertices_shares_topology_and_checks():
 
 def test_mesh_error_is_value_error():
     assert issubclass(MeshError, ValueError)
+
+
+def bipyramid(k, apex_shift=(0.0, 0.0, 0.0)):
+    """k-gon bipyramid: two apexes of valence k, outward orientation."""
+    t = 2 * np.pi * np.arange(k) / k
+    V = np.vstack([np.c_[np.cos(t), np.sin(t), np.zeros(k)], [[0, 0, 1.0], [0, 0, -1.0]]]) + apex_shift
+    i, j = np.arange(k), (np.arange(k) + 1) % k
+    F = np.vstack([np.c_[i, j, np.full(k, k)], np.c_[j, i, np.full(k, k + 1)]])
+    return V, F
+
+
+def test_fans_of_high_valence_vertices():
+    """The fan test labels each cycle of corners around a vertex by pointer doubling; a vertex of
+    valence 64 needs six doublings. One fan is manifold; two bipyramids glued at an apex make that
+    vertex carry two fans of 64 faces each."""
+    V, F = bipyramid(64)
+    assert helfrich.Mesh(V, F).n_faces == 128
+    V2, F2 = bipyramid(64, apex_shift=(0.0, 0.0, 2.0))
+    F2 = F2 + len(V)
+    F2[F2 == len(V) + 65] = 64  # the second one's lower apex is the first one's upper apex
+    keep = np.r_[0:len(V), len(V):len(V) + 64, len(V) + 64]  # drop the merged duplicate
+    remap = np.full(2 * len(V), -1)
+    remap[keep] = np.arange(keep.size)
+    Vall = np.vstack([V, V2])[keep]
+    with pytest.raises(MeshError, match=r"1 non-manifold vertex\(es\).*first vertices: 64"):
+        helfrich.Mesh(Vall, remap[np.vstack([F, F2])])
