@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from .estimators import (
     DEFAULT_SMOOTHING,
+    ESTIMATORS,
     METHODS,
     CurvatureState,
     Estimator,
@@ -23,8 +24,14 @@ __all__ = ["METHODS", "DEFAULT_SMOOTHING", "CurvatureState", "curvature_state", 
 
 
 def curvature_state(mesh, method: str | Estimator = "regularized", smoothing: float = DEFAULT_SMOOTHING,
-                    solver: str = "auto") -> CurvatureState:
-    """Solve the state problem of ``method`` on ``mesh``.
+                    solver: str = "auto", *, cache: bool = True) -> CurvatureState:
+    """Solve the state problem of ``method`` on ``mesh``, once per mesh.
+
+    The state is cached on the mesh (meshes are immutable) per estimator, smoothing and solver:
+    :func:`mean_curvature`, :func:`helfrich.bending_energy`, :func:`helfrich.energy` and
+    :func:`helfrich.energy_and_gradient` on the same mesh and method share one solve. The
+    returned state is that shared object: read it, do not modify it. ``cache=False`` solves
+    afresh without storing; ``mesh.clear_cache()`` frees the stored states.
 
     Parameters
     ----------
@@ -42,11 +49,22 @@ def curvature_state(mesh, method: str | Estimator = "regularized", smoothing: fl
     >>> st.method, st.kappa.shape
     ('lumped', (642,))
     """
-    return get_estimator(method, smoothing).state(mesh, solver)
+    est = get_estimator(method, smoothing)
+    if not cache:
+        return est.state(mesh, solver)
+    # built-in estimators are equal when class and smoothing are; a user's instance is its own key
+    key = ((type(est), getattr(est, "smoothing", None)) if type(est) in ESTIMATORS.values() else (id(est),)) + (solver,)
+    st = mesh._states.get(key)
+    if st is None:
+        st = mesh._states[key] = est.state(mesh, solver)
+    return st
 
 
 def mean_curvature(mesh, method: str | Estimator = "regularized", smoothing: float = DEFAULT_SMOOTHING):
     """Nodal mean curvature H = (k1 + k2)/2 (n,), positive on an outward sphere (H = 1/R).
+
+    The state behind it is cached on the mesh: a following :func:`helfrich.bending_energy` or
+    :func:`helfrich.energy` with the same method does not solve again.
 
     Parameters
     ----------
@@ -64,4 +82,4 @@ def mean_curvature(mesh, method: str | Estimator = "regularized", smoothing: flo
     >>> bool(abs(H.mean() - 0.5) < 1e-3)
     True
     """
-    return curvature_state(mesh, method, smoothing).kappa
+    return curvature_state(mesh, method, smoothing).kappa.copy()  # the caller's to modify

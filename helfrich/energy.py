@@ -5,7 +5,7 @@ elasticity term and area and volume penalties.
     W_ADE = (2 pi kbar / A) (M - M0)^2 = 8 pi^2 kbar (Delta a - Delta a0)^2
     J = W + W_ADE + c_A (``|S|`` - A0)^2 + c_V (``|Omega|`` - V0)^2
 
-M = int H dA = 1/2 sum_E theta_E |E| is the total mean curvature of the polyhedron and
+M = int H dA = 1/2 sum_E theta_E ``|E|`` is the total mean curvature of the polyhedron and
 Delta a = M / (4 pi R0), R0 = sqrt(A / 4 pi), the reduced area difference (1 for a sphere).
 W_ADE is Miao et al.'s (kbar pi / (2 A d^2)) (Delta A - Delta A0)^2 with Delta A = 2 d M; it is
 absent unless the ADE modulus kbar > 0.
@@ -20,7 +20,8 @@ import math
 from dataclasses import asdict, dataclass
 
 
-from .estimators import DEFAULT_SMOOTHING, CurvatureState, get_estimator
+from .curvature import curvature_state
+from .estimators import DEFAULT_SMOOTHING, CurvatureState
 from .geometry import enclosed_volume, max_volume, reduced_area_difference, reduced_volume
 from .validate import finite_number
 
@@ -150,7 +151,7 @@ def energy(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0, 
     """
     kappa_b, H0, area, volume, c_A, c_V = check_parameters(kappa_b, H0, area, volume, c_A, c_V)
     kbar, da0 = check_ade(ade_modulus, reduced_area_difference0)
-    st = state if state is not None else get_estimator(method, smoothing).state(mesh)
+    st = state if state is not None else curvature_state(mesh, method, smoothing)
     W = bending_from_state(st, kappa_b, H0)
     A = st.total_area
     M = st.total_mean_curvature
@@ -182,7 +183,8 @@ def energy(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0, 
 
 def bending_energy(mesh, kappa_b=1.0, H0=0.0, *, method: str = "regularized",
                    smoothing: float = DEFAULT_SMOOTHING) -> float:
-    """Bending energy W = 2 kappa_b int (H - H0)^2 dA of ``mesh`` (float).
+    """Bending energy W = 2 kappa_b int (H - H0)^2 dA of ``mesh`` (float). The curvature state
+    is shared with :func:`helfrich.mean_curvature` on the same mesh (solved once).
 
     Examples
     --------
@@ -192,5 +194,4 @@ def bending_energy(mesh, kappa_b=1.0, H0=0.0, *, method: str = "regularized",
     True
     """
     kappa_b, H0, *_ = check_parameters(kappa_b, H0)
-    est = get_estimator(method, smoothing)
-    return est.bending(est.state(mesh), kappa_b, H0)
+    return bending_from_state(curvature_state(mesh, method, smoothing), kappa_b, H0)

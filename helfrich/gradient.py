@@ -16,8 +16,9 @@ import math
 
 from .derivatives import (Scatter, add_dihedral_terms, add_edge_length_terms, add_volume_terms,
                           face_area_derivatives)
+from .curvature import curvature_state
 from .energy import EnergyTerms, check_ade, check_parameters, energy
-from .estimators import DEFAULT_SMOOTHING, Adjoint, CurvatureState, Estimator, get_estimator
+from .estimators import DEFAULT_SMOOTHING, Adjoint, CurvatureState, Estimator
 from .geometry import dihedral_angles, edge_lengths, face_normals_and_areas
 
 __all__ = [
@@ -156,7 +157,7 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
     """
     kappa_b, H0, area, volume, c_A, c_V = check_parameters(kappa_b, H0, area, volume, c_A, c_V)
     kbar, da0 = check_ade(ade_modulus, reduced_area_difference0)
-    st = state if state is not None else get_estimator(method, smoothing).state(mesh, solver)
+    st = state if state is not None else curvature_state(mesh, method, smoothing, solver)
     terms = energy(mesh, kappa_b, H0, area, volume, c_A, c_V, state=st, ade_modulus=kbar,
                    reduced_area_difference0=da0)
     D = face_area_derivatives(mesh.vertices, mesh.faces, st.normals)

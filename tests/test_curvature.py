@@ -199,3 +199,32 @@ def test_library_exact_mean_curvature_matches_the_tests_formulas():
     assert np.all(exact_mean_curvature("sphere", helfrich.icosphere(2).vertices) == 1.0)
     with pytest.raises(ValueError, match="family"):
         exact_mean_curvature("cube", e.vertices)
+
+
+def test_state_is_solved_once_per_mesh_and_method(monkeypatch):
+    """mean_curvature, bending_energy, energy and energy_and_gradient on one mesh and method share
+    one state solve (the mesh is immutable, the state is cached on it); other methods, other
+    smoothing and new meshes solve their own. The H handed out is the caller's copy."""
+    from helfrich.estimators import Lumped, Regularized
+
+    calls = []
+    for cls in (Regularized, Lumped):
+        real = cls.state
+        monkeypatch.setattr(cls, "state", lambda self, mesh, solver="auto", _real=real: calls.append(self.name)
+                            or _real(self, mesh, solver))
+    m = helfrich.ellipsoid(1, 1.2, 0.8, resolution=3)
+    H = helfrich.mean_curvature(m)
+    W = helfrich.bending_energy(m)
+    t = helfrich.energy(m, H0=0.3)
+    helfrich.energy_and_gradient(m, H0=0.3)
+    assert calls == ["regularized"]
+    H[:] = 0.0  # the caller's copy: the cache is untouched
+    assert np.array_equal(helfrich.mean_curvature(m), helfrich.curvature_state(m, cache=False).kappa)
+    assert W == helfrich.bending_energy(m) and t.e == helfrich.energy(m, H0=0.3).e
+    helfrich.bending_energy(m, method="lumped")
+    helfrich.bending_energy(m, smoothing=0.2)
+    helfrich.bending_energy(m.with_vertices(m.vertices * 1.01))
+    assert calls == ["regularized", "regularized", "lumped", "regularized", "regularized"]
+    m.clear_cache()
+    helfrich.bending_energy(m)
+    assert calls[-1] == "regularized" and len(calls) == 6

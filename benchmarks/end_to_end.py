@@ -1,0 +1,99 @@
+"""What a user does with a big mesh, timed end to end: build the Mesh from arrays (validation and
+topology), then mean curvature, then bending energy (the state is solved once: the second call
+reuses it). Against libigl doing its part of the same job from the same arrays, in the same run.
+
+    python benchmarks/end_to_end.py [--levels 7,8] [--repeat 3] [--out benchmarks/results]
+
+Rows: structured and irregular icospheres (level 8: 1.3M faces). Columns: Mesh construction
+alone; end to end for the regularized (default) and lumped estimators; libigl's cotangent H and
+its energy (cotmatrix + Voronoi massmatrix, no validation of the mesh); ratios to libigl; the
+peak Python heap of the regularized job (tracemalloc). Medians of --repeat; BLAS one thread.
+Writes end_to_end.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+import helfrich
+from common import machine, median_time
+
+
+def user_job(V, F, method):
+    def run():
+        mesh = helfrich.Mesh(V, F)
+        helfrich.mean_curvature(mesh, method)
+        return helfrich.bending_energy(mesh, method=method)
+    return run
+
+
+def igl_job(V, F):
+    import igl
+
+    def run():
+        L = igl.cotmatrix(V, F)
+        M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
+        HN = -(L @ V) / M.diagonal()[:, None]  # libigl: |M^-1 L V| = 2 |H|
+        H = 0.5 * np.linalg.norm(HN, axis=1)
+        return 2 * H @ (M.diagonal() * H)
+    return run
+
+
+def peak_mib(fn):
+    tracemalloc.start()
+    fn()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / 2**20
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--levels", default="7,8")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    args = ap.parse_args(argv)
+    try:
+        import igl  # noqa: F401
+        have_igl = True
+    except ImportError:
+        have_igl = False
+    rows = []
+    with threadpool_limits(1):
+        for s in (int(x) for x in args.levels.split(",")):
+            for kind in ("icosphere", "irregular"):
+                m = helfrich.icosphere(s) if kind == "icosphere" else helfrich.irregular_icosphere(s, seed=1)
+                V, F = np.array(m.vertices), np.array(m.faces)
+                del m
+                row = {"mesh": kind, "faces": int(F.shape[0]),
+                       "mesh_s": median_time(lambda: helfrich.Mesh(V, F), args.repeat)}
+                for method in ("regularized", "lumped"):
+                    row[method] = median_time(user_job(V, F, method), args.repeat)
+                row["peak_MiB"] = peak_mib(user_job(V, F, "regularized"))
+                if have_igl:
+                    row["igl"] = median_time(igl_job(V, F), args.repeat)
+                rows.append(row)
+                print(row, flush=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "end_to_end.json").write_text(json.dumps({"meta": machine(repeat=args.repeat), "rows": rows}, indent=1))
+    print()
+    print("| mesh | faces | Mesh() s | regularized end to end s | lumped end to end s | peak MiB |"
+          + (" libigl s | regularized / libigl | lumped / libigl |" if have_igl else ""))
+    print("|---|---|---|---|---|---|" + ("---|---|---|" if have_igl else ""))
+    for r in rows:
+        line = (f"| {r['mesh']} | {r['faces']} | {r['mesh_s']:.2f} | {r['regularized']:.2f} | {r['lumped']:.2f} | "
+                f"{r['peak_MiB']:.0f} |")
+        if have_igl:
+            line += f" {r['igl']:.2f} | {r['regularized'] / r['igl']:.1f} | {r['lumped'] / r['igl']:.1f} |"
+        print(line)
+
+
+if __name__ == "__main__":
+    main()
