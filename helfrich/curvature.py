@@ -39,7 +39,7 @@ def curvature_state(mesh, method: str | Estimator = "regularized", smoothing: fl
     method : {"regularized", "consistent", "lumped", "cotan"} or Estimator
     smoothing : float
         Dimensionless c of ``alpha = c h R0`` ("regularized" only), > 0.
-    solver : {"auto", "direct", "cg"}
+    solver : {"auto", "direct", "cg", "amg"}
         Linear solver for the state (and adjoint) problems.
 
     Examples

@@ -17,7 +17,7 @@ __all__ = ["SPDSolver", "DIRECT_MAX_UNKNOWNS", "stiffness_solver_method"]
 
 DIRECT_MAX_UNKNOWNS = 250_000
 """Largest stiffness-dominated system (H1 metric, fairing) factored directly; above it the
-sparse factor's fill outgrows a laptop's memory and CG is used instead."""
+sparse factor's fill outgrows a laptop's memory and algebraic multigrid is used instead."""
 
 _CONTROLLER = None
 
@@ -33,9 +33,10 @@ def _one_blas_thread():
 
 
 def stiffness_solver_method(n: int) -> str:
-    """"direct" up to :data:`DIRECT_MAX_UNKNOWNS` unknowns, "cg" above: for K-dominated
-    matrices, on which CG needs hundreds of iterations."""
-    return "direct" if n <= DIRECT_MAX_UNKNOWNS else "cg"
+    """"direct" up to :data:`DIRECT_MAX_UNKNOWNS` unknowns, "amg" above: for K-dominated
+    matrices, on which Jacobi-CG needs thousands of iterations (3695 for one H1-metric solve at
+    655k vertices) and smoothed-aggregation AMG a few tens (benchmarks/RESULTS.md)."""
+    return "direct" if n <= DIRECT_MAX_UNKNOWNS else "amg"
 
 
 class SPDSolver:
@@ -44,12 +45,14 @@ class SPDSolver:
     Parameters
     ----------
     A : sparse matrix
-    method : {"auto", "direct", "cg"}
+    method : {"auto", "direct", "cg", "amg"}
         "cg": Jacobi-preconditioned conjugate gradients to ``rtol`` (the default
         for "auto": the mass and regularized-lifting matrices are well conditioned,
         tens of iterations at any size). "direct": sparse LU, exact to round-off but 10-20x
         slower than CG on those matrices beyond 10^4 unknowns (the relaxation's stiffness-
-        dominated H1 metric is the opposite case).
+        dominated H1 metric is the opposite case). "amg": CG preconditioned by a
+        smoothed-aggregation multigrid V-cycle (pyamg), set up once, for large
+        stiffness-dominated matrices.
     ordering : str
         SuperLU column ordering of the direct method ("MMD_ATA" by default; the H1 metric of
         the relaxation uses "COLAMD", faster on that matrix).
@@ -61,8 +64,8 @@ class SPDSolver:
         self.A = sp.csr_matrix(A)
         if method == "auto":
             method = "cg"
-        if method not in ("direct", "cg"):
-            raise ValueError(f"unknown solver method {method!r}; use 'auto', 'direct' or 'cg'")
+        if method not in ("direct", "cg", "amg"):
+            raise ValueError(f"unknown solver method {method!r}; use 'auto', 'direct', 'cg' or 'amg'")
         self.method = method
         self.rtol = rtol
         self.iterations: list[int] = []
@@ -72,6 +75,10 @@ class SPDSolver:
                 self._lu = spla.splu(self.A.tocsc(), permc_spec=ordering)
             except RuntimeError as exc:  # SuperLU: "Factor is exactly singular"
                 raise SolverError(f"sparse factorization failed ({exc}): the geometry is degenerate") from None
+        elif method == "amg":
+            import pyamg  # half a second to import, and needed only above DIRECT_MAX_UNKNOWNS
+
+            self._ml = pyamg.smoothed_aggregation_solver(self.A, symmetry="hermitian")
         else:
             self._dinv = 1.0 / self.A.diagonal()
 
@@ -79,10 +86,28 @@ class SPDSolver:
         b = np.asarray(b, dtype=np.float64)
         if self.method == "direct":
             return self._lu.solve(b)
+        if self.method == "amg":
+            return self._amg(b, x0)
         if b.ndim == 2:
             return np.stack([self.solve(b[:, k]) for k in range(b.shape[1])], axis=1)
         with _one_blas_thread():
             return _pcg(self.A, b, self._dinv, self.rtol, x0, self.iterations)
+
+
+    def _amg(self, b, x0, maxiter=500):
+        if b.ndim == 2:
+            return np.stack([self._amg(b[:, k], None if x0 is None else x0[:, k]) for k in range(b.shape[1])], axis=1)
+        bnorm = np.linalg.norm(b)
+        if bnorm == 0.0:
+            return np.zeros_like(b)
+        res: list = []
+        with _one_blas_thread():
+            x = self._ml.solve(b, x0=x0, tol=self.rtol, maxiter=maxiter, accel="cg", residuals=res)
+        if not (np.all(np.isfinite(x)) and res and res[-1] <= self.rtol * bnorm * (1 + 1e-6)):
+            raise SolverError(f"multigrid-preconditioned CG did not reach rtol={self.rtol} in {maxiter} iterations "
+                              f"(relative residual {res[-1] / bnorm if res else float('nan'):.1e})")
+        self.iterations.append(len(res) - 1)
+        return x
 
 
 def _pcg(A, b, dinv, rtol, x0, log, maxiter=5000):

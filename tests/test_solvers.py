@@ -57,4 +57,29 @@ def test_method_names():
         SPDSolver(A, "lu")
     assert SPDSolver(A, "auto").method == "cg"
     assert stiffness_solver_method(DIRECT_MAX_UNKNOWNS) == "direct"
-    assert stiffness_solver_method(DIRECT_MAX_UNKNOWNS + 1) == "cg"
+    assert stiffness_solver_method(DIRECT_MAX_UNKNOWNS + 1) == "amg"
+
+
+def h1_metric(level=5):
+    """The relaxation's metric B = K + M / R0^2 on an irregular sphere: stiffness-dominated."""
+    m = helfrich.irregular_icosphere(level, seed=5)
+    M, K = mass_matrix(m.vertices, m.topology), stiffness_matrix(m.vertices, m.topology)
+    return (K + M).tocsr(), m.n_vertices
+
+
+def test_amg_agrees_with_direct_in_few_iterations():
+    """Multigrid-preconditioned CG on the stiffness-dominated H1 metric (10k vertices): the LU
+    solution to the residual bound, in a small fraction of Jacobi-CG's iterations (measured here:
+    AMG 17-18 iterations against 399; the gap grows with the mesh, benchmarks/metric_solve.py)."""
+    A, n = h1_metric()
+    B = np.random.default_rng(1).standard_normal((n, 3))
+    x_lu = SPDSolver(A, "direct").solve(B)
+    amg = SPDSolver(A, "amg", rtol=1e-10)
+    x_amg = amg.solve(B)
+    np.testing.assert_allclose(x_amg, x_lu, rtol=0, atol=1e-7 * np.abs(x_lu).max())
+    cg = SPDSolver(A, "cg", rtol=1e-10)
+    cg.solve(B[:, 0])
+    assert len(amg.iterations) == 3 and max(amg.iterations) * 10 < cg.iterations[0]
+    assert stiffness_solver_method(DIRECT_MAX_UNKNOWNS + 1) == "amg"
+    with pytest.raises(helfrich.errors.SolverError, match="multigrid-preconditioned CG did not reach rtol=1e-30"):
+        SPDSolver(A, "amg", rtol=1e-30).solve(B[:, 0])
