@@ -44,7 +44,7 @@ TARGET_VERTICES = (642, 2562, 10242, 40962, 163842, 655362)
 
 def helfrich_job(mesh, method):
     def run():
-        st = helfrich.curvature_state(mesh, method)
+        st = helfrich.curvature_state(mesh, method, cache=False)  # a timing: solve afresh every repeat
         W = helfrich.energy(mesh, state=st).bending
         return st.kappa, W
     return run

@@ -34,7 +34,7 @@ def peak_mib(fn):
 
 def helfrich_job(mesh, method):
     def run():
-        st = helfrich.curvature_state(mesh, method)
+        st = helfrich.curvature_state(mesh, method, cache=False)  # a timing: solve afresh every repeat
         helfrich.energy(mesh, state=st)
         return st.kappa
     return run

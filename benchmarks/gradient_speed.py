@@ -35,8 +35,9 @@ def main(argv=None):
             if mesh.n_faces > args.max_faces:
                 break
             helfrich.energy_and_gradient(mesh, **kw)  # build cached topology / patterns once
-            e = median_time(lambda: helfrich.energy(mesh, **kw), args.repeat)
-            g = median_time(lambda: helfrich.energy_and_gradient(mesh, **kw), args.repeat)
+            # a fresh Mesh (same topology) per call: the state cached on a mesh would skip the solve
+            e = median_time(lambda: helfrich.energy(mesh.with_vertices(mesh.vertices), **kw), args.repeat)
+            g = median_time(lambda: helfrich.energy_and_gradient(mesh.with_vertices(mesh.vertices), **kw), args.repeat)
             rows.append({"faces": mesh.n_faces, "energy_s": e, "energy_gradient_s": g, "ratio": g / e,
                          "s_per_Mfaces": g / mesh.n_faces * 1e6})
             print(rows[-1], flush=True)
