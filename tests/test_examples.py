@@ -38,3 +38,11 @@ def test_curvature_convergence(tmp_path):
 @pytest.mark.parametrize("page", ["index.md", "getting-started.md", "gallery.md", "api.rst"])
 def test_docs_pages_exist(page):
     assert (EXAMPLES.parent / page).is_file()
+
+
+def test_bilayer_coupling(tmp_path, capsys):
+    """At 642 vertices (measured: 8.4e-4 apart, discretisation error 1.3e-3)."""
+    sc, bc, e_pred = load("bilayer_coupling").main(tmp_path, resolution=3)
+    assert sc.converged and bc.converged
+    assert abs(bc.e / e_pred - 1) < abs(sc.e - sc.e_check)
+    assert (tmp_path / "bc.vtu").exists() and "predicted" in capsys.readouterr().out
