@@ -86,8 +86,12 @@ def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> 
     gl = (-w_edge * lengths / (2.0 * areas[fr]))[:, None] * normals[fr]
     S.edge[2] += gk
     S.edge[3] += gl
-    S.edge[0] -= gk + gl - s_k * gk - s_l * gl
-    S.edge[1] -= s_k * gk + s_l * gl
+    gj = s_k * gk
+    gj += s_l * gl  # -dtheta/dx_j
+    S.edge[1] -= gj
+    gk += gl
+    gk -= gj  # -dtheta/dx_i = (1 - s_k) g_k + (1 - s_l) g_l
+    S.edge[0] -= gk
 
 
 def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner) -> np.ndarray:

@@ -14,8 +14,7 @@ import numpy as np
 
 import math
 
-from .derivatives import (Scatter, add_dihedral_terms, add_edge_length_terms, add_volume_terms,
-                          face_area_derivatives)
+from .derivatives import Scatter, add_dihedral_terms, add_edge_length_terms, face_area_derivatives
 from .curvature import curvature_state
 from .energy import EnergyTerms, check_ade, check_parameters, energy
 from .estimators import DEFAULT_SMOOTHING, Adjoint, CurvatureState, Estimator
@@ -40,11 +39,16 @@ def area_gradient(mesh, D: np.ndarray | None = None) -> np.ndarray:
     return mesh.topology.corner_scatter @ D.reshape(-1, 3)
 
 
-def volume_gradient(mesh) -> np.ndarray:
-    """``d|Omega|/dX`` (n, 3)."""
-    S = Scatter(mesh.topology)
-    add_volume_terms(S, mesh.vertices, mesh.faces, 1.0)
-    return S.result()
+def volume_gradient(mesh, normals: np.ndarray | None = None, areas: np.ndarray | None = None) -> np.ndarray:
+    """``d|Omega|/dX`` (n, 3): (1/3) sum over the faces at each vertex of ``|T| nu_T``.
+
+    The derivative of 1/6 sum_T x_a . (x_b x x_c) at vertex a is 1/6 sum_T x_b x x_c, and on a
+    closed fan that equals 1/6 sum_T (x_b - x_a) x (x_c - x_a) (the extra terms telescope around
+    the vertex), i.e. the area vectors: no cross products beyond the normals, which the caller
+    usually has (``normals``, ``areas`` of the faces)."""
+    if normals is None or areas is None:
+        normals, areas = face_normals_and_areas(mesh.vertices, mesh.faces)
+    return mesh.topology.vertex_faces_matrix @ ((areas / 3.0)[:, None] * normals)
 
 
 def total_mean_curvature_gradient(mesh, state: CurvatureState | None = None) -> np.ndarray:
@@ -163,7 +167,7 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
     D = face_area_derivatives(mesh.vertices, mesh.faces, st.normals)
     gW, adjoint = st.estimator.bending_gradient(mesh, st, kappa_b, H0, D)
     gA = area_gradient(mesh, D)
-    gV = volume_gradient(mesh)
+    gV = volume_gradient(mesh, st.normals, st.areas)
     gpA = 2.0 * c_A * (terms.area - area) * gA if area is not None and c_A > 0 else np.zeros_like(gA)
     gpV = 2.0 * c_V * (terms.volume - volume) * gV if volume is not None and c_V > 0 else np.zeros_like(gV)
     G = gW + gpA + gpV
