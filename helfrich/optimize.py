@@ -40,7 +40,7 @@ from .assembly import mass_matrix, stiffness_matrix
 from .constraints import Targets, retract
 from .energy import EnergyTerms, ade_energy, energy
 from .errors import CheckpointError, MeshError, SolverError
-from .geometry import corner_angles, face_normals_and_areas, vertex_normals
+from .geometry import corner_angles, face_normals_and_areas, reduced_area_difference, vertex_normals
 from .gradient import energy_and_gradient
 from .interrupts import deferred_interrupts
 from .intersections import self_intersections
@@ -416,7 +416,13 @@ class Relaxation:
             self.A_t, self.V_t, self.M_t = prev
             self.step_scale *= 0.5
         else:
-            return "mesh_degenerate", "constraint homotopy step folded the mesh even when shortened 64x"
+            where = ""
+            if self.bc:  # the usual cause: a Delta a this shape cannot take at this volume
+                da_now = reduced_area_difference(self.A_t, self.M_t)
+                where = (f" (reduced area difference {da_now:.4f} on the way to {self.targets.reduced_area_difference:.4f};"
+                         " a target far from the start's may be out of reach at this volume, or need a start of its"
+                         " family: a pear above the prolate band, a cup far below it)")
+            return "mesh_degenerate", "constraint homotopy step folded the mesh even when shortened 64x" + where
         self.mesh, self.current = Xn, self.evaluate(Xn)
         self._forget()
         return None

@@ -157,3 +157,11 @@ def test_cli_reports_the_area_difference_in_every_model(tmp_path):
     assert s["multipliers"]["mean_curvature"] is not None
     assert main(["--generate", "icosphere", "--resolution", "1", "--ade-modulus", "1", "-o",
                  str(tmp_path / "x.vtu")]) == 2
+
+
+def test_unreachable_area_difference_says_so():
+    """Delta a = 0.6 at v = 0.95 is below the stomatocyte limit line (0.81 there): the homotopy
+    cannot get there, and the message names the Delta a reached and the target."""
+    r = helfrich.relax(helfrich.icosphere(2), reduced_volume=0.95, reduced_area_difference=0.6, max_iter=200)
+    assert r.status == "mesh_degenerate" and not r.converged
+    assert "reduced area difference 1.00" in r.message and "on the way to 0.6000" in r.message
