@@ -8,8 +8,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import (enclosed_volume, face_areas, max_volume, reduced_area_difference, total_mean_curvature,
-                       total_mean_curvature_for, volume_for_reduced_volume)
+from .derivatives import face_area_derivatives
+from .geometry import (enclosed_volume, face_normals_and_areas, max_volume, reduced_area_difference,
+                       total_mean_curvature, total_mean_curvature_for, volume_for_reduced_volume)
 from .geometry import reduced_volume as reduced_volume_of
 from .gradient import area_gradient, total_mean_curvature_gradient, volume_gradient
 from .validate import finite_number
@@ -85,15 +86,20 @@ def resolve_targets(mesh, *, area=None, volume=None, reduced_volume=None, area_f
     return Targets(A0, V0, total_mean_curvature_for(A0, da))
 
 
-def _constraint_values(mesh, X, n: int) -> np.ndarray:
-    c = [face_areas(X, mesh.faces).sum(), enclosed_volume(X, mesh.faces)]
+def _constraint_values(mesh, X, n: int, normals=None, areas=None) -> np.ndarray:
+    """(|S|, |Omega|) or (|S|, |Omega|, M) at positions X; ``normals``, ``areas`` of its faces if at hand."""
+    if areas is None:
+        normals, areas = face_normals_and_areas(X, mesh.faces)
+    c = [areas.sum(), enclosed_volume(X, mesh.faces)]
     if n == 3:
-        c.append(total_mean_curvature(X, mesh.topology))
+        c.append(total_mean_curvature(X, mesh.topology, normals))
     return np.array(c)
 
 
-def _constraint_gradients(m, n: int) -> np.ndarray:
-    G = [area_gradient(m).ravel(), volume_gradient(m).ravel()]
+def _constraint_gradients(m, n: int, normals, areas) -> np.ndarray:
+    """The constraints' gradients as columns (3 n_vertices, n), from the faces' normals and areas."""
+    D = face_area_derivatives(m.vertices, m.faces, normals)
+    G = [area_gradient(m, D).ravel(), volume_gradient(m, normals, areas).ravel()]
     if n == 3:
         G.append(total_mean_curvature_gradient(m).ravel())
     return np.stack(G, axis=1)
@@ -130,11 +136,12 @@ def retract(mesh, area: float, volume: float, *, total_mean_curvature: float | N
         raise ValueError(f"retract: {D.shape[1]} correction directions for {k} constraints")
     for _ in range(max_iter):
         m = mesh.with_vertices(X)
-        c = _constraint_values(mesh, X, k) - target
+        normals, areas = face_normals_and_areas(X, mesh.faces)  # once per step, for values and gradients
+        c = _constraint_values(mesh, X, k, normals, areas) - target
         res = float(np.max(np.abs(c) / scale))
         if res <= tol:
             return m, res
-        G = _constraint_gradients(m, k)
+        G = _constraint_gradients(m, k, normals, areas)
         Dk = G if D is None else D
         try:
             lam = np.linalg.solve(G.T @ Dk, -c)

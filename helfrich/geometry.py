@@ -131,11 +131,12 @@ def reduced_volume(area: float, volume: float) -> float:
     return float(6.0 * np.sqrt(np.pi) * volume / area**1.5)
 
 
-def total_mean_curvature(V: np.ndarray, topo) -> float:
+def total_mean_curvature(V: np.ndarray, topo, normals: np.ndarray | None = None) -> float:
     """M = int H dA of the discrete surface, ``1/2 sum_E theta_E |E|`` (Steiner's formula, exact
     for the polyhedron: the area-weighted H of a parallel surface at distance d grows as
-    ``A + 2 d M + ...``). 4 pi R on a sphere of radius R (in the limit of fine meshes)."""
-    return float(0.5 * np.dot(dihedral_angles(V, topo), edge_lengths(V, topo.edges)))
+    ``A + 2 d M + ...``). 4 pi R on a sphere of radius R (in the limit of fine meshes).
+    ``normals``: the unit face normals, if already at hand."""
+    return float(0.5 * np.dot(dihedral_angles(V, topo, normals), edge_lengths(V, topo.edges)))
 
 
 def reduced_area_difference(area: float, M: float) -> float:
