@@ -12,24 +12,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import tracemalloc
 from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 import helfrich
-from common import machine, median_time
-
-
-
-
-def peak_mib(fn):
-    tracemalloc.start()
-    fn()
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    return peak / 2**20
+from common import have_igl, igl_cotan_job, machine, median_time, peak_mib
 
 
 def helfrich_job(mesh, method):
@@ -40,31 +29,13 @@ def helfrich_job(mesh, method):
     return run
 
 
-def igl_job(mesh):
-    import igl
-
-    V, F = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-
-    def run():
-        L = igl.cotmatrix(V, F)
-        M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
-        HN = -(L @ V) / M.diagonal()[:, None]  # libigl: |M^-1 L V| = 2 |H|
-        H = 0.5 * np.linalg.norm(HN, axis=1)
-        return H @ (M.diagonal() * H)  # its energy, for the same work
-    return run
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--max-faces", type=int, default=1_400_000)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
-    try:
-        import igl  # noqa: F401
-        have_igl = True
-    except ImportError:
-        have_igl = False
+    igl_here = have_igl()
     rows = []
     with threadpool_limits(1):
         for s in range(5, 9):
@@ -77,8 +48,9 @@ def main(argv=None):
                 for method in ("regularized", "consistent", "lumped"):
                     row[method] = median_time(helfrich_job(mesh, method), args.repeat)
                 row["peak_MiB"] = peak_mib(helfrich_job(mesh, "regularized"))
-                if have_igl:
-                    row["igl_cotan"] = median_time(igl_job(mesh), args.repeat)
+                if igl_here:
+                    row["igl_cotan"] = median_time(igl_cotan_job(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+                                                   args.repeat)
                 rows.append(row)
                 print(row, flush=True)
     out = Path(args.out)
@@ -87,12 +59,12 @@ def main(argv=None):
     (out / "curvature_speed.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print()
     print("| mesh | faces | regularized s | s per 1M faces | consistent s | lumped s | peak MiB |"
-          + (" libigl cotan s | regularized / libigl |" if have_igl else ""))
-    print("|---|---|---|---|---|---|---|" + ("---|---|" if have_igl else ""))
+          + (" libigl cotan s | regularized / libigl |" if igl_here else ""))
+    print("|---|---|---|---|---|---|---|" + ("---|---|" if igl_here else ""))
     for r in rows:
         line = (f"| {r['mesh']} | {r['faces']} | {r['regularized']:.3f} | {r['regularized'] / r['faces'] * 1e6:.2f} | "
                 f"{r['consistent']:.3f} | {r['lumped']:.3f} | {r['peak_MiB']:.0f} |")
-        if have_igl:
+        if igl_here:
             line += f" {r['igl_cotan']:.3f} | {r['regularized'] / r['igl_cotan']:.1f} |"
         print(line)
 

@@ -15,14 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import tracemalloc
 from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 import helfrich
-from common import machine, median_time
+from common import have_igl, igl_cotan_job, machine, median_time, peak_mib
 
 
 def user_job(V, F, method):
@@ -33,37 +32,13 @@ def user_job(V, F, method):
     return run
 
 
-def igl_job(V, F):
-    import igl
-
-    def run():
-        L = igl.cotmatrix(V, F)
-        M = igl.massmatrix(V, F, igl.MASSMATRIX_TYPE_VORONOI)
-        HN = -(L @ V) / M.diagonal()[:, None]  # libigl: |M^-1 L V| = 2 |H|
-        H = 0.5 * np.linalg.norm(HN, axis=1)
-        return 2 * H @ (M.diagonal() * H)
-    return run
-
-
-def peak_mib(fn):
-    tracemalloc.start()
-    fn()
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    return peak / 2**20
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--levels", default="7,8")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
-    try:
-        import igl  # noqa: F401
-        have_igl = True
-    except ImportError:
-        have_igl = False
+    igl_here = have_igl()
     rows = []
     with threadpool_limits(1):
         for s in (int(x) for x in args.levels.split(",")):
@@ -76,8 +51,8 @@ def main(argv=None):
                 for method in ("regularized", "lumped"):
                     row[method] = median_time(user_job(V, F, method), args.repeat)
                 row["peak_MiB"] = peak_mib(user_job(V, F, "regularized"))
-                if have_igl:
-                    row["igl"] = median_time(igl_job(V, F), args.repeat)
+                if igl_here:
+                    row["igl"] = median_time(igl_cotan_job(V, F), args.repeat)
                 rows.append(row)
                 print(row, flush=True)
     out = Path(args.out)
@@ -85,12 +60,12 @@ def main(argv=None):
     (out / "end_to_end.json").write_text(json.dumps({"meta": machine(repeat=args.repeat), "rows": rows}, indent=1))
     print()
     print("| mesh | faces | Mesh() s | regularized end to end s | lumped end to end s | peak MiB |"
-          + (" libigl s | regularized / libigl | lumped / libigl |" if have_igl else ""))
-    print("|---|---|---|---|---|---|" + ("---|---|---|" if have_igl else ""))
+          + (" libigl s | regularized / libigl | lumped / libigl |" if igl_here else ""))
+    print("|---|---|---|---|---|---|" + ("---|---|---|" if igl_here else ""))
     for r in rows:
         line = (f"| {r['mesh']} | {r['faces']} | {r['mesh_s']:.2f} | {r['regularized']:.2f} | {r['lumped']:.2f} | "
                 f"{r['peak_MiB']:.0f} |")
-        if have_igl:
+        if igl_here:
             line += f" {r['igl']:.2f} | {r['regularized'] / r['igl']:.1f} | {r['lumped'] / r['igl']:.1f} |"
         print(line)
 
