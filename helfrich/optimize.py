@@ -360,13 +360,12 @@ class Relaxation:
         return W, st
 
     def objective(self, ev) -> float:
-        """The minimized energy: W (+ W_ADE), plus the penalties in penalty mode."""
-        return ev.total if self.penalty else ev.terms.bending + ev.terms.ade
+        """The minimized energy: W (+ W_ADE), plus the penalties in penalty mode (with exact
+        constraints ``penalty_terms`` is empty, so the total has no penalty terms)."""
+        return ev.total
 
     def objective_gradient(self, ev) -> np.ndarray:
-        if self.penalty:
-            return ev.gradient
-        return ev.bending_gradient if ev.ade_gradient is None else ev.bending_gradient + ev.ade_gradient
+        return ev.gradient
 
     def constraint_gradients(self, ev) -> list:
         """[d|S|, d|Omega|] (, dM in the bilayer-coupling model), each (n, 3)."""

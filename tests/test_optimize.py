@@ -277,8 +277,9 @@ def test_non_finite_stops_with_status_and_last_good_mesh(monkeypatch):
     def poisoned(mesh, **kw):
         calls["n"] += 1
         r = real(mesh, **kw)
-        if calls["n"] > 12:
+        if calls["n"] > 12:  # a NaN in the bending gradient, as it reaches the total's gradient
             r.bending_gradient = r.bending_gradient * np.nan
+            r.gradient = r.gradient + r.bending_gradient
         return r
 
     monkeypatch.setattr(O, "energy_and_gradient", poisoned)
