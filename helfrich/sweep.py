@@ -93,16 +93,21 @@ def classify_shape(mesh, H) -> str:
     return "oblate"
 
 
-POINT_FREE_OPTIONS = ("kappa_b", "H0", "reduced_volume", "reduced_area_difference", "reduced_area_difference0",
-                      "progress_every", "checkpoint_every")
-"""Options that do not enter a point's identity: set per point by the grid, or not changing results."""
+POINT_FREE_OPTIONS = ("kappa_b", "H0", "reduced_volume", "progress_every", "checkpoint_every")
+"""Options that do not enter a point's identity: set per point by the grid, or not changing results.
+The reduced area differences join them only in sweeps that have them as an axis."""
+AXIS_OPTIONS = {"da": "reduced_area_difference", "da0": "reduced_area_difference0"}
+"""Grid axes that are options otherwise: point key -> option."""
 
 
-def settings_digest(options: RelaxOptions, resolution: int, continuation: bool, inputs: dict | None = None) -> str:
+def settings_digest(options: RelaxOptions, resolution: int, continuation: bool, inputs: dict | None = None,
+                    axes=()) -> str:
     """Digest of every sweep-wide setting that changes a point's result: the relaxation options,
     the start resolution, continuation, the contents of mesh-file starts (``inputs``: path ->
-    SHA-256) and the version."""
-    settings = {k: v for k, v in options.to_dict().items() if k not in POINT_FREE_OPTIONS}
+    SHA-256) and the version. ``axes``: the point keys of :data:`AXIS_OPTIONS` this sweep has as
+    grid axes (their option values are each point's, in its id)."""
+    free = POINT_FREE_OPTIONS + tuple(AXIS_OPTIONS[a] for a in axes)
+    settings = {k: v for k, v in options.to_dict().items() if k not in free}
     settings.update(resolution=resolution, continuation=continuation, version=__version__, inputs=inputs or {})
     return hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
 
@@ -136,10 +141,7 @@ def point_options(options: RelaxOptions, point: dict) -> RelaxOptions:
     """The options of one grid point: the sweep's options with its kappa_b, H0, v and, on a
     Delta a (or Delta a0) axis, its reduced area difference."""
     grid = dict(kappa_b=point["kappa_b"], H0=point["H0"], reduced_volume=point["v"], progress_every=0)
-    if point.get("da") is not None:
-        grid["reduced_area_difference"] = point["da"]
-    if point.get("da0") is not None:
-        grid["reduced_area_difference0"] = point["da0"]
+    grid.update({option: point[key] for key, option in AXIS_OPTIONS.items() if point.get(key) is not None})
     return options.replace(**grid)
 
 
@@ -333,7 +335,8 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
     options = RelaxOptions.coerce(options, **changes)
     _validate(reduced_volumes, H0s, kappa_bs, shapes, area_differences, area_differences0, options)
     inputs = {s: file_sha256(s) for s in shapes if s not in SHAPES}  # mesh-file starts, read once
-    settings = settings_digest(options, resolution, continuation, inputs)
+    axes = [a for a, values in (("da", area_differences), ("da0", area_differences0)) if values != [None]]
+    settings = settings_digest(options, resolution, continuation, inputs, axes)
     pts = sweep_points(reduced_volumes, H0s, kappa_bs, shapes, settings, area_differences, area_differences0)
     for p in pts:  # conflicting options (a fixed volume, ...) fail here, not in every worker
         point_options(options, p)

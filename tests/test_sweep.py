@@ -283,3 +283,16 @@ def test_area_difference_axis_chains_along_v_and_reports(tmp_path):
     assert "lowest-energy branch" in table and "| 0.88 | 1.05 | prolate |" in table
     with pytest.raises(ValueError, match="needs the ADE term"):
         S.sweep(tmp_path / "ade", [0.9], area_differences0=[1.1], shapes=("prolate",))
+
+
+def test_area_difference_given_as_an_option_is_part_of_the_point_identity():
+    """Without a Delta a axis, an options-wide reduced_area_difference changes every result, so
+    it must change the point ids (a rerun with another value must not reuse the old points); on
+    a Delta a axis the point's own value is in its id and the options' value does not matter."""
+    base = helfrich.RelaxOptions(reduced_area_difference=1.04)
+    other = base.replace(reduced_area_difference=1.05)
+    assert S.settings_digest(base, 2, True) != S.settings_digest(other, 2, True)
+    assert S.settings_digest(base, 2, True, axes=["da"]) == S.settings_digest(other, 2, True, axes=["da"])
+    a = S.sweep_points([0.9], settings=S.settings_digest(base, 2, True), area_differences=[1.04])
+    b = S.sweep_points([0.9], settings=S.settings_digest(base, 2, True), area_differences=[1.05])
+    assert a[0]["id"] != b[0]["id"]
