@@ -259,7 +259,7 @@ def test_relax_from_an_irregular_sliver_mesh():
 def test_estimator_disagreement_and_small_angles_are_flagged():
     """The result's warnings: estimators more than 2 % apart (creases, unresolved necks), angles
     below 10 degrees, crossing faces; a clean prolate run has none. (The creased box start that
-    used to trigger the first one now relaxes to the discocyte: tests/test_stability.py.)"""
+    used to trigger the first one now relaxes to the discocyte: tests/test_stress.py.)"""
     from helfrich.optimize import _result_warnings
 
     w = _result_warnings(1.0, 1.05, {"min_angle_deg": 5.0}, n_crossing=2)

@@ -1,226 +1,117 @@
-"""Where discrete curvature and relaxation are known to fail, and what helfrich's defaults do.
-Bounds are the measured behaviour with a margin; the plain estimators' failures are asserted
-too, so a change that hides them would show."""
+"""Stability of equilibria: the constrained second variation against the analytic spectrum of the
+sphere (with and without tension), a relaxed prolate, failure reporting and bad requests."""
+
+import math
 
 import numpy as np
 import pytest
 
 import helfrich
-from helfrich.stress import box_start, invaginated_start, stress_spheres
-from helfrich.testing import energy_monotone
+from helfrich.stability import RESIDUAL_TOL, stability
 
-CASES = stress_spheres()
-# default (regularized) energy error bound per case, measured 3.1e-4 / 1.5e-3 / 6.5e-4 / 4.6e-3 / 6.4e-4
-BOUND = {"needles": 1e-3, "obtuse": 3e-3, "graded": 2e-3, "normal_noise": 1e-2, "high_valence": 2e-3}
+from conftest import fitted_rate
 
 
-@pytest.mark.parametrize("name", list(CASES))
-def test_default_estimator_stays_accurate(name):
-    m = CASES[name]
-    H = helfrich.mean_curvature(m)
-    assert np.all(np.isfinite(H))
-    assert abs(helfrich.energy(m).e - 1) <= BOUND[name]
+def sphere_eigenvalue(l, R=1.0, kappa_b=1.0, tension=0.0):
+    """kappa_b (l-1) l (l+1) (l+2) / R^4 + tension (l-1)(l+2) / R^2 (docs/stability.md)."""
+    return kappa_b * (l - 1) * l * (l + 1) * (l + 2) / R**4 + tension * (l - 1) * (l + 2) / R**2
 
 
-@pytest.mark.parametrize("name", ["obtuse", "normal_noise", "high_valence"])
-@pytest.mark.parametrize("method", ["consistent", "lumped", "cotan"])
-def test_plain_estimators_fail_where_expected(name, method):
-    """Measured: 14-120 % energy errors for the plain liftings and the cotangent formula on
-    obtuse and noisy meshes, 380-2400 % next to the valence-3 vertices of the hub mesh."""
-    assert abs(helfrich.energy(CASES[name], method=method).e - 1) > 0.1
+@pytest.fixture(scope="module")
+def sphere_spectra():
+    """The 12 lowest eigenvalues of icospheres of 162, 642 and 2562 vertices (zero tension: on a
+    sphere the area and volume constraints are dependent, so the multipliers are the user's
+    choice; (0, 0) is Helfrich's spectrum at zero tension)."""
+    out = {}
+    for sub in (2, 3, 4):
+        m = helfrich.icosphere(sub)
+        out[m.n_vertices] = (m, stability(m, k=12, multipliers=(0.0, 0.0)))
+    return out
 
 
-@pytest.mark.parametrize("name", ["needles", "graded"])
-@pytest.mark.parametrize("method", helfrich.METHODS)
-def test_needles_and_graded_sizes_are_harmless(name, method):
-    assert abs(helfrich.energy(CASES[name], method=method).e - 1) < 2e-3
+def test_sphere_spectrum_l2_and_l3(sphere_spectra):
+    """At 2562 vertices the five l = 2 eigenvalues are 24 and the seven l = 3 ones 120 within 3 %
+    (measured 0.01 % and 0.5 %), and no eigenvalue of l = 0 (volume), l = 1 (translations) or
+    a rotation appears below them."""
+    m, r = sphere_spectra[2562]
+    assert r.checked and r.n_negative == 0, r.reason
+    np.testing.assert_allclose(r.eigenvalues[:5], sphere_eigenvalue(2), rtol=0.03)
+    np.testing.assert_allclose(r.eigenvalues[5:12], sphere_eigenvalue(3), rtol=0.03)
+    assert r.residuals.max() <= RESIDUAL_TOL
+    # the icosahedral mesh splits l = 3 into 3 + 4 and keeps l = 2 five-fold
+    assert np.ptp(r.eigenvalues[:5]) <= 1e-4 * 24
 
 
-def test_near_flat_edges_and_flat_regions():
-    """A subdivided cube: flat faces carry exactly zero curvature and the edges pi/2, with no
-    NaN from nearly flat dihedral angles (jitter of 1e-13 out of plane)."""
-    import trimesh
-
-    tm = trimesh.creation.box(extents=(2, 2, 2)).subdivide().subdivide()
-    rng = np.random.default_rng(1)
-    m = helfrich.Mesh(tm.vertices + 1e-13 * rng.standard_normal(tm.vertices.shape), tm.faces)
-    st = helfrich.curvature_state(m)
-    assert np.all(np.isfinite(st.theta)) and np.all(np.isfinite(st.kappa))
-    flat = np.abs(st.theta) < 1e-6
-    assert flat.sum() > 0.8 * flat.size
-    assert 0.5 * np.sum(st.theta * st.lengths) == pytest.approx(3 * np.pi * 2.0, rel=1e-9)  # Steiner, exact
+def test_sphere_spectrum_converges_at_second_order(sphere_spectra):
+    """The mean error of the l = 3 cluster falls like h^2 (measured: 7.4e-2, 1.9e-2, 4.6e-3);
+    l = 2 is already within 0.1 % at 162 vertices and only has to fall."""
+    n = sorted(sphere_spectra)
+    h = np.array([math.sqrt(4 * math.pi / sphere_spectra[k][0].n_faces) for k in n])
+    err3 = np.array([abs(sphere_spectra[k][1].eigenvalues[5:12].mean() / sphere_eigenvalue(3) - 1) for k in n])
+    err2 = np.array([abs(sphere_spectra[k][1].eigenvalues[:5].mean() / sphere_eigenvalue(2) - 1) for k in n])
+    assert fitted_rate(h, err3) >= 1.8, err3
+    assert np.all(np.diff(err2) < 0), err2
 
 
-@pytest.mark.parametrize("c", [1e-3, 1e6])
-def test_penalties_too_soft_or_too_stiff(c):
-    """Soft penalties miss the target, stiff ones make the problem ill-conditioned; either way
-    the run ends with an honest status, finite numbers and no inverted triangles."""
-    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
-    r = helfrich.relax(start, reduced_volume=0.9, constraints="penalty", c_A=c, c_V=c, max_iter=400)
-    assert r.status in ("converged", "max_iterations", "line_search_failed")
-    assert np.isfinite(r.e) and np.all(np.isfinite(r.mesh.vertices))
-    n = helfrich.geometry.face_normals(r.mesh.vertices, r.mesh.faces)
-    c0 = r.mesh.vertices[r.mesh.faces].mean(axis=1) - r.mesh.vertices.mean(axis=0)
-    assert np.mean(np.einsum("ij,ij->i", n, c0) > 0) > 0.99  # still outward, not folded
-    if c == 1e-3:
-        assert abs(r.reduced_volume - 0.9) > 1e-3  # a too-soft penalty does not hold the target
+def test_sphere_with_tension_has_the_predicted_negative_modes():
+    """A sphere of radius 1.3 (kappa_b = 0.8) under a negative tension Sigma = -lambda_A = -4.5,
+    with the Laplace pressure lambda_V = -2 lambda_A / R that keeps it an equilibrium:
+    lambda_2 = 0.8 * 24 / R^4 - 4.5 * 4 / R^2 = -3.93 (five-fold) and lambda_3 = +7.0. Checks the
+    multiplier terms, their sign convention and the count of negative modes."""
+    R, lam_A = 1.3, 4.5
+    m = helfrich.icosphere(3, radius=R)
+    r = stability(m, k=12, kappa_b=0.8, multipliers=(lam_A, -2 * lam_A / R))
+    assert r.checked, r.reason
+    assert r.n_negative == 5
+    np.testing.assert_allclose(r.eigenvalues[:5], sphere_eigenvalue(2, R, 0.8, -lam_A), rtol=0.05)
+    np.testing.assert_allclose(r.eigenvalues[5:], sphere_eigenvalue(3, R, 0.8, -lam_A), rtol=0.1)
 
 
-def test_far_from_equilibrium_cube_start():
-    r = helfrich.relax(box_start((1, 1, 1), 3))
-    assert r.status == "converged" and not r.warnings
-    # v = 0.7236: between Seifert's prolate values at 0.70 (1.646) and 0.75 (1.504)
-    assert 1.50 < r.e < 1.65 and abs(r.reduced_volume - 0.7236) < 1e-3
+@pytest.fixture(scope="module")
+def prolate():
+    return helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=3), reduced_volume=0.8, max_iter=2000)
 
 
-# --- relaxation: far-from-equilibrium starts, large steps, necks ------------------------------
+def test_relaxed_prolate_is_stable(prolate):
+    """Seifert's prolate at v = 0.8 is the ground state: no negative eigenvalue, and the lowest
+    is of the order of the sphere's l = 2 (measured 19.2 kappa_b / R0^4). The relaxation's
+    multipliers and least squares give the same spectrum (it is an equilibrium)."""
+    assert prolate.converged
+    r = stability(prolate.mesh, prolate.options, k=8, multipliers=prolate.multipliers)
+    assert r.checked and r.n_negative == 0, r.reason
+    assert 5 < r.eigenvalues[0] / r.unit < 24
+    r2 = stability(prolate.mesh, prolate.options, k=8)
+    np.testing.assert_allclose(r2.eigenvalues, r.eigenvalues, rtol=1e-3)
 
 
-def assert_sane(r):
-    """No NaN, no folded or inverted triangles, no self-crossing, and W never increased between
-    two accepted iterations at the constraint targets (the accepting line search), except by
-    the documented tangential redistribution (compared with the energy just before it)."""
-    from helfrich.geometry import dihedral_angles
-    from helfrich.intersections import self_intersections
-
-    assert np.isfinite(r.e) and np.all(np.isfinite(r.mesh.vertices))
-    theta = dihedral_angles(r.mesh.vertices, r.mesh.topology)
-    assert np.degrees(np.abs(theta).max()) < 120.0  # a fold shows as a dihedral angle near 180
-    assert r.quality["min_angle_deg"] > 1.0 and r.mesh.volume > 0
-    assert self_intersections(r.mesh).shape[0] == 0
-    assert energy_monotone(r.history)
-
-
-@pytest.mark.slow
-def test_elongated_box_start_reaches_a_branch():
-    """A subdivided 1 x 1 x 3 box (1538 vertices, v = 0.609) used to stall in a creased local
-    minimum (e = 3.85, angles collapsing to 0): every tangential redistribution was refused,
-    because its fold test compared faces with the collapsed ones. It now relaxes to the
-    discocyte, the lower branch at this v: Seifert's oblate branch interpolated to v = 0.609,
-    e = 1.934 (+-0.02 read-off; measured 1.926 at 1.5k vertices)."""
-    r = helfrich.relax(box_start((1, 1, 3), 4))
-    assert r.status == "converged" and not r.warnings and "restarted" not in r.message
-    assert abs(r.reduced_volume - 0.6091) < 1e-3 and abs(r.e - 1.934) < 0.03
-    assert abs(r.e_check / r.e - 1) < 5e-3
-    assert_sane(r)
+def test_modes_are_normal_and_normalized(prolate):
+    r = stability(prolate.mesh, prolate.options, k=3, multipliers=prolate.multipliers)
+    a = helfrich.geometry.vertex_areas(prolate.mesh.vertices, prolate.mesh.faces)
+    assert r.modes.shape == (3, prolate.mesh.n_vertices, 3)
+    np.testing.assert_allclose(np.einsum("kn,n->k", r.normal_modes**2, a), 1.0, rtol=1e-10)
+    normals = helfrich.geometry.vertex_normals(prolate.mesh.vertices, prolate.mesh.faces)
+    tangential = r.modes - np.einsum("knd,nd->kn", r.modes, normals)[:, :, None] * normals
+    assert np.abs(tangential).max() < 1e-12
+    # tangent to the constraints: the area and volume do not change to first order
+    ev = helfrich.energy_and_gradient(prolate.mesh)
+    for mode in r.modes:
+        assert abs(np.sum(ev.area_gradient * mode)) < 1e-8 * np.linalg.norm(ev.area_gradient) * np.linalg.norm(mode)
+        assert abs(np.sum(ev.volume_gradient * mode)) < 1e-8 * np.linalg.norm(ev.volume_gradient) * np.linalg.norm(mode)
 
 
-@pytest.mark.slow
-def test_stalled_creased_start_restarts_from_a_smooth_stand_in(monkeypatch):
-    """The fallback for a run that stalls on a creased input: one restart from the input
-    projected onto its moment ellipsoid, reported in the message. Forced here by declaring
-    every ftol stop a stall (natural stalls were cured by the redistribution fix)."""
-    import helfrich.optimize as opt
-
-    monkeypatch.setattr(opt, "STALL_GNORM", 0.0)
-    monkeypatch.setattr(opt, "STALL_ANGLE_DEG", 180.0)
-    r = helfrich.relax(box_start((1, 1, 3), 3), gtol=1e-12)
-    assert "restarted from the input projected onto its moment ellipsoid" in r.message
-    assert r.status == "stalled"  # the restarted run stops the same way, and is not restarted again
-    assert r.message.count("restarted") == 1
-    assert_sane(r)
+def test_unconverged_eigensolver_says_so():
+    r = stability(helfrich.icosphere(3), k=6, multipliers=(0.0, 0.0), maxiter=1)
+    assert not r.checked
+    assert "did not converge" in r.reason
+    d = r.to_dict()
+    assert d["checked"] is False and len(d["lowest"]) == 6
 
 
-def test_restart_that_cannot_be_built_keeps_the_first_result(monkeypatch):
-    """A start whose smooth stand-in is not a valid mesh (a self-intersecting start folds under
-    the projection: 'inconsistent orientation') used to reach the user as that internal error."""
-    import helfrich.optimize as opt
-
-    monkeypatch.setattr(opt, "STALL_GNORM", 0.0)
-    monkeypatch.setattr(opt, "STALL_ANGLE_DEG", 180.0)
-
-    def folded(mesh):
-        raise helfrich.MeshError("12 edge(s) have inconsistent orientation")
-
-    monkeypatch.setattr(opt, "onto_moment_ellipsoid", folded)
-    r = helfrich.relax(box_start((1, 1, 3), 2), gtol=1e-12)
-    assert r.status == "stalled" and "no restart: a smooth stand-in of the input could not be built" in r.message
-    assert r.restarted_from is None and np.all(np.isfinite(r.mesh.vertices))
-
-
-def test_moment_ellipsoid_projection():
-    """Star-shaped input: vertices land on an ellipsoid whose axes have the ratios of the
-    surface's second moments, connectivity kept; a non-star-shaped input is left alone. For the
-    1 x 1 x 3 box surface (area 14): int z^2 = 13.5, int x^2 = 13/6, so the axis ratio is
-    sqrt(13.5 / (13/6)) = 2.496 (vertex-area quadrature: within 0.05)."""
-    from helfrich.remesh import onto_moment_ellipsoid
-
-    box = box_start((1, 1, 3), 3)
-    e, ok = onto_moment_ellipsoid(box)
-    assert ok and np.array_equal(e.faces, box.faces)
-    ext = e.vertices.max(axis=0) - e.vertices.min(axis=0)
-    assert abs(ext[2] / ext[0] - 2.496) < 0.05 and abs(ext[0] / ext[1] - 1) < 1e-6
-    X = e.vertices - e.vertices.mean(axis=0)
-    a = ext / 2
-    assert np.allclose(np.sum((X / a) ** 2, axis=1), 1.0, atol=1e-2)
-    m = helfrich.icosphere(3)
-    X = m.vertices.copy()
-    top = X[:, 2] > 0.2
-    X[top, 2] = 0.4 - X[top, 2]  # invaginated: not star-shaped from its centroid
-    same, ok = onto_moment_ellipsoid(helfrich.Mesh(X, m.faces))
-    assert not ok and np.array_equal(same.vertices, X)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("optimizer", ["lbfgs", "gradient"])
-def test_too_large_initial_steps_are_cut_back(optimizer):
-    """First step and cap 20 mean edge lengths (100x and 67x the defaults). Before the line
-    search rejected trials the retraction could not bring back onto the constraints, L-BFGS
-    accepted such a step and ended 'mesh_degenerate' after 7 iterations; now both optimizers
-    reach the default run's energy."""
-    start = helfrich.ellipsoid(1, 1, 1.6, resolution=3)
-    ref = helfrich.relax(start, reduced_volume=0.8, optimizer=optimizer)
-    r = helfrich.relax(start, reduced_volume=0.8, optimizer=optimizer, initial_step=20, max_step=20)
-    assert r.status == "converged" and abs(r.reduced_volume - 0.8) < 1e-8
-    assert abs(r.e / ref.e - 1) < 1e-3
-    assert_sane(r)
-
-
-def test_step_parameters_are_checked():
+def test_bad_requests_are_refused():
     m = helfrich.icosphere(1)
-    for bad in (0, -1.0, float("nan"), "big"):
-        with pytest.raises(ValueError, match="max_step must be a positive number"):
-            helfrich.relax(m, max_step=bad)
-    with pytest.raises(ValueError, match="initial_step"):
-        helfrich.relax(m, initial_step=0.0)
-
-
-@pytest.mark.slow
-def test_long_run_into_a_stomatocyte_neck():
-    """An invaginated start (top cap mirrored inwards) relaxed for up to 3000
-    iterations at v = 0.55: the neck narrows for hundreds of iterations; the run must stay
-    embedded and honest, and end on the stomatocyte level (~1.98, below the oblate 2.089)."""
-    r = helfrich.relax(invaginated_start(3), reduced_volume=0.55, max_iter=3000)
-    assert r.status in ("converged", "max_iterations")
-    assert r.e < 2.089 and abs(r.e / 1.98 - 1) < 0.02
-    assert_sane(r)
-
-
-def test_default_runs_are_monotone_and_sane():
-    for start, v in ((helfrich.ellipsoid(1, 1, 2.0, resolution=3), 0.8),
-                     (helfrich.generators.branch_start("oblate", 0.6, 3), 0.6)):
-        assert_sane(helfrich.relax(start, reduced_volume=v))
-
-
-def test_energy_monotone_reads_the_history_right():
-    rec = lambda W, at=True, before=None: {"energy": W, "at_target": at, "energy_before_redistribution": before}
-    assert energy_monotone([rec(3.0), rec(2.0), rec(2.5, before=1.9), rec(2.4)])  # redistribution raised W
-    assert not energy_monotone([rec(3.0), rec(3.1)])
-    assert not energy_monotone([rec(3.0), rec(2.9, before=3.2)])  # the step itself rose
-    assert energy_monotone([rec(3.0, at=False), rec(3.5)])  # the homotopy may raise W
-
-
-def test_fairing_rounds_creases_off_at_fixed_area():
-    """The restart's fallback for non-star-shaped creased inputs: a box's 90-degree edges come
-    down to at most 30 degrees within the 3 rounds, the area is restored exactly by the
-    rescaling, the connectivity is kept; a smooth input is returned untouched (0 rounds)."""
-    from helfrich.remesh import fair, max_dihedral_deg
-
-    box = box_start((1, 1, 3), 3)
-    assert max_dihedral_deg(box) == pytest.approx(90.0, abs=1e-6)
-    f, rounds = fair(box, max_dihedral=30.0)
-    assert 1 <= rounds <= 3 and max_dihedral_deg(f) <= 30.0
-    assert f.area == pytest.approx(box.area, rel=1e-12) and np.array_equal(f.faces, box.faces)
-    s = helfrich.icosphere(3)
-    same, rounds = fair(s)
-    assert rounds == 0 and same is s
+    with pytest.raises(ValueError, match="k = 30 eigenvalues need a mesh of more than"):
+        stability(m, k=30)
+    with pytest.raises(ValueError, match="k must be"):
+        stability(m, k=0)
+    with pytest.raises(ValueError, match="unknown relax option"):
+        stability(m, kapa_b=1.0)

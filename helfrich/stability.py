@@ -1,0 +1,281 @@
+"""Stability of an equilibrium: the lowest eigenvalues of the constrained second variation.
+
+For normal displacements ``delta X_i = u_i n_i`` (n_i the area-weighted vertex normals)
+the second variation of the Lagrangian is the quadratic form ``u . K u`` with
+
+    K = N^T Hess(L) N,      (N u)_i = u_i n_i,
+
+(:class:`helfrich.hessian.LagrangianHessian`), and the eigenvalues are those of the
+generalized problem ``K u = lambda M u`` in the L2 metric ``int u^2 dA`` (M the consistent P1
+mass matrix), restricted to
+
+* the tangent space of the exact constraints: ``dc_i . N u = 0`` for the area, the volume
+  (and M in the bilayer-coupling model); none in penalty mode, whose Hessian has the
+  penalties' stiffness instead;
+* the M-orthogonal complement of the rigid motions' normal fields (three translations
+  ``a . n`` and three rotations ``(omega x x) . n``), which cost no energy.
+
+Normal displacements leave out the tangential reparametrisations of the mesh, which move no
+point of the continuous surface but do change the discrete energy: they cannot enter the
+spectrum. Units: energy / length^4 (kappa_b / R^4 on a sphere of radius R, where
+lambda_l = kappa_b (l - 1) l (l + 1) (l + 2) / R^4, multiplicity 2l + 1; see docs/stability.md).
+
+The eigenproblem is solved by LOBPCG (:func:`scipy.sparse.linalg.lobpcg`) on the operator
+products, preconditioned by ``kappa_b^-1 B^-1 A B^-1`` with B = K_1 + M / R0^2 the H1 metric
+(K_1 the P1 stiffness matrix, A the lumped mass): the biharmonic part kappa_b Delta^2 dominates
+the second variation at high frequency, and this approximates its inverse to a factor of about
+2 on a sphere, so the iteration count hardly grows with the mesh. No dense Hessian is formed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse.linalg as spla
+
+from .assembly import lumped_mass, mass_matrix, stiffness_matrix
+from .errors import SolverError
+from .geometry import vertex_normals
+from .hessian import DEFAULT_RELATIVE_STEP, LagrangianHessian
+from .options import RelaxOptions
+from .solvers import SPDSolver
+from .validate import finite_number, integer
+
+__all__ = ["StabilityResult", "stability", "NEGATIVE_TOL"]
+
+NEGATIVE_TOL = 1e-3  # eigenvalues below -NEGATIVE_TOL kappa_b / R0^4 count as unstable
+ROUND = 5  # LOBPCG iterations between convergence checks of the wanted pairs
+RESIDUAL_TOL = 1e-3  # a converged pair: |K u - lambda M u|_{M^-1} <= RESIDUAL_TOL max(|lambda|, kappa_b / R0^4)
+
+
+@dataclass
+class StabilityResult:
+    """Lowest eigenpairs of the constrained second variation (:func:`stability`).
+
+    Attributes
+    ----------
+    eigenvalues : (k,) float
+        Ascending, energy / length^4 (the Rayleigh quotient ``u.Ku / int u^2 dA``).
+    modes : (k, n, 3) float
+        Displacements ``u_i n_i`` of the eigenvectors, normalized to ``int u^2 dA = 1``.
+    normal_modes : (k, n) float
+        Their normal components u.
+    n_negative : int
+        Eigenvalues below ``-NEGATIVE_TOL kappa_b / R0^4`` (R0 = sqrt(area / 4 pi)): the number of
+        independent directions in which the energy decreases at fixed constraints.
+    checked : bool
+        Whether every returned pair converged (relative residual below ``RESIDUAL_TOL``). When
+        False, ``reason`` says why and the eigenvalues are not a verdict.
+    residuals : (k,) float
+        ``|K u - lambda M u|_{M^-1} / max(|lambda|, kappa_b / R0^4)``.
+    multipliers : tuple
+        The multipliers of the Lagrangian (lambda_A, lambda_V[, lambda_M]), as in RelaxResult.
+    unit : float
+        kappa_b / R0^4, the natural scale of the eigenvalues.
+    """
+
+    eigenvalues: np.ndarray
+    modes: np.ndarray
+    normal_modes: np.ndarray
+    n_negative: int
+    checked: bool
+    reason: str
+    residuals: np.ndarray
+    multipliers: tuple
+    unit: float
+    iterations: int = 0
+    gradient_evaluations: int = 0
+    wall_time_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def stable(self) -> bool:
+        """Checked and without a negative eigenvalue."""
+        return self.checked and self.n_negative == 0
+
+    def to_dict(self, lowest: int | None = None) -> dict:
+        """The summary record: ``{n_negative, lowest, checked, reason, ...}``, JSON-compatible."""
+        vals = self.eigenvalues if lowest is None else self.eigenvalues[:lowest]
+        return {"checked": bool(self.checked), "n_negative": int(self.n_negative),
+                "lowest": [float(x) for x in vals], "unit": float(self.unit),
+                "lowest_reduced": [float(x / self.unit) for x in vals], "reason": self.reason,
+                "max_residual": float(np.max(self.residuals)) if len(self.residuals) else math.nan,
+                "gradient_evaluations": int(self.gradient_evaluations), "wall_time_s": float(self.wall_time_s)}
+
+
+class _NormalOperator:
+    """u (n, b) -> N^T Hess(L) N u, with the normals and the Hessian of one mesh."""
+
+    def __init__(self, hess: LagrangianHessian, normals: np.ndarray):
+        self.hess, self.normals = hess, normals
+
+    def __call__(self, U: np.ndarray) -> np.ndarray:
+        U = np.asarray(U).reshape(self.normals.shape[0], -1)
+        out = np.empty_like(U)
+        for j in range(U.shape[1]):  # one pair of gradient evaluations per direction
+            HD = self.hess.matvec(U[:, j, None] * self.normals)
+            out[:, j] = np.einsum("id,id->i", HD, self.normals)
+        return out
+
+
+class _ReducedProblem:
+    """The eigenproblem in w = S u, S = diag(a)^(1/2) with a the lumped mass (vertex areas): the
+    L2 metric becomes Euclidean and the problem standard, ``P S^-1 K S^-1 P w = lambda w`` with P
+    the orthogonal projection off the excluded directions. (LOBPCG with the consistent mass as B
+    stalled at relative residuals of 1e-4 to 1e-3 in its Rayleigh-Ritz postprocessing on a
+    2562-vertex sphere, however many iterations it ran.)"""
+
+    def __init__(self, mesh, hess: LagrangianHessian, kappa_b: float):
+        V, topo = mesh.vertices, mesh.topology
+        self.n = mesh.n_vertices
+        self.normals = vertex_normals(V, mesh.faces)
+        self.a = lumped_mass(V, topo)
+        self.s = np.sqrt(self.a)
+        self.R0 = math.sqrt(mesh.area / (4 * math.pi))
+        self.unit = kappa_b / self.R0**4
+        self.kappa_b = kappa_b
+        self.Y = self._excluded(mesh, hess.constraint_gradients)
+        self.B = SPDSolver(stiffness_matrix(V, topo) + mass_matrix(V, topo) / self.R0**2, "direct")
+        self.normal_op = _NormalOperator(hess, self.normals)
+
+    def _excluded(self, mesh, constraint_gradients) -> np.ndarray:
+        """An orthonormal basis (n, c) of what the spectrum must not contain: S^-1 N^T dc_i (so
+        that orthogonality to them is ``dc_i . N u = 0``) and S times the rigid motions' normal
+        fields, dropping dependent columns (the normal field of a rotation about a symmetry axis
+        vanishes)."""
+        X, nrm = mesh.vertices - mesh.vertices.mean(axis=0), self.normals
+        cols = [np.einsum("id,id->i", c, nrm) / self.s for c in constraint_gradients]
+        cols += [self.s * nrm[:, d] for d in range(3)]
+        cols += [self.s * np.einsum("id,id->i", np.cross(np.eye(3)[d], X), nrm) for d in range(3)]
+        Y = np.stack(cols, axis=1)
+        Y = Y / np.linalg.norm(Y, axis=0)
+        Q, sv, _ = np.linalg.svd(Y, full_matrices=False)
+        return Q[:, sv > 1e-8 * sv[0]]
+
+    def project(self, W: np.ndarray) -> np.ndarray:
+        return W - self.Y @ (self.Y.T @ W)
+
+    def operator(self, W: np.ndarray) -> np.ndarray:
+        """P S^-1 K S^-1 P W for W (n, b)."""
+        W = W.reshape(self.n, -1)
+        return self.project(self.normal_op(self.project(W) / self.s[:, None]) / self.s[:, None])
+
+    def preconditioner(self, R: np.ndarray) -> np.ndarray:
+        """S B^-1 A B^-1 S R / kappa_b: the inverse of the biharmonic part, about."""
+        R = R.reshape(self.n, -1)
+        return self.s[:, None] * self.B.solve(self.a[:, None] * self.B.solve(self.s[:, None] * R)) / self.kappa_b
+
+    def linear_operators(self):
+        shape = (self.n, self.n)
+        return (spla.LinearOperator(shape, matvec=self.operator, matmat=self.operator, dtype=np.float64),
+                spla.LinearOperator(shape, matvec=self.preconditioner, matmat=self.preconditioner, dtype=np.float64))
+
+    def solve(self, k: int, tol: float, maxiter: int, seed: int):
+        """(eigenvalues (k,), vectors w (n, k), LOBPCG iterations) of the k lowest pairs."""
+        A_op, T_op = self.linear_operators()
+        block = min(k + 4, (self.n - self.Y.shape[1]) // 3)
+        X = np.random.default_rng(seed).standard_normal((self.n, block))
+        iterations = 0
+        while iterations < maxiter:
+            # LOBPCG iterates until every block vector converges, and the block's last vectors (there
+            # to speed up the wanted ones) may split a cluster and converge slowly: run it in short
+            # rounds and stop when the k wanted pairs have converged
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # non-convergence is judged here, from the residuals
+                lam, X, rnorm = spla.lobpcg(A_op, X, M=T_op, Y=self.Y, tol=1e-3 * tol * self.unit,
+                                            maxiter=min(ROUND, maxiter - iterations), largest=False,
+                                            retResidualNormsHistory=True)
+            iterations += max(len(rnorm) - 1, 1)
+            order = np.argsort(lam)
+            lam, X = lam[order], X[:, order]
+            if np.all(np.asarray(rnorm[-1])[order][:k] <= tol * np.maximum(np.abs(lam[:k]), self.unit)):
+                break
+        return lam[:k], X[:, :k], iterations
+
+
+def _check_request(mesh, k: int) -> int:
+    k = integer("k", k, minimum=1)
+    room = mesh.n_vertices - 10
+    if 3 * k + 10 > mesh.n_vertices:
+        raise ValueError(f"k = {k} eigenvalues need a mesh of more than {3 * k + 10} vertices (LOBPCG works on "
+                         f"about 3k vectors outside the ~9 excluded fields); this one has {mesh.n_vertices}: "
+                         f"ask for k <= {max(room // 3, 1)}, or refine")
+    return k
+
+
+def stability(mesh, options: RelaxOptions | dict | None = None, *, k: int = 12, multipliers=None,
+              tol: float = 1e-4, maxiter: int = 200, seed: int = 0,
+              relative_step: float = DEFAULT_RELATIVE_STEP, **changes) -> StabilityResult:
+    """The k lowest eigenvalues of the second variation at fixed constraints, with their modes.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        An equilibrium (a relaxed mesh). Elsewhere the result is the spectrum of the Lagrangian
+        with least-squares multipliers, which has no physical meaning.
+    options : RelaxOptions or dict, optional
+        The physics of the energy, as for :func:`helfrich.relax` (``kappa_b``, ``H0``,
+        ``method``, ADE, ``constraints``, ``reduced_area_difference`` for the bilayer-coupling
+        constraint); keyword ``changes`` apply on top. Use the relaxation's own options: the
+        spectrum is that of the energy that was minimized.
+    k : int
+        Number of eigenpairs (the lowest, ascending).
+    multipliers : sequence of float, optional
+        The equilibrium's multipliers (``RelaxResult.multipliers``); default least squares.
+    tol, maxiter, seed
+        LOBPCG tolerance (relative to the scale of the block), iteration limit and the seed of
+        its random start.
+    relative_step : float
+        Difference step of the Hessian products (:class:`helfrich.hessian.LagrangianHessian`).
+
+    Returns
+    -------
+    StabilityResult
+
+    Notes
+    -----
+    Cost: LOBPCG with k + 4 vectors needs 20-60 iterations, each two gradient evaluations
+    per vector: about (k + 4) x 80 gradient evaluations, 50 s at 2562 vertices for k = 12.
+    Failure (no convergence, a singular matrix) is reported in ``checked=False`` and ``reason``,
+    never raised.
+
+    Examples
+    --------
+    >>> import helfrich
+    >>> res = helfrich.stability(helfrich.icosphere(3), k=5, method="regularized")
+    >>> res.n_negative, res.checked, bool(abs(res.eigenvalues[0] / 24 - 1) < 0.05)
+    (0, True, True)
+    """
+    started = time.perf_counter()
+    opts = RelaxOptions.coerce(options, **changes)
+    k = _check_request(mesh, k)
+    tol = finite_number("tol", tol, positive=True)
+    maxiter = integer("maxiter", maxiter, minimum=1)
+    hess = LagrangianHessian(mesh, opts, multipliers, relative_step)
+    prob = _ReducedProblem(mesh, hess, opts.kappa_b)
+    n, unit = mesh.n_vertices, prob.unit
+    try:
+        lam, W, iterations = prob.solve(k, tol, maxiter, seed)
+    except (np.linalg.LinAlgError, sla.LinAlgError, ValueError, SolverError) as exc:
+        return _failed(n, k, hess, unit, f"the eigensolver failed: {exc}", started)
+    W = W / np.linalg.norm(W, axis=0)
+    residuals = np.linalg.norm(prob.operator(W) - W * lam, axis=0) / np.maximum(np.abs(lam), unit)
+    checked = bool(np.all(np.isfinite(lam)) and np.all(residuals <= RESIDUAL_TOL))
+    reason = "" if checked else (f"LOBPCG did not converge in {maxiter} iterations (largest relative residual "
+                                 f"{np.nanmax(residuals):.1e} > {RESIDUAL_TOL:g}): the eigenvalues are estimates, "
+                                 "not a verdict")
+    U = (W / prob.s[:, None]).T  # int u^2 dA = 1 in the lumped metric
+    modes = U[:, :, None] * prob.normals[None, :, :]
+    return StabilityResult(lam, modes, U, int(np.sum(lam < -NEGATIVE_TOL * unit)), checked, reason, residuals,
+                           hess.multipliers, unit, iterations, hess.evaluations, time.perf_counter() - started)
+
+
+def _failed(n, k, hess, unit, reason, started) -> StabilityResult:
+    nan = np.full(k, math.nan)
+    return StabilityResult(nan, np.zeros((k, n, 3)), np.zeros((k, n)), 0, False, reason, nan, hess.multipliers, unit,
+                           0, hess.evaluations, time.perf_counter() - started)
