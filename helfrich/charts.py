@@ -104,9 +104,24 @@ def pareto_chart(rows, path, *, title: str | None = None,
     return _save(fig, path)
 
 
+def _plot_points(ax, points, markers, colors) -> None:
+    """One series per branch; points ``(x, y, branch[, unstable])``, the unstable ones (a negative
+    eigenvalue of the second variation) drawn open."""
+    for branch in dict.fromkeys(p[2] for p in points):
+        style = dict(color=colors[branch]) if branch in colors else {}
+        for unstable in (False, True):
+            pv = [(p[0], p[1]) for p in points if p[2] == branch and (len(p) > 3 and bool(p[3])) == unstable]
+            if pv:
+                line = ax.plot(*zip(*pv), markers.get(branch, "D"), ms=8 if colors else 7,
+                               label=f"helfrich {branch}" + (" (unstable)" if unstable else ""),
+                               **({**style, "mfc": "none"} if unstable else style))[0]
+                style.setdefault("color", line.get_color())
+
+
 def phase_diagram_chart(points, path, *, title: str | None = None) -> Path:
-    """e against reduced volume: computed points ``[(v, e, branch), ...]`` over Seifert's
-    prolate and oblate branches (c0 = 0) and the stomatocyte level."""
+    """e against reduced volume: computed points ``[(v, e, branch[, unstable]), ...]`` over
+    Seifert's prolate and oblate branches (c0 = 0) and the stomatocyte level; unstable points
+    (saddles) are drawn open."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
     for ref, name, style in ((SEIFERT_PROLATE, "Seifert prolate", "-"), (SEIFERT_OBLATE, "Seifert oblate", "--")):
@@ -114,9 +129,7 @@ def phase_diagram_chart(points, path, *, title: str | None = None) -> Path:
         ax.plot(v, [ref[x] for x in v], style, color="0.4", lw=1.2, label=name)
     ax.plot([0.5, 0.59], [STOMATOCYTE_E] * 2, ":", color="0.4", lw=1.2, label="stomatocyte (~1.98)")
     markers = {"prolate": "o", "oblate": "s", "discocyte": "s", "stomatocyte": "^"}
-    for branch in dict.fromkeys(p[2] for p in points):
-        pv = [(p[0], p[1]) for p in points if p[2] == branch]
-        ax.plot(*zip(*pv), markers.get(branch, "D"), ms=7, label=f"helfrich {branch}")
+    _plot_points(ax, points, markers, {})
     ax.set(xlabel="reduced volume v", ylabel="e = W / (8 pi kappa_b)", title=title or "phase diagram, c0 = 0")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=9)
@@ -129,8 +142,8 @@ COLORS = {"prolate": "tab:orange", "pear": "tab:green", "oblate": "tab:blue", "s
 
 
 def area_difference_chart(points, path, *, title: str | None = None) -> Path:
-    """The bilayer-coupling phase diagram: computed points ``[(v, Delta a, branch), ...]`` (one per
-    grid point: the branch of lowest energy) in the (v, Delta a) plane, over the exact limit
+    """The bilayer-coupling phase diagram: computed points ``[(v, Delta a, branch[, unstable]), ...]``
+    (one per grid point: the branch of lowest energy; unstable ones drawn open) in the (v, Delta a) plane, over the exact limit
     lines of two spheres joined by a neck (budding outside, L_ves; a sphere inside, L_sto)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
@@ -139,9 +152,7 @@ def area_difference_chart(points, path, *, title: str | None = None) -> Path:
                                 (True, "limit shapes L_sto (sphere inside)", "--")):
         v, da = two_sphere_limit(x, inside)
         ax.plot(v, da, style, color="0.4", lw=1.2, label=name)
-    for branch in dict.fromkeys(p[2] for p in points):
-        pv = [(p[0], p[1]) for p in points if p[2] == branch]
-        ax.plot(*zip(*pv), MARKERS.get(branch, "D"), color=COLORS.get(branch, "k"), ms=8, label=f"helfrich {branch}")
+    _plot_points(ax, points, MARKERS, COLORS)
     if points:  # the computed region, with the limit lines through it
         v, da = np.array([p[0] for p in points]), np.array([p[1] for p in points])
         ax.set_xlim(max(v.min() - 0.08, 0.0), 1.01)

@@ -57,13 +57,14 @@ from .remesh import (
     redistribute_tangentially,
 )
 from .solvers import SPDSolver, stiffness_solver_method
+from .stability import StabilityResult, stability
 from .validate import finite_number, integer
 
 __all__ = ["RelaxResult", "Relaxation", "relax", "relax_coarse_to_fine", "cross_check_method", "STATUSES", "OPTIMIZERS"]
 
 logger = logging.getLogger(__name__)
 
-STATUSES = ("converged", "max_iterations", "stalled", "line_search_failed", "non_finite", "mesh_degenerate",
+STATUSES = ("converged", "saddle", "max_iterations", "stalled", "line_search_failed", "non_finite", "mesh_degenerate",
             "self_intersecting", "solver_failed", "interrupted")
 # an energy that stops changing with a dual gradient norm above STALL_GNORM on triangles that
 # have collapsed below STALL_ANGLE_DEG has stalled (a fine mesh of an irregular start can keep a
@@ -77,7 +78,11 @@ RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted tr
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
 CHECKPOINT_KEYS = ("vertices", "faces", "A_t", "V_t", "iteration", "history", "targets", "options", "input_sha256")
 OPTIONAL_CHECKPOINT_KEYS = ("M_t",)  # the bilayer-coupling homotopy state (absent before 0.2)
-RUN_LENGTH_OPTIONS = ("max_iter", "progress_every", "checkpoint_every")  # may change on resume
+# may change on resume (the second-order check acts only once the run has converged)
+RUN_LENGTH_OPTIONS = ("max_iter", "progress_every", "checkpoint_every", "stability", "escape_saddles")
+STABILITY_MODES = 6  # eigenpairs computed after convergence: enough to see whether any is negative
+MAX_ESCAPES = 5  # steps along unstable modes per run before a saddle is reported
+ESCAPE_STEPS = (0.1, 0.05, 0.02, 0.01)  # largest vertex move of an escape step, in units of R0
 
 
 @dataclass
@@ -126,6 +131,19 @@ class RelaxResult:
     """Per-level figures of :func:`relax_coarse_to_fine` (None otherwise)."""
     restarted_from: "RelaxResult | None" = None
     """The stalled first attempt, when the run was restarted from a smooth stand-in."""
+    stability: StabilityResult | None = None
+    """Lowest eigenvalues of the constrained second variation at the final mesh (computed when the
+    run converged and ``options.stability``; None otherwise)."""
+    escapes: list = field(default_factory=list)
+    """One record per step taken along an unstable mode (energy before and after, eigenvalue)."""
+
+    def stability_summary(self) -> dict:
+        """``{checked, n_negative, lowest, reason, ...}`` for the JSON summary."""
+        if self.stability is not None:
+            return self.stability.to_dict()
+        why = ("not requested (stability=False)" if self.options is not None and not self.options.stability
+               else f"the run ended {self.status}, not at an equilibrium")
+        return {"checked": False, "n_negative": None, "lowest": [], "reason": why}
 
     @property
     def energy(self) -> float:
@@ -279,6 +297,8 @@ class Relaxation:
         self.step = None  # gradient optimizer's adaptive step
         self.gradient_norm = self.relative_change = math.nan
         self.lam = (math.nan,) * (3 if self.bc else 2)
+        self.stability: StabilityResult | None = None  # of the converged mesh
+        self.escapes: list = []
         self.metric, self.metric_it = None, self.it0
         # the sparse factor costs ~n^1.5 against ~n for an iteration: refactor less often on large
         # meshes so that its share stays the same (every 10 iterations up to 40k vertices, 20 at 160k)
@@ -563,6 +583,64 @@ class Relaxation:
         self.history.append(rec)
         return rec
 
+    # --- second order ----------------------------------------------------------------------------
+
+    def check_stability(self) -> StabilityResult:
+        """Lowest eigenpairs of the constrained second variation at the current mesh, with the
+        run's multipliers; a solver failure becomes an unchecked result, never an exception."""
+        try:
+            return stability(self.mesh, self.options, k=STABILITY_MODES, multipliers=self.lam)
+        except (SolverError, np.linalg.LinAlgError, ValueError) as exc:
+            return StabilityResult(np.full(0, math.nan), np.zeros((0, self.mesh.n_vertices, 3)),
+                                   np.zeros((0, self.mesh.n_vertices)), 0, False,
+                                   f"the stability computation failed: {exc}", np.zeros(0), tuple(self.lam),
+                                   self.options.kappa_b / self.R0**4)
+
+    def second_order(self, it: int, message: str):
+        """At a converged mesh: check stability; at a saddle, step along the unstable mode and
+        go on (returns None) or stop with ``saddle``. Returns the stop (status, message) or None."""
+        if not self.options.stability:
+            return "converged", message
+        st = self.stability = self.check_stability()
+        if not st.checked or st.n_negative == 0:
+            return "converged", message
+        lowest = st.eigenvalues[0] / st.unit
+        if self.options.escape_saddles and len(self.escapes) < MAX_ESCAPES and self.escape(it, st):
+            logger.info("it %5d  saddle (lowest eigenvalue %.3g kappa_b/R0^4): stepped along its mode", it, lowest)
+            self.stability = None
+            return None
+        why = ("" if not self.options.escape_saddles else
+               "; no step along the unstable mode lowered the energy" if len(self.escapes) < MAX_ESCAPES else
+               f"; still unstable after {MAX_ESCAPES} steps along unstable modes")
+        return "saddle", (f"{message}, but the second variation has {st.n_negative} negative eigenvalue(s) (lowest "
+                          f"{lowest:.4g} kappa_b/R0^4): an unstable equilibrium, not a minimum{why}")
+
+    def escape(self, it: int, st: StabilityResult) -> bool:
+        """Move along the lowest mode, both signs, by at most ESCAPE_STEPS x R0 (largest first),
+        to the retracted point of lowest energy below the current one. True if it moved."""
+        X, W0 = self.mesh, self.objective(self.current)
+        mode = st.modes[0]
+        size = float(np.linalg.norm(mode, axis=1).max())
+        old = face_normals_and_areas(X.vertices, X.faces)
+        for frac in ESCAPE_STEPS:
+            best = None
+            for sign in (1.0, -1.0):
+                Xn, res = self.place(X.with_vertices(X.vertices + sign * frac * self.R0 / size * mode))
+                if res > RETRACTION_TOL or _folded(X.vertices, Xn.vertices, X.faces, old=old):
+                    continue
+                Wn, state = self.trial_energy(Xn)
+                if np.isfinite(Wn) and Wn < W0 and (best is None or Wn < best[0]):
+                    best = (Wn, Xn, state)
+            if best is not None:
+                self.mesh, self.current = best[1], self.evaluate(best[1], best[2])
+                self._forget()
+                self.escapes.append({"iteration": it, "energy_before": W0, "energy_after": best[0],
+                                     "eigenvalue": float(st.eigenvalues[0]), "n_negative": st.n_negative,
+                                     "step_R0": frac})
+                self.record(it, 0.0, None)["escape"] = True
+                return True
+        return False
+
     def _forget(self) -> None:
         self.s_list.clear(), self.y_list.clear()
 
@@ -579,6 +657,8 @@ class Relaxation:
         if cg is None:
             return "non_finite", "energy or gradient is not finite"
         stop = self.stop_reason(cg)
+        if stop and stop[0] == "converged":
+            return self.second_order(it, stop[1])
         if stop:
             return stop
         p, slope = self.direction(cg)
@@ -650,6 +730,7 @@ class Relaxation:
             wall_time_s=time.perf_counter() - self.started, targets=self.targets, history=self.history, quality=q,
             gradient_norm=self.gradient_norm, relative_energy_change=self.relative_change, multipliers=self.lam,
             sigma=self.current.sigma, H=self.current.state.kappa, e_check=e_check,
+            stability=self.stability, escapes=list(self.escapes),
             # an interrupted run is not at an equilibrium: the estimators' disagreement says nothing there
             warnings=self.notes + _result_warnings(terms.e, e_check if status != "interrupted" else math.nan, q,
                                                    crossings), options=o)

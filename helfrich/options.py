@@ -62,6 +62,11 @@ class RelaxOptions:
         ``normal_motion``: move vertices along their normals only; ``redistribute_every``:
         iterations between tangential redistributions (0: never); ``remesh``: Delaunay
         flips and the one restart of a stalled creased start.
+    Second order
+        ``stability``: after convergence, compute the lowest eigenvalues of the constrained
+        second variation (:func:`helfrich.stability`); ``escape_saddles``: at an unstable
+        equilibrium, step along its unstable mode and keep minimizing (else the run ends with
+        status ``saddle``).
     Reporting
         ``progress_every``: log a progress line every so many iterations (0: never);
         ``checkpoint_every``: iterations between checkpoints.
@@ -108,6 +113,8 @@ class RelaxOptions:
     remesh: bool = True
     progress_every: int = 0
     checkpoint_every: int = 50
+    stability: bool = True
+    escape_saddles: bool = True
 
     def __post_init__(self):
         def put(name, value):
@@ -132,7 +139,7 @@ class RelaxOptions:
         for name, low in (("memory", 1), ("max_iter", 0), ("redistribute_every", 0), ("progress_every", 0),
                           ("checkpoint_every", 1)):
             put(name, integer(name, getattr(self, name), minimum=low))
-        for name in ("normal_motion", "remesh"):
+        for name in ("normal_motion", "remesh", "stability", "escape_saddles"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if not isinstance(self.method, str):

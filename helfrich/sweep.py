@@ -162,7 +162,7 @@ def _run_point(out_dir: str, p: dict, resolution: int, previous: str | None, opt
              "energy": r.energy, "reduced_volume": r.reduced_volume, "iterations": r.iterations,
              "warnings": r.warnings, "n_vertices": r.mesh.n_vertices, "warm_start": previous is not None,
              "branch": classify_shape(r.mesh, r.H), "reduced_area_difference": r.terms.reduced_area_difference,
-             "multipliers": list(r.multipliers)}
+             "multipliers": list(r.multipliers), "stability": r.stability_summary(), "escapes": r.escapes}
     except Exception as exc:  # a failing point is recorded, never fatal for the sweep
         folder.mkdir(parents=True, exist_ok=True)
         s = {"id": p["id"], "status": "error", "message": f"{type(exc).__name__}: {exc}",
@@ -495,15 +495,16 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
     axes = [k for k in ("da", "da0") if any(r.get(k) is not None for r in rows)]  # only the axes this sweep has
     names = {"da": "Delta a", "da0": "Delta a0"}
     lines = ["| start | H0 | kappa_b | v | " + "".join(f"{names[k]} | " for k in axes)
-             + "status | branch found | e | e_check | Delta a found | iterations |",
-             "|---|---|---|---|" + "---|" * len(axes) + "---|---|---|---|---|---|"]
+             + "status | stability | branch found | e | e_check | Delta a found | iterations |",
+             "|---|---|---|---|" + "---|" * len(axes) + "---|---|---|---|---|---|---|"]
     for r in rows:
         e = f"{r['e']:.4f}" if "e" in r else "—"
         ec = f"{r['e_check']:.4f}" if "e_check" in r else "—"
         da = f"{r['reduced_area_difference']:.4f}" if r.get("reduced_area_difference") is not None else "—"
         lines.append(f"| {Path(r['shape']).stem} | {r['H0']:g} | {r['kappa_b']:g} | {r['v']:g} | "
                      + "".join(f"{r[k]:g} | " for k in axes)
-                     + f"{r['status']} | {r.get('branch', '—')} | {e} | {ec} | {da} | {r.get('iterations', '—')} |")
+                     + f"{r['status']} | {_stability_label(r)} | {r.get('branch', '—')} | {e} | {ec} | {da} | "
+                     f"{r.get('iterations', '—')} |")
     table = "\n".join(lines) + "\n"
     if any(r.get("da") is not None for r in rows):
         table += ("\n| v | Delta a | lowest-energy branch | e | next branch, gap in e | lower, not converged |\n"
@@ -519,12 +520,26 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
             low = f"{lower[0]['branch']} {lower[0]['e']:.4f} ({lower[0]['status']})" if lower else "—"
             table += f"| {v:g} | {da:g} | {best['branch']} | {best['e']:.4f} | {gap} | {low} |\n"
     if chart:
-        done = [r for r in rows if r["status"] in DONE_STATUSES]
+        # equilibria, stable or not: a saddle (unstable, drawn open) is a point of the diagram too
+        done = [r for r in rows if r["status"] in DONE_STATUSES + ("saddle",)]
         if any(r.get("da") is not None for r in done):  # a bilayer-coupling sweep: the (v, Delta a) plane
-            area_difference_chart([(r["v"], r["da"], r["branch"]) for r in ground_states(done).values()], chart,
+            area_difference_chart([(r["v"], r["da"], r["branch"], _unstable(r)) for r in ground_states(done).values()], chart,
                                   title=f"sweep {out.name}: lowest-energy branch found")
         else:  # e against v over Seifert's branches (c0 = 0)
-            pts = [(r["v"], r["e"], r["branch"]) for r in done if r["H0"] == 0 and r.get("da0") is None]
+            pts = [(r["v"], r["e"], r["branch"], _unstable(r)) for r in done if r["H0"] == 0 and r.get("da0") is None]
             if pts:
                 phase_diagram_chart(pts, chart, title=f"sweep {out.name}")
     return table
+
+
+def _unstable(r: dict) -> bool:
+    """A point whose second-order check found a negative eigenvalue (a saddle)."""
+    st = r.get("stability") or {}
+    return r.get("status") == "saddle" or bool(st.get("checked") and st.get("n_negative"))
+
+
+def _stability_label(r: dict) -> str:
+    st = r.get("stability")
+    if not st or not st.get("checked"):
+        return "—"
+    return f"unstable ({st['n_negative']})" if st.get("n_negative") else "stable"

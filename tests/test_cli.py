@@ -95,8 +95,12 @@ def test_relax_writes_everything(tmp_path, capsys):
     assert len(lines) == s["iterations"] and json.loads(lines[-1])["iteration"] == s["iterations"]
     assert s["options"]["reduced_volume"] == 0.8 and s["H_estimator"] == "lumped"
     m = helfrich.read(out)
-    for key in ("H", "H_minus_H0", "displacement", "vertex_area"):
+    for key in ("H", "H_minus_H0", "displacement", "vertex_area", "lowest_mode"):
         assert key in m.point_data
+    # the second-order check of the converged prolate: stable, and its lowest mode is in the mesh
+    assert s["stability"]["checked"] is True and s["stability"]["n_negative"] == 0
+    assert len(s["stability"]["lowest"]) == 6 and s["stability"]["lowest"][0] > 0
+    assert m.point_data["lowest_mode"].shape == (m.n_vertices, 3)
     assert "sigma" not in m.point_data  # the adjoint is a developer's diagnostic, not a user field
     # the stored H is the estimator the summary names, of the stored mesh
     np.testing.assert_allclose(m.point_data["H"], helfrich.mean_curvature(m, "lumped"), rtol=1e-9, atol=1e-12)
@@ -180,3 +184,25 @@ def test_every_relax_option_has_a_flag():
     args = build_parser().parse_args([])
     assert sorted(OPTION_FLAGS.values()) == sorted(FIELDS)
     assert all(hasattr(args, dest) for dest in OPTION_FLAGS)
+
+
+def test_saddle_exits_1_without_escaping(tmp_path, capsys):
+    """The dumbbell at H0 = 2, v = 0.75 (642 vertices) converges to a saddle: with escaping off the
+    status is 'saddle', exit 1, and the summary carries the negative eigenvalue."""
+    out = tmp_path / "dumbbell.vtu"
+    code = main(["--generate", "ellipsoid", "--axes", "1,1,1.6", "--resolution", "3", "--reduced-volume", "0.75",
+                 "--H0", "2", "--no-escape-saddles", "-o", str(out), "-q"])
+    assert code == 1
+    s = json.loads(out.with_suffix(".json").read_text())
+    assert s["status"] == "saddle" and s["stability"]["checked"] and s["stability"]["n_negative"] >= 1
+    assert s["stability"]["lowest"][0] < 0
+    assert "saddle" in capsys.readouterr().err
+
+
+def test_no_stability_flag(tmp_path):
+    out = tmp_path / "p.vtu"
+    assert main(["--generate", "ellipsoid", "--axes", "1,1,2", "--resolution", "2", "--reduced-volume", "0.8",
+                 "--no-stability", "-o", str(out), "-q"]) == 0
+    s = json.loads(out.with_suffix(".json").read_text())
+    assert s["stability"]["checked"] is False and "not requested" in s["stability"]["reason"]
+    assert "lowest_mode" not in helfrich.read(out).point_data

@@ -324,3 +324,55 @@ def test_a_failing_solve_is_a_status_not_a_traceback(monkeypatch):
     r = helfrich.relax(start, reduced_volume=0.9, method="regularized", max_iter=50)
     assert r.status == "solver_failed" and "conjugate gradients did not reach" in r.message
     assert np.all(np.isfinite(r.mesh.vertices)) and r.iterations >= 1
+
+
+@pytest.fixture(scope="module")
+def dumbbell_saddle():
+    """Prolate-like dumbbell at H0 = 2, v = 0.75 (642 vertices), relaxed without escaping: it
+    converges, and the second variation has a negative eigenvalue (measured -13.5 kappa_b/R0^4)."""
+    return helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=3), reduced_volume=0.75, H0=2.0, max_iter=3000,
+                          escape_saddles=False)
+
+
+def test_a_saddle_is_not_reported_converged(dumbbell_saddle):
+    r = dumbbell_saddle
+    assert r.status == "saddle" and not r.converged
+    assert r.stability.checked and r.stability.n_negative >= 1 and r.stability.eigenvalues[0] < 0
+    assert "negative eigenvalue" in r.message and r.gradient_norm < r.options.gtol
+    assert "saddle" in STATUSES
+
+
+def test_escaping_a_saddle_lowers_the_energy(dumbbell_saddle):
+    """By default the run steps along the unstable mode and minimizes on: the step lowers the
+    energy, and the run ends below the saddle's energy (at 642 vertices it goes on towards a
+    neck the mesh cannot resolve; see docs/stability.md)."""
+    r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=3), reduced_volume=0.75, H0=2.0, max_iter=3000)
+    assert r.escapes, r.message
+    first = r.escapes[0]
+    assert first["energy_after"] < first["energy_before"] and first["eigenvalue"] < 0
+    assert r.energy < dumbbell_saddle.energy - 0.05 * abs(dumbbell_saddle.energy)
+    assert any(rec.get("escape") for rec in r.history)
+
+
+def test_converged_runs_carry_their_stability():
+    r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=2), reduced_volume=0.9, max_iter=500)
+    assert r.converged and r.stability is not None and r.stability.checked and r.stability.n_negative == 0
+    assert r.stability_summary()["n_negative"] == 0
+    off = helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=2), reduced_volume=0.9, max_iter=500,
+                         stability=False)
+    assert off.stability is None and off.stability_summary()["checked"] is False
+
+
+def test_pressure_difference_is_the_derivative_of_the_energy_in_volume():
+    """At fixed area dW = lambda_V dV, so de/dv = dp R0^3 / (6 kappa_b) with dp = lambda_V: the
+    central difference of e over three relaxations (v = 0.79, 0.80, 0.81, tight gtol) against
+    the multiplier at v = 0.8. Measured 0.14 % apart (the difference's O(dv^2) error); 1 %
+    allowed, while a sign error or a factor 2 in the convention would be off by 100 %."""
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=3)
+    res = {v: helfrich.relax(start, reduced_volume=v, gtol=1e-6, max_iter=3000, stability=False, kappa_b=1.3)
+           for v in (0.79, 0.8, 0.81)}
+    assert all(r.converged for r in res.values())
+    dedv = (res[0.81].e - res[0.79].e) / 0.02
+    R0 = np.sqrt(res[0.8].targets.area / (4 * np.pi))
+    dp = res[0.8].multipliers[1]
+    assert dedv == pytest.approx(dp * R0**3 / (6 * 1.3), rel=0.01)

@@ -137,6 +137,12 @@ def _numerics_arguments(p) -> None:
                      help="let vertices move tangentially too (default: along their normals only)")
     num.add_argument("--no-remesh", dest="remesh", action="store_const", const=False,
                      help="no Delaunay flips and no restart of a stalled creased start")
+    num.add_argument("--no-stability", dest="stability", action="store_const", const=False,
+                     help="skip the second-order check after convergence (the lowest eigenvalues of the constrained "
+                          "Hessian; a few seconds at 2.5k vertices, see docs/stability.md)")
+    num.add_argument("--no-escape-saddles", dest="escape_saddles", action="store_const", const=False,
+                     help="at an unstable equilibrium stop with status 'saddle' (exit 1) instead of stepping along "
+                          "its unstable mode and minimizing on")
 
 
 def _output_arguments(p) -> None:
@@ -381,8 +387,11 @@ class _Run:
     def _write_result(self, res, history_path, checkpoint) -> None:
         m = res.mesh
         moved = m.vertices - self.mesh.vertices if m.n_vertices == self.mesh.n_vertices else np.full((m.n_vertices, 3), np.nan)
-        write(self.out, m, point_data={"H": res.H, "H_minus_H0": res.H - self.options.H0, "displacement": moved,
-                                       "vertex_area": vertex_areas(m.vertices, m.faces)})
+        point_data = {"H": res.H, "H_minus_H0": res.H - self.options.H0, "displacement": moved,
+                      "vertex_area": vertex_areas(m.vertices, m.faces)}
+        if res.stability is not None and res.stability.modes.shape[0]:
+            point_data["lowest_mode"] = res.stability.modes[0]  # normal displacement field, int |u|^2 dA = 1
+        write(self.out, m, point_data=point_data)
         write_jsonl(history_path, res.history)
         summary = self.summary(m, res.terms, res.status, res.message, res.iterations, res.H)
         summary.update({
@@ -398,6 +407,7 @@ class _Run:
             "quality": res.quality, "history": str(history_path.resolve()), "checkpoint": str(checkpoint.resolve()),
             "optimizer": self.options.optimizer, "constraints": self.options.constraints,
             "levels": res.levels, "warnings": res.warnings,
+            "stability": res.stability_summary(), "escapes": res.escapes,
         })
         write_json(self.summary_path, summary)
 
