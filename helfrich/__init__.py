@@ -25,6 +25,7 @@ from .io import read, write
 from .mesh import Mesh
 from .optimize import Relaxation, RelaxResult, relax, relax_coarse_to_fine
 from .options import RelaxOptions
+from .spectrum import StabilityResult, stability
 from .viz import RenderError, snapshot
 
 # a library logs, the application decides where it goes (the command line: stdout, -v/-q)
@@ -37,6 +38,6 @@ __all__ = [
     "mean_curvature", "curvature_state", "METHODS", "ESTIMATORS", "Estimator", "get_estimator",
     "bending_energy", "energy", "EnergyTerms",
     "energy_and_gradient", "shape_gradient", "area_gradient", "volume_gradient", "EnergyGradient",
-    "relax", "relax_coarse_to_fine", "RelaxOptions", "Relaxation", "RelaxResult", "snapshot", "RenderError",
+    "relax", "relax_coarse_to_fine", "RelaxOptions", "stability", "StabilityResult", "Relaxation", "RelaxResult", "snapshot", "RenderError",
     "__version__",
 ]

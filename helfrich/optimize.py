@@ -7,8 +7,10 @@ Each iteration:
    multipliers (lambda_A, lambda_V) that make the direction tangent to the constraints:
    ``g_c = g - lambda_A dA - lambda_V dV`` with ``<dA, B^-1 g_c> = <dV, B^-1 g_c> = 0``.
    The reported gradient norm is the dual norm ``R0 sqrt(g_c . B^-1 g_c) / (8 pi kappa_b)``.
-3. Direction: L-BFGS in the B metric (``optimizer="lbfgs"``, default) or the plain H^1
-   descent of the original method (``"gradient"``: accept and increase the step, or reject and reduce it).
+3. Direction (:mod:`helfrich.directions`, one class per optimizer): L-BFGS in the B metric
+   (``optimizer="lbfgs"``, default), truncated Newton-Krylov on the Hessian of the Lagrangian
+   (``"newton"``) or the plain H^1 descent of the original method (``"gradient"``: accept and
+   increase the step, or reject and reduce it).
    With ``normal_motion`` the direction keeps only its component along the vertex
    normals, so vertices do not drift tangentially and triangles do not degenerate.
 4. Backtracking line search on W (Armijo), every trial point retracted onto the exact
@@ -38,6 +40,7 @@ import numpy as np
 
 from .assembly import mass_matrix, stiffness_matrix
 from .constraints import Targets, retract
+from .directions import make_direction
 from .energy import EnergyTerms, ade_energy, energy
 from .errors import CheckpointError, MeshError, SolverError
 from .geometry import corner_angles, face_normals_and_areas, reduced_area_difference, vertex_normals
@@ -57,7 +60,7 @@ from .remesh import (
     redistribute_tangentially,
 )
 from .solvers import SPDSolver, stiffness_solver_method
-from .stability import StabilityResult, stability
+from .spectrum import StabilityResult, stability
 from .validate import finite_number, integer
 
 __all__ = ["RelaxResult", "Relaxation", "relax", "relax_coarse_to_fine", "cross_check_method", "STATUSES", "OPTIMIZERS"]
@@ -264,8 +267,9 @@ class Relaxation:
 
     State (public, for callbacks and subclasses): ``mesh`` and ``current`` (its
     :class:`~helfrich.gradient.EnergyGradient`), the constraint values ``A_t``, ``V_t`` of
-    the homotopy, ``history``, the L-BFGS pairs, the multipliers ``lam`` and the last
-    ``gradient_norm``.
+    the homotopy, ``history``, the optimizer ``stepper`` (a
+    :class:`helfrich.directions.Direction`: L-BFGS pairs, the descent's step), the multipliers
+    ``lam`` and the last ``gradient_norm``.
     """
 
     def __init__(self, mesh, options: RelaxOptions, targets: Targets, *, callback=None, checkpoint=None,
@@ -292,9 +296,7 @@ class Relaxation:
                               if self.penalty else {})
         self.directions = None  # smooth constraint-correction fields (H1 representers of dA, dV, dM)
         self.step_scale = 1.0  # shrinks when a homotopy step folds the mesh
-        self.s_list: list = []
-        self.y_list: list = []
-        self.step = None  # gradient optimizer's adaptive step
+        self.stepper = make_direction(options)  # the optimizer: directions, first steps, memory
         self.gradient_norm = self.relative_change = math.nan
         self.lam = (math.nan,) * (3 if self.bc else 2)
         self.stability: StabilityResult | None = None  # of the converged mesh
@@ -487,7 +489,7 @@ class Relaxation:
 
     def direction(self, cg: ConstrainedGradient):
         """Descent direction p (n, 3) and its slope <gc, p> < 0."""
-        p = -_two_loop(cg.gc, cg.zc, self.s_list, self.y_list, self.metric) if self.options.optimizer == "lbfgs" else -cg.zc
+        p = self.stepper.direction(self, cg)
         slope = float(np.sum(cg.gc * p))
         if slope >= 0:  # not a descent direction any more: restart from the Riesz gradient
             self._forget()
@@ -502,11 +504,7 @@ class Relaxation:
         h = math.sqrt(X.area / X.n_faces)
         pmax = float(np.linalg.norm(p, axis=1).max())
         t_cap = o.max_step * h / pmax
-        if o.optimizer == "lbfgs":
-            t = 1.0 if self.s_list else (o.initial_step or 0.2) * h / pmax
-        else:
-            t = self.step if self.step is not None else (o.initial_step or 0.1) * h / pmax
-        t = min(t, t_cap)
+        t = min(self.stepper.first_step(h, pmax, o.initial_step), t_cap)
         old = face_normals_and_areas(X.vertices, X.faces)  # the same for every trial
         for _ in range(30):
             Xn, res = self.place(X.with_vertices(X.vertices + t * p))
@@ -517,25 +515,13 @@ class Relaxation:
                 if np.isfinite(Wn) and Wn <= cg.W + 1e-4 * t * slope:
                     return Trial(Xn, st, t)
             t *= 0.5
-            if o.optimizer == "gradient":
-                self.step = t
+            self.stepper.rejected(t)
         return None
 
     def accept(self, trial: Trial, cg: ConstrainedGradient) -> None:
         """Move to the trial point (its state reused for the gradient) and update the memory."""
         new = self.evaluate(trial.mesh, trial.state)
-        if self.options.optimizer == "lbfgs":
-            # pairs in the metric of the constrained gradients; keep only curvature-positive ones
-            gc_new = self.objective_gradient(new)
-            for li, a in zip(self.lam, self.constraint_gradients(new)):
-                gc_new = gc_new - li * a
-            s, y = trial.mesh.vertices - self.mesh.vertices, gc_new - cg.gc
-            if np.sum(s * y) > 1e-12 * math.sqrt(np.sum(s * s) * np.sum(y * y)):
-                self.s_list.append(s), self.y_list.append(y)
-                if len(self.s_list) > self.options.memory:
-                    self.s_list.pop(0), self.y_list.pop(0)
-        else:
-            self.step = 1.5 * trial.t
+        self.stepper.accepted(self, trial, cg, new)
         self.mesh, self.current = trial.mesh, new
 
     def remesh(self, it: int):
@@ -642,7 +628,7 @@ class Relaxation:
         return False
 
     def _forget(self) -> None:
-        self.s_list.clear(), self.y_list.clear()
+        self.stepper.forget()
 
     # --- driving ---------------------------------------------------------------------------------
 
@@ -898,6 +884,12 @@ def _relax_rescaled(mesh, opts: RelaxOptions, L: float, **kwargs) -> RelaxResult
                    lambda_volume=per(rec["lambda_volume"], 3))
         if "lambda_mean_curvature" in rec:
             rec["lambda_mean_curvature"] = per(rec["lambda_mean_curvature"], 1)
+    if r.stability is not None:  # eigenvalues energy / length^4; modes normalized by int u^2 dA = 1
+        st = r.stability
+        st.eigenvalues, st.unit = st.eigenvalues * per(1.0, 4), st.unit * per(1.0, 4)
+        st.modes, st.normal_modes = st.modes * per(1.0, 1), st.normal_modes * per(1.0, 1)
+        for rec in r.escapes:
+            rec["eigenvalue"] *= per(1.0, 4)
     r.options = opts
     r.warnings.append(f"the mesh's radius {L:.3g} is outside [{SAFE_SCALE[0]:g}, {SAFE_SCALE[1]:g}]: relaxed in "
                       "coordinates scaled to radius 1 and scaled back")
@@ -951,28 +943,6 @@ def _result_warnings(e, e_check, q, n_crossing: int = 0) -> list:
     if q["min_angle_deg"] < 10.0:
         out.append(f"smallest triangle angle {q['min_angle_deg']:.1f} degrees: curvature on such triangles is unreliable")
     return out
-
-
-def _two_loop(g, z, s_list, y_list, metric) -> np.ndarray:
-    """L-BFGS two-loop recursion with B^-1 (scaled) as the initial inverse Hessian; z = B^-1 g."""
-    if not s_list:
-        return z
-    q = g.copy()
-    alphas = []
-    rhos = [1.0 / np.sum(y * s) for s, y in zip(s_list, y_list)]
-    for s, y, rho in zip(reversed(s_list), reversed(y_list), reversed(rhos)):
-        a = rho * np.sum(s * q)
-        alphas.append(a)
-        q -= a * y
-    s, y = s_list[-1], y_list[-1]
-    # s^T y / y^T B^-1 y costs a solve, but the cheaper s^T y / s^T B s overshoots: measured
-    # 9 line-search trials per iteration instead of ~1.5
-    gamma = np.sum(s * y) / np.sum(y * metric.solve(y))
-    r = gamma * metric.solve(q)
-    for (s, y, rho), a in zip(zip(s_list, y_list, rhos), reversed(alphas)):
-        b = rho * np.sum(y * r)
-        r += (a - b) * s
-    return r
 
 
 def relax_coarse_to_fine(mesh, options: RelaxOptions | dict | None = None, *, levels: int = 2,

@@ -22,7 +22,7 @@ from .validate import finite_number, integer
 
 __all__ = ["RelaxOptions", "read_config", "OPTIMIZERS", "CONSTRAINTS"]
 
-OPTIMIZERS = ("lbfgs", "gradient")
+OPTIMIZERS = ("lbfgs", "gradient", "newton")
 CONSTRAINTS = ("exact", "penalty")
 
 
@@ -52,7 +52,8 @@ class RelaxOptions:
         ``method``: the curvature estimator minimized (see :mod:`helfrich.estimators`;
         default ``"lumped"``, coercive); ``smoothing``: c of the regularized lifting.
     Optimizer
-        ``optimizer``: ``"lbfgs"`` (L-BFGS in the H1 metric, default) or ``"gradient"``
+        ``optimizer``: ``"lbfgs"`` (L-BFGS in the H1 metric, default), ``"newton"``
+        (truncated Newton-Krylov on the Hessian of the Lagrangian, :mod:`helfrich.directions`) or ``"gradient"``
         (plain H1 descent with an adaptive step); ``memory``: L-BFGS pairs kept;
         ``max_iter``; ``gtol`` (dual norm of the constrained gradient, dimensionless) and
         ``ftol`` (relative energy change over 10 iterations) stop the run; ``max_step`` and

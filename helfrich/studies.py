@@ -58,5 +58,13 @@ def relaxation_study(resolutions=(2, 3, 4), optimizers=("lbfgs", "gradient"), re
 
 
 def phase_diagram_points(volumes=(0.9, 0.8, 0.7, 0.6), resolution: int = 3) -> list:
-    """Relax prolates and discocytes (oblate starts) at the given reduced volumes: [(v, e, branch)]."""
-    return [(v, relax(branch_start(b, v, resolution), reduced_volume=v).e, b) for v in volumes for b in ("prolate", "oblate")]
+    """Relax prolates and discocytes (oblate starts) at the given reduced volumes:
+    [(v, e, branch, unstable)]. Seifert's branches are stationary shapes, stable or not, so the
+    runs do not escape saddles; ``unstable`` says whether the second variation has a negative
+    eigenvalue there (the oblate branch at v = 0.8 does: one axisymmetric mode)."""
+    points = []
+    for v in volumes:
+        for b in ("prolate", "oblate"):
+            r = relax(branch_start(b, v, resolution), reduced_volume=v, escape_saddles=False)
+            points.append((v, r.e, b, r.status == "saddle"))
+    return points

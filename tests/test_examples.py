@@ -25,7 +25,7 @@ def test_discocyte(tmp_path, capsys):
 
 def test_phase_diagram(tmp_path):
     pts = load("phase_diagram").main(tmp_path, volumes=(0.9,), resolution=2)
-    assert {b for _, _, b in pts} == {"prolate", "oblate"} and (tmp_path / "phase.png").exists()
+    assert {p[2] for p in pts} == {"prolate", "oblate"} and (tmp_path / "phase.png").exists()
 
 
 def test_curvature_convergence(tmp_path):

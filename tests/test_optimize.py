@@ -109,7 +109,7 @@ def test_targets_absolute_and_fractions():
         ({"H0": float("nan")}, r"H0 \(spontaneous mean curvature\) must be finite"),
         ({"area": 1.0, "volume": 10.0}, r"unreachable targets: no closed surface of area 1 encloses volume 10 \(reduced volume .* > 1"),
         ({"volume": 1.0, "reduced_volume": 0.8}, "at most one of volume"),
-        ({"optimizer": "newton"}, "unknown optimizer 'newton'"),
+        ({"optimizer": "bfgs"}, "unknown optimizer 'bfgs'"),
         ({"reduced_volume": 1.0}, "reduced volume 1 is the round sphere"),
         ({"reduced_volume": -0.5}, "reduced_volume must be > 0"),
         ({"max_iter": 2.5}, "max_iter must be an integer >= 0"),
@@ -376,3 +376,41 @@ def test_pressure_difference_is_the_derivative_of_the_energy_in_volume():
     R0 = np.sqrt(res[0.8].targets.area / (4 * np.pi))
     dp = res[0.8].multipliers[1]
     assert dedv == pytest.approx(dp * R0**3 / (6 * 1.3), rel=0.01)
+
+
+def test_newton_converges_quadratically_near_a_minimum():
+    """From an L-BFGS equilibrium of the 642-vertex prolate (dual norm ~1e-4), Newton-Krylov steps
+    square the gradient norm: g1 <= 10 g0^2 (measured 5.5 g0^2), and the next step reaches the
+    rounding floor (below 1e-9). A first-order method would give g1 ~ g0."""
+    r0 = helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=3), reduced_volume=0.8, stability=False)
+    r = helfrich.relax(r0.mesh, optimizer="newton", stability=False, gtol=1e-11, ftol=0, max_iter=8,
+                       redistribute_every=0)
+    g = [h["gradient_norm"] for h in r.history]
+    assert 1e-5 < g[0] < 1e-3, g
+    assert g[1] <= 10 * g[0] ** 2, g
+    assert r.gradient_norm < 1e-9 and r.converged
+
+
+def test_newton_reaches_the_same_equilibrium_as_lbfgs():
+    """Both optimizers at v = 0.8 from the same start: the same e to the discretization's
+    dependence on the path (tangential redistributions differ), within 1e-4 relative; Newton in
+    a fifth of the iterations (measured 18 against 96)."""
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=3)
+    a = helfrich.relax(start, reduced_volume=0.8, gtol=1e-6, stability=False)
+    b = helfrich.relax(start, reduced_volume=0.8, gtol=1e-6, stability=False, optimizer="newton")
+    assert a.converged and b.converged
+    assert b.e == pytest.approx(a.e, rel=1e-4)
+    assert b.iterations * 3 < a.iterations
+
+
+@pytest.mark.parametrize("options", [dict(constraints="penalty", c_A=10.0, c_V=10.0),
+                                     dict(reduced_volume=0.85, ade_modulus=0.5, reduced_area_difference0=1.1)])
+def test_newton_with_penalties_and_ade(options):
+    """Newton's preconditioner projects onto the exact constraints only (none with penalties), and
+    its Hessian products include the ADE term: it converges in both. (In the bilayer-coupling
+    model neither Newton nor L-BFGS converges in 300 iterations on this 162-vertex start; see
+    docs/stability.md.)"""
+    r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.4, resolution=2), optimizer="newton", stability=False,
+                       max_iter=300, **options)
+    assert r.converged, r.message
+    assert r.iterations < 100

@@ -11,8 +11,8 @@ from helfrich.studies import phase_diagram_points
 def main(out_dir="out", volumes=(0.9, 0.8, 0.7, 0.6), resolution=3):
     points = phase_diagram_points(volumes, resolution)
     phase_diagram_chart(points, Path(out_dir) / "phase.png")
-    for v, e, branch in points:
-        print(f"v = {v:.2f}  {branch:8s} e = {e:.4f}")
+    for v, e, branch, unstable in points:
+        print(f"v = {v:.2f}  {branch:8s} e = {e:.4f}" + ("  (unstable: a saddle)" if unstable else ""))
     return points
 
 

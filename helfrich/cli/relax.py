@@ -118,7 +118,8 @@ def _numerics_arguments(p) -> None:
     num.add_argument("--accuracy", type=finite,
                      help="with --refine: stop refining once the estimated relative error of e is below (e.g. 0.01)")
     num.add_argument("--optimizer", choices=OPTIMIZERS,
-                     help="L-BFGS in the H1 metric (default) or plain H1 gradient descent with an adaptive step")
+                     help="L-BFGS in the H1 metric (default), Newton-Krylov (truncated CG on the Hessian, H1-preconditioned: "
+                          "quadratic near a minimum) or plain H1 gradient descent with an adaptive step")
     num.add_argument("--memory", type=int, help=f"L-BFGS pairs kept (default {d.memory})")
     num.add_argument("--max-step", type=finite,
                      help=f"largest vertex move per iteration, in mean edge lengths (default {d.max_step:g}; larger "

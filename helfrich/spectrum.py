@@ -49,6 +49,7 @@ from .validate import finite_number, integer
 __all__ = ["StabilityResult", "stability", "NEGATIVE_TOL"]
 
 NEGATIVE_TOL = 1e-3  # eigenvalues below -NEGATIVE_TOL kappa_b / R0^4 count as unstable
+DENSE_MAX = 200  # vertices up to which the reduced operator is formed as a matrix (n Hessian products)
 ROUND = 5  # LOBPCG iterations between convergence checks of the wanted pairs
 RESIDUAL_TOL = 1e-3  # a converged pair: |K u - lambda M u|_{M^-1} <= RESIDUAL_TOL max(|lambda|, kappa_b / R0^4)
 
@@ -175,10 +176,21 @@ class _ReducedProblem:
         return (spla.LinearOperator(shape, matvec=self.operator, matmat=self.operator, dtype=np.float64),
                 spla.LinearOperator(shape, matvec=self.preconditioner, matmat=self.preconditioner, dtype=np.float64))
 
+    def solve_dense(self, k: int):
+        """The k lowest pairs from the operator's matrix on the complement of the excluded
+        directions (n products): for small meshes, where LOBPCG would switch to a dense solver
+        that cannot take the constraints."""
+        A = self.operator(np.eye(self.n))
+        Q = sla.null_space(self.Y.T)  # orthonormal basis of the complement
+        lam, V = np.linalg.eigh(Q.T @ (0.5 * (A + A.T)) @ Q)
+        return lam[:k], Q @ V[:, :k], 0
+
     def solve(self, k: int, tol: float, maxiter: int, seed: int):
         """(eigenvalues (k,), vectors w (n, k), LOBPCG iterations) of the k lowest pairs."""
-        A_op, T_op = self.linear_operators()
         block = min(k + 4, (self.n - self.Y.shape[1]) // 3)
+        if self.n <= DENSE_MAX or self.n < 5 * block:
+            return self.solve_dense(k)
+        A_op, T_op = self.linear_operators()
         X = np.random.default_rng(seed).standard_normal((self.n, block))
         iterations = 0
         while iterations < maxiter:
@@ -239,15 +251,16 @@ def stability(mesh, options: RelaxOptions | dict | None = None, *, k: int = 12, 
 
     Notes
     -----
-    Cost: LOBPCG with k + 4 vectors needs 20-60 iterations, each two gradient evaluations
-    per vector: about (k + 4) x 80 gradient evaluations, 50 s at 2562 vertices for k = 12.
+    Cost (lumped estimator): LOBPCG with k + 4 vectors needs 13-16 iterations, each two gradient
+    evaluations per vector: about 550-800 gradient evaluations, 1.4 s at 642 vertices and 8 s at
+    2562 for k = 12. Up to 200 vertices the reduced operator is formed as a matrix instead.
     Failure (no convergence, a singular matrix) is reported in ``checked=False`` and ``reason``,
     never raised.
 
     Examples
     --------
     >>> import helfrich
-    >>> res = helfrich.stability(helfrich.icosphere(3), k=5, method="regularized")
+    >>> res = helfrich.stability(helfrich.icosphere(3), k=5, multipliers=(0.0, 0.0))
     >>> res.n_negative, res.checked, bool(abs(res.eigenvalues[0] / 24 - 1) < 0.05)
     (0, True, True)
     """
@@ -261,7 +274,7 @@ def stability(mesh, options: RelaxOptions | dict | None = None, *, k: int = 12, 
     n, unit = mesh.n_vertices, prob.unit
     try:
         lam, W, iterations = prob.solve(k, tol, maxiter, seed)
-    except (np.linalg.LinAlgError, sla.LinAlgError, ValueError, SolverError) as exc:
+    except (np.linalg.LinAlgError, sla.LinAlgError, ValueError, NotImplementedError, SolverError) as exc:
         return _failed(n, k, hess, unit, f"the eigensolver failed: {exc}", started)
     W = W / np.linalg.norm(W, axis=0)
     residuals = np.linalg.norm(prob.operator(W) - W * lam, axis=0) / np.maximum(np.abs(lam), unit)

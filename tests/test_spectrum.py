@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import helfrich
-from helfrich.stability import RESIDUAL_TOL, stability
+from helfrich.spectrum import RESIDUAL_TOL, stability
 
 from conftest import fitted_rate
 
