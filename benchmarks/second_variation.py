@@ -42,7 +42,7 @@ def relax_rows(levels):
     for s in levels:
         start = helfrich.ellipsoid(1, 1, 1.6, resolution=s)
         t = time.perf_counter()
-        off = helfrich.relax(start, reduced_volume=0.8, stability=False)
+        helfrich.relax(start, reduced_volume=0.8, stability=False)
         t_off = time.perf_counter() - t
         t = time.perf_counter()
         on = helfrich.relax(start, reduced_volume=0.8)

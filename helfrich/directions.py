@@ -25,6 +25,7 @@ from typing import Protocol
 
 import numpy as np
 
+from .geometry import vertex_areas
 from .hessian import LagrangianHessian
 
 __all__ = ["Direction", "LBFGS", "Gradient", "Newton", "DIRECTIONS", "make_direction"]
@@ -122,18 +123,25 @@ class Newton:
         self.negative_curvature = 0
 
     def _preconditioner(self, run):
-        """r -> the B-orthogonal projection of B^-1 r onto the constraints' tangent space
-        (B^-1 - B^-1 C (C^T B^-1 C)^-1 C^T B^-1) r: symmetric, and it keeps the iterates tangent."""
+        """r -> T r projected onto the constraints' tangent space, (T - T C (C^T T C)^-1 C^T T) r
+        (symmetric; it keeps the iterates tangent), with T = B^-1 A B^-1, A the lumped mass: the
+        inverse of the biharmonic operator that dominates the Hessian at high frequencies, so the
+        CG iterations do not grow as the mesh is refined (with T = B^-1 they grow like 1/h)."""
+        a = vertex_areas(run.mesh.vertices, run.mesh.faces)[:, None]
+
+        def T(r):
+            return run.metric.solve(a * run.metric.solve(r))
+
         cons = [] if run.penalty else run.constraint_gradients(run.current)
-        Z = list(run.directions or ())[:len(cons)]
-        gram = np.array([[np.sum(a * z) for z in Z] for a in cons]) if cons else None
+        TC = [T(c) for c in cons]
+        gram = np.array([[np.sum(c * z) for z in TC] for c in cons]) if cons else None
 
         def apply(r):
-            z = run.metric.solve(r)
+            z = T(r)
             if cons:
-                mu = np.linalg.solve(gram, [np.sum(a * z) for a in cons])
-                for m, zc in zip(mu, Z):
-                    z = z - m * zc
+                mu = np.linalg.solve(gram, [np.sum(c * z) for c in cons])
+                for m, tc in zip(mu, TC):
+                    z = z - m * tc
             return z
         return apply
 
@@ -143,7 +151,7 @@ class Newton:
         forcing = min(0.5, max(cg.norm, 0.0))  # quadratic convergence near a minimum
         p = np.zeros_like(cg.gc)
         r = -cg.gc
-        z = cg.zc * -1.0  # = prec(r): the Riesz representer is already projected
+        z = prec(r)
         d, rz = z.copy(), float(np.sum(r * z))
         rz0 = rz
         for j in range(NEWTON_MAX_CG):

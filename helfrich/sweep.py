@@ -50,7 +50,8 @@ __all__ = ["sweep", "sweep_points", "sweep_report", "classify_shape", "SHAPES"]
 logger = logging.getLogger(__name__)
 
 SHAPES = ("sphere", "prolate", "oblate", "pear")
-DONE_STATUSES = ("converged",)
+# results: a saddle (an unstable equilibrium, kept when escape_saddles=False) is a point of its branch
+DONE_STATUSES = ("converged", "saddle")
 POINT_KEYS = ("shape", "H0", "kappa_b", "v", "da", "da0")  # da: Delta a (bilayer coupling), da0: the ADE's Delta a0
 CHAIN_KEYS = ("shape", "H0", "kappa_b", "da", "da0")  # a chain walks v at fixed values of these
 RERUN_STATUSES = ("interrupted",)  # points stopped by a signal are not results: the next run redoes them
@@ -322,9 +323,13 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
     scheduler : str or distributed.Client, optional
         Dask scheduler address (``tcp://host:8786``) or client: the same tasks run there.
     retry_failed : bool
-        Rerun points whose recorded status is not ``converged``.
+        Rerun points whose recorded status is not a result (``converged`` or ``saddle``).
     options : RelaxOptions or dict, optional
         Relaxation options of every point (kappa_b, H0 and the reduced volume come from the grid).
+        Every point records its stability (``"stability"`` in its summary). By default a point at
+        a saddle steps off it, usually onto another branch (its ``branch`` says which); with
+        ``escape_saddles=False`` the chains follow their branches through unstable stretches and
+        record those points as ``saddle``, drawn open in the phase diagram.
     **changes
         Options given directly (max_iter, gtol, method, ...), as in :func:`helfrich.relax`.
 
@@ -471,10 +476,13 @@ def _running(pid: int) -> bool:
 
 
 def ground_states(records) -> dict:
-    """{(v, Delta a): the record of lowest e} over converged records of a bilayer-coupling sweep
-    (one per grid point, whichever start reached it)."""
+    """{(v, Delta a): the record of lowest e} over the stable converged records of a
+    bilayer-coupling sweep (one per grid point, whichever start reached it): a saddle is never a
+    ground state."""
     best = {}
     for r in records:
+        if _unstable(r):
+            continue
         key = (r["v"], r.get("da"))
         if key not in best or r["e"] < best[key]["e"]:
             best[key] = r
@@ -521,7 +529,7 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
             table += f"| {v:g} | {da:g} | {best['branch']} | {best['e']:.4f} | {gap} | {low} |\n"
     if chart:
         # equilibria, stable or not: a saddle (unstable, drawn open) is a point of the diagram too
-        done = [r for r in rows if r["status"] in DONE_STATUSES + ("saddle",)]
+        done = [r for r in rows if r["status"] in DONE_STATUSES]
         if any(r.get("da") is not None for r in done):  # a bilayer-coupling sweep: the (v, Delta a) plane
             area_difference_chart([(r["v"], r["da"], r["branch"], _unstable(r)) for r in ground_states(done).values()], chart,
                                   title=f"sweep {out.name}: lowest-energy branch found")

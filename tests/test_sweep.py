@@ -296,3 +296,20 @@ def test_area_difference_given_as_an_option_is_part_of_the_point_identity():
     a = S.sweep_points([0.9], settings=S.settings_digest(base, 2, True), area_differences=[1.04])
     b = S.sweep_points([0.9], settings=S.settings_digest(base, 2, True), area_differences=[1.05])
     assert a[0]["id"] != b[0]["id"]
+
+
+def test_points_record_stability_and_saddles_are_kept_and_drawn_open(tmp_path, monkeypatch):
+    """With escape_saddles=False the oblate branch at v = 0.8 (a saddle: one negative eigenvalue,
+    measured -2.5 kappa_b/R0^4 at 642 and 2562 vertices) stays a point of the sweep with status
+    'saddle'; the table says unstable and the phase diagram draws it with an open marker."""
+    recs = S.sweep(tmp_path, [0.8], shapes=("prolate", "oblate"), resolution=3, workers=1, escape_saddles=False)
+    by = {r["shape"]: r for r in recs.values()}
+    assert by["prolate"]["status"] == "converged" and by["prolate"]["stability"]["n_negative"] == 0
+    assert by["oblate"]["status"] == "saddle" and by["oblate"]["stability"]["n_negative"] == 1
+    drawn = []
+    monkeypatch.setattr(S, "phase_diagram_chart", lambda pts, path, title=None: drawn.extend(pts))
+    table = S.sweep_report(tmp_path, chart=str(tmp_path / "phase.png"))
+    assert "unstable (1)" in table and "| stable |" in table
+    assert {(p[2], p[3]) for p in drawn} == {("prolate", False), ("oblate", True)}
+    assert sweep_cli.main([str(tmp_path), "--reduced-volume", "0.8", "--resolution", "3", "--workers", "1",
+                           "--no-escape-saddles"]) == 0  # a saddle is a result, not a failure

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..interrupts import Terminated
 from ..options import RelaxOptions
-from ..sweep import sweep, sweep_report
+from ..sweep import DONE_STATUSES, sweep, sweep_report
 from .common import EXIT_FAILED, EXIT_OK, add_common_arguments, run_command
 
 __all__ = ["main", "build_parser"]
@@ -42,10 +42,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-continuation", action="store_true", help="start every point from its generated shape")
     p.add_argument("--workers", type=int, help="local processes (default: CPU count)")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.1:8786 (needs helfrich[dask])")
-    p.add_argument("--retry-failed", action="store_true", help="rerun points whose status is not converged")
+    p.add_argument("--retry-failed", action="store_true", help="rerun points whose status is not a result (converged or saddle)")
     p.add_argument("--config", help="JSON relaxation options for every point (a helfrich-relax summary or a bare "
                                     "options object); the grid sets kappa_b, H0 and v")
     p.add_argument("--max-iter", type=int, help="relaxation iterations per point (default 2000)")
+    p.add_argument("--no-escape-saddles", action="store_true",
+                   help="follow each branch through its unstable stretches: points at a saddle are kept (status "
+                        "'saddle', drawn open in phase.png) instead of stepping off onto another branch")
     p.add_argument("--report", action="store_true", help="only print the table and write OUT/phase.png")
     add_common_arguments(p)
     return p
@@ -65,6 +68,8 @@ def _run(args) -> int:
         options = RelaxOptions.from_json(args.config) if args.config else RelaxOptions()
         if args.max_iter is not None:
             options = options.replace(max_iter=args.max_iter)
+        if args.no_escape_saddles:
+            options = options.replace(escape_saddles=False)
         if args.ade_modulus is not None:
             if not args.reduced_area_difference0:
                 raise ValueError("--ade-modulus needs --reduced-area-difference0 (the preferred Delta a0 values)")
@@ -78,7 +83,7 @@ def _run(args) -> int:
     else:
         records = {}
     print(sweep_report(args.out, chart=str(Path(args.out) / "phase.png")))
-    failed = sorted(pid for pid, r in records.items() if r.get("status") != "converged")
+    failed = sorted(pid for pid, r in records.items() if r.get("status") not in DONE_STATUSES)
     if failed:
         shown = ", ".join(failed[:5]) + (f" and {len(failed) - 5} more" if len(failed) > 5 else "")
         print(f"{PROG}: {len(failed)} point(s) did not converge: {shown} (see OUT/points/<id>/summary.json; "
