@@ -51,7 +51,11 @@ __all__ = ["StabilityResult", "stability", "NEGATIVE_TOL"]
 NEGATIVE_TOL = 1e-3  # eigenvalues below -NEGATIVE_TOL kappa_b / R0^4 count as unstable
 DENSE_MAX = 200  # vertices up to which the reduced operator is formed as a matrix (n Hessian products)
 ROUND = 5  # LOBPCG iterations between convergence checks of the wanted pairs
-RESIDUAL_TOL = 1e-3  # a converged pair: |K u - lambda M u|_{M^-1} <= RESIDUAL_TOL max(|lambda|, kappa_b / R0^4)
+# a converged pair: relative residual <= RESIDUAL_TOL, so |d lambda| <= |r|^2 / gap ~ 1e-4 lambda. The
+# products' rounding noise sets a floor under LOBPCG's residuals that grows with refinement (4e-4 on
+# a 10242-vertex sphere, with the eigenvalues already fixed to 1e-9 after 3 rounds)
+RESIDUAL_TOL = 1e-2
+STAGNATION = 1e-8  # relative change of the wanted eigenvalues between rounds below which they have converged
 
 
 @dataclass
@@ -192,7 +196,7 @@ class _ReducedProblem:
             return self.solve_dense(k)
         A_op, T_op = self.linear_operators()
         X = np.random.default_rng(seed).standard_normal((self.n, block))
-        iterations = 0
+        iterations, previous = 0, None
         while iterations < maxiter:
             # LOBPCG iterates until every block vector converges, and the block's last vectors (there
             # to speed up the wanted ones) may split a cluster and converge slowly: run it in short
@@ -205,8 +209,12 @@ class _ReducedProblem:
             iterations += max(len(rnorm) - 1, 1)
             order = np.argsort(lam)
             lam, X = lam[order], X[:, order]
-            if np.all(np.asarray(rnorm[-1])[order][:k] <= tol * np.maximum(np.abs(lam[:k]), self.unit)):
+            scale = np.maximum(np.abs(lam[:k]), self.unit)
+            res = np.asarray(rnorm[-1])[order][:k] / scale
+            settled = previous is not None and np.all(np.abs(lam[:k] - previous) <= STAGNATION * scale)
+            if np.all(res <= tol) or (settled and np.all(res <= RESIDUAL_TOL)):
                 break
+            previous = lam[:k].copy()
         return lam[:k], X[:, :k], iterations
 
 
@@ -243,7 +251,8 @@ def stability(mesh, options: RelaxOptions | dict | None = None, *, k: int = 12, 
         LOBPCG tolerance (relative to the scale of the block), iteration limit and the seed of
         its random start.
     relative_step : float
-        Difference step of the Hessian products (:class:`helfrich.hessian.LagrangianHessian`).
+        Difference step of the Hessian products in mean edges (see
+        :class:`helfrich.hessian.LagrangianHessian`).
 
     Returns
     -------
