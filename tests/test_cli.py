@@ -109,6 +109,7 @@ def test_relax_writes_everything(tmp_path, capsys):
     assert src.read_bytes() == before
     text = capsys.readouterr().out
     assert "it     5" in text and "converged" in text
+    assert "stability: stable, lowest eigenvalues" in text
 
 
 def test_max_iterations_then_resume(tmp_path, capsys):

@@ -376,6 +376,12 @@ class _Run:
         logger.info("%s: %s", res.status, res.message)
         logger.info("e = %.6f (check %.6f), v = %.8f, Delta a = %.6f, %d iterations, %.1f s", res.e, res.e_check,
                     res.reduced_volume, res.terms.reduced_area_difference, res.iterations, res.wall_time_s)
+        st = res.stability_summary()
+        if st["checked"]:
+            logger.info("stability: %s, lowest eigenvalues %s kappa_b/R0^4", "stable" if not st["n_negative"] else
+                        f"{st['n_negative']} unstable mode(s)", ", ".join(f"{x:.4g}" for x in st["lowest_reduced"][:3]))
+        else:
+            logger.info("stability: not checked (%s)", st["reason"])
         logger.info("wrote %s, %s, %s", self.out, self.summary_path, history_path)
         for w in res.warnings:
             print(f"{PROG}: warning: {w}", file=sys.stderr)
