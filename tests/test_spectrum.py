@@ -115,3 +115,39 @@ def test_bad_requests_are_refused():
         stability(m, k=0)
     with pytest.raises(ValueError, match="unknown relax option"):
         stability(m, kapa_b=1.0)
+
+
+def test_bilayer_coupling_spectrum_interlaces_the_spontaneous_curvature_one():
+    """An SC equilibrium at H0 is a BC equilibrium at its own Delta a, with the same Lagrangian
+    (lambda_M = 4 kappa_b H0, lambda_A' = lambda_A - 2 kappa_b H0^2; exact for the lumped
+    estimator), and BC restricts the same second variation to the subspace dM . u = 0: by Cauchy
+    interlacing, lambda_i(SC) <= lambda_i(BC) <= lambda_(i+1)(SC). An independent check of the third
+    constraint's projection and multiplier in the Hessian."""
+    kappa_b, H0 = 1.0, 0.5
+    sc = helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=3), reduced_volume=0.85, H0=H0, gtol=1e-6,
+                        stability=False)
+    lam_A, lam_V = sc.multipliers
+    a = stability(sc.mesh, sc.options, k=7, multipliers=sc.multipliers)
+    b = stability(sc.mesh, k=6, reduced_area_difference=sc.terms.reduced_area_difference,
+                  multipliers=(lam_A - 2 * kappa_b * H0**2, lam_V, 4 * kappa_b * H0))
+    assert a.checked and b.checked
+    tol = 1e-4 * a.unit
+    assert np.all(b.eigenvalues >= a.eigenvalues[:6] - tol), (a.eigenvalues, b.eigenvalues)
+    assert np.all(b.eigenvalues <= a.eigenvalues[1:7] + tol), (a.eigenvalues, b.eigenvalues)
+
+
+def test_ade_enters_the_spectrum():
+    """The ADE term's Hessian is part of the products. At Delta a = Delta a0 it is the rank-one
+    16 pi^2 kbar (d Delta a)(d Delta a)^T: no eigenvalue falls, none passes the next one (interlacing),
+    and the modes that change Delta a rise. (Near a sphere dM is nearly parallel to dV, so within
+    the constraints' tangent space Delta a hardly changes: measured, kbar = 2 moves the 12 lowest by
+    7e-4 at most, hence the large kbar.)"""
+    m = helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=3), reduced_volume=0.85, stability=False).mesh
+    da = m.reduced_area_difference
+    soft = stability(m, k=13, ade_modulus=1e-6, reduced_area_difference0=da)
+    stiff = stability(m, k=12, ade_modulus=500.0, reduced_area_difference0=da)
+    assert soft.checked and stiff.checked
+    tol = 1e-4 * soft.unit
+    assert np.all(stiff.eigenvalues >= soft.eigenvalues[:12] - tol)
+    assert np.all(stiff.eigenvalues <= soft.eigenvalues[1:13] + tol)
+    assert np.max(stiff.eigenvalues - soft.eigenvalues[:12]) > 0.1 * soft.unit, (soft.eigenvalues, stiff.eigenvalues)
