@@ -50,6 +50,7 @@ __all__ = ["sweep", "sweep_points", "sweep_report", "classify_shape", "SHAPES"]
 logger = logging.getLogger(__name__)
 
 SHAPES = ("sphere", "prolate", "oblate", "pear")
+BRANCH_STARTS = ("prolate", "oblate", "pear")  # starts that name the branch their chain follows
 # results: a saddle (an unstable equilibrium, kept when escape_saddles=False) is a point of its branch
 DONE_STATUSES = ("converged", "saddle")
 POINT_KEYS = ("shape", "H0", "kappa_b", "v", "da", "da0")  # da: Delta a (bilayer coupling), da0: the ADE's Delta a0
@@ -366,10 +367,15 @@ class _Chain:
         self.index, self.previous = 0, None
 
     def finished(self, record: dict) -> None:
-        """Take a point's record (a finished task's or an earlier run's) and move past it."""
+        """Take a point's record (a finished task's or an earlier run's) and move past it. A point
+        that left its chain's branch (an oblate start that ended prolate) is not carried on: the
+        next point starts afresh from its own generated start."""
         mesh = self.out / "points" / record["id"] / "mesh.vtu"
-        if self.continuation and record["status"] in DONE_STATUSES and mesh.exists():
+        left = record.get("shape") in BRANCH_STARTS and record.get("branch") not in (None, record["shape"])
+        if self.continuation and record["status"] in DONE_STATUSES and mesh.exists() and not left:
             self.previous = str(mesh)
+        elif left:
+            self.previous = None
         self.index += 1
 
     def next_point(self, records: dict) -> dict | None:

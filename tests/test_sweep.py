@@ -313,3 +313,14 @@ def test_points_record_stability_and_saddles_are_kept_and_drawn_open(tmp_path, m
     assert {(p[2], p[3]) for p in drawn} == {("prolate", False), ("oblate", True)}
     assert sweep_cli.main([str(tmp_path), "--reduced-volume", "0.8", "--resolution", "3", "--workers", "1",
                            "--no-escape-saddles"]) == 0  # a saddle is a result, not a failure
+
+
+def test_a_point_that_left_its_branch_is_not_carried_down_the_chain(done):
+    """Continuation never carries another branch's mesh: after an oblate point that ended on
+    another branch (the 162-vertex oblate at v = 0.9 slides onto the prolate), the chain's next
+    point starts from its own oblate start; after one that kept its branch, it warm-starts."""
+    _, recs = done
+    chain = sorted((r for r in recs.values() if r["shape"] == "oblate"), key=lambda r: -r["v"])
+    assert any(r["branch"] != "oblate" for r in chain[:-1])  # the case this test is about occurs
+    for prev, nxt in zip(chain, chain[1:]):
+        assert nxt["warm_start"] == (prev["branch"] == "oblate"), (prev["id"], prev["branch"], nxt["warm_start"])
