@@ -12,10 +12,8 @@ multipliers). At an equilibrium, ``dJ = sum_i lambda_i dc_i`` (the multipliers o
 constraints is ``D . Hess(L) D`` for its tangent D.
 
 Products are central differences of the exact gradient (:func:`helfrich.energy_and_gradient`):
-
-    Hess(L) D ~ (g_L(X + t D) - g_L(X - t D)) / (2 t),  t = s h / max_i |D_i|,
-
-with h the mean edge length and s = 1e-4 by default. The truncation error is
+``Hess(L) D ~ (g_L(X + t D) - g_L(X - t D)) / (2 t)`` with ``t = s h / max_i |D_i|``,
+h the mean edge length and s = 1e-4 by default. The truncation error is
 O(s^2) relative (the energy varies on the scale of an edge), the rounding error
 ~ eps / s: measured on a 2562-vertex sphere, the products at s = 1e-2, 1e-3, 1e-4, 1e-5 differ
 by 3e-5, 3e-7, 3e-9, 3e-9 (relative), so s = 1e-4 leaves about 3e-9. The state and
