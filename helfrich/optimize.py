@@ -587,6 +587,8 @@ class Relaxation:
         go on (returns None) or stop with ``saddle``. Returns the stop (status, message) or None."""
         if not self.options.stability:
             return "converged", message
+        if self_intersections(self.mesh).shape[0]:  # not a membrane: result() reports it, no escape from it
+            return "converged", message
         st = self.stability = self.check_stability()
         if not st.checked or st.n_negative == 0:
             return "converged", message
