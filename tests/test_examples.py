@@ -5,6 +5,8 @@ from pathlib import Path
 
 import pytest
 
+import helfrich
+
 EXAMPLES = Path(__file__).parent.parent / "docs" / "examples"
 
 
@@ -46,3 +48,13 @@ def test_bilayer_coupling(tmp_path, capsys):
     assert sc.converged and bc.converged
     assert abs(bc.e / e_pred - 1) < abs(sc.e - sc.e_check)
     assert (tmp_path / "bc.vtu").exists() and "predicted" in capsys.readouterr().out
+
+
+def test_saddle(tmp_path, capsys):
+    sphere, saddle, escaped = load("saddle").main(tmp_path, resolution=3)
+    assert abs(sphere.eigenvalues[:5].mean() / 24 - 1) < 0.03
+    assert saddle.status == "saddle" and saddle.stability.n_negative >= 1
+    assert escaped.escapes and escaped.energy < saddle.energy
+    assert "unstable_mode" in helfrich.read(tmp_path / "saddle.vtu").point_data
+    text = capsys.readouterr().out
+    assert "exact 24" in text and "without escaping: saddle" in text
