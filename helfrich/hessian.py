@@ -23,6 +23,7 @@ residual of 1e-10, whose noise divided by t would leave 1e-6.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -70,7 +71,8 @@ class LagrangianHessian:
     Attributes
     ----------
     gradient : (n, 3)
-        g_L at X: the residual of the equilibrium (zero at an exact one).
+        g_L at X: the residual of the equilibrium (zero at an exact one); evaluated on first use,
+        like ``constraint_gradients``.
     constraint_gradients : list of (n, 3)
         dc_i at X (empty in penalty mode).
     multipliers : tuple
@@ -86,20 +88,31 @@ class LagrangianHessian:
         if options.penalty:
             t = options.targets(mesh)
             self.penalty_terms = dict(area=t.area, volume=t.volume, c_A=options.c_A, c_V=options.c_V)
-        ev = self._evaluate(mesh.vertices)
-        self.constraint_gradients = self._constraints(ev)
         if options.penalty:
             self.multipliers = ()
         elif multipliers is None:
-            self.multipliers = least_squares_multipliers(ev.gradient, self.constraint_gradients,
+            self.multipliers = least_squares_multipliers(self.base.gradient, self.constraint_gradients,
                                                          vertex_areas(mesh.vertices, mesh.faces))
         else:
             self.multipliers = tuple(float(x) for x in multipliers)
-            if len(self.multipliers) != len(self.constraint_gradients):
-                raise ValueError(f"multipliers must have {len(self.constraint_gradients)} values (one per exact "
+            n_constraints = 3 if self.bc else 2  # area, volume (, M)
+            if len(self.multipliers) != n_constraints:
+                raise ValueError(f"multipliers must have {n_constraints} values (one per exact "
                                  f"constraint), got {len(self.multipliers)}")
-        self.energy = ev.total
-        self.gradient = self._lagrangian_gradient(ev)
+
+    @functools.cached_property
+    def base(self):
+        """The evaluation at X, made on first use: the central differences do not need it, so a
+        Newton step with given multipliers never pays for it."""
+        return self._evaluate(self.mesh.vertices)
+
+    @property
+    def constraint_gradients(self) -> list:
+        return self._constraints(self.base)
+
+    @property
+    def gradient(self) -> np.ndarray:
+        return self._lagrangian_gradient(self.base)
 
     def _evaluate(self, V):
         o = self.options
