@@ -60,7 +60,7 @@ from .remesh import (
     redistribute_tangentially,
 )
 from .solvers import SPDSolver, stiffness_solver_method
-from .spectrum import StabilityResult, stability
+from .spectrum import StabilityResult, natural_unit, stability
 from .validate import finite_number, integer
 
 __all__ = ["RelaxResult", "Relaxation", "relax", "relax_coarse_to_fine", "cross_check_method", "STATUSES", "OPTIMIZERS"]
@@ -576,11 +576,9 @@ class Relaxation:
         run's multipliers; a solver failure becomes an unchecked result, never an exception."""
         try:
             return stability(self.mesh, self.options, k=STABILITY_MODES, multipliers=self.lam)
-        except (SolverError, np.linalg.LinAlgError, ValueError) as exc:
-            return StabilityResult(np.full(0, math.nan), np.zeros((0, self.mesh.n_vertices, 3)),
-                                   np.zeros((0, self.mesh.n_vertices)), 0, False,
-                                   f"the stability computation failed: {exc}", np.zeros(0), tuple(self.lam),
-                                   self.options.kappa_b / self.R0**4)
+        except (SolverError, np.linalg.LinAlgError, ValueError) as exc:  # e.g. a mesh too small for the modes
+            return StabilityResult.unchecked(self.mesh.n_vertices, f"the stability computation failed: {exc}",
+                                             self.lam, natural_unit(self.mesh, self.options.kappa_b))
 
     def second_order(self, it: int, message: str):
         """At a converged mesh: check stability; at a saddle, step along the unstable mode and

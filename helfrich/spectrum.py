@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
@@ -96,21 +96,33 @@ class StabilityResult:
     iterations: int = 0
     gradient_evaluations: int = 0
     wall_time_s: float = 0.0
-    extra: dict = field(default_factory=dict)
+
+    @classmethod
+    def unchecked(cls, n_vertices: int, reason: str, multipliers: tuple, unit: float, *, k: int = 0,
+                  gradient_evaluations: int = 0, wall_time_s: float = 0.0) -> "StabilityResult":
+        """A result that is no verdict (``checked=False``): k NaN eigenvalues, zero modes, ``reason``."""
+        nan = np.full(k, math.nan)
+        return cls(nan, np.zeros((k, n_vertices, 3)), np.zeros((k, n_vertices)), 0, False, reason, nan,
+                   tuple(multipliers), unit, 0, gradient_evaluations, wall_time_s)
 
     @property
     def stable(self) -> bool:
         """Checked and without a negative eigenvalue."""
         return self.checked and self.n_negative == 0
 
-    def to_dict(self, lowest: int | None = None) -> dict:
+    def to_dict(self) -> dict:
         """The summary record: ``{n_negative, lowest, checked, reason, ...}``, JSON-compatible."""
-        vals = self.eigenvalues if lowest is None else self.eigenvalues[:lowest]
+        vals = self.eigenvalues
         return {"checked": bool(self.checked), "n_negative": int(self.n_negative),
                 "lowest": [float(x) for x in vals], "unit": float(self.unit),
                 "lowest_reduced": [float(x / self.unit) for x in vals], "reason": self.reason,
                 "max_residual": float(np.max(self.residuals)) if len(self.residuals) else math.nan,
                 "gradient_evaluations": int(self.gradient_evaluations), "wall_time_s": float(self.wall_time_s)}
+
+
+def natural_unit(mesh, kappa_b: float) -> float:
+    """kappa_b / R0^4 with R0 = sqrt(area / 4 pi): the scale of the eigenvalues."""
+    return kappa_b / math.sqrt(mesh.area / (4 * math.pi)) ** 4
 
 
 class _NormalOperator:
@@ -142,7 +154,7 @@ class _ReducedProblem:
         self.a = lumped_mass(V, topo)
         self.s = np.sqrt(self.a)
         self.R0 = math.sqrt(mesh.area / (4 * math.pi))
-        self.unit = kappa_b / self.R0**4
+        self.unit = natural_unit(mesh, kappa_b)
         self.kappa_b = kappa_b
         self.Y = self._excluded(mesh, hess.constraint_gradients)
         self.B = SPDSolver(stiffness_matrix(V, topo) + mass_matrix(V, topo) / self.R0**2, "direct")
@@ -279,12 +291,14 @@ def stability(mesh, options: RelaxOptions | dict | None = None, *, k: int = 12, 
     tol = finite_number("tol", tol, positive=True)
     maxiter = integer("maxiter", maxiter, minimum=1)
     hess = LagrangianHessian(mesh, opts, multipliers, relative_step)
-    prob = _ReducedProblem(mesh, hess, opts.kappa_b)
-    n, unit = mesh.n_vertices, prob.unit
-    try:
+    n, unit = mesh.n_vertices, natural_unit(mesh, opts.kappa_b)
+    try:  # the gradient at X, the metric's factor and LOBPCG can all fail on a degenerate mesh
+        prob = _ReducedProblem(mesh, hess, opts.kappa_b)
         lam, W, iterations = prob.solve(k, tol, maxiter, seed)
     except (np.linalg.LinAlgError, sla.LinAlgError, ValueError, NotImplementedError, SolverError) as exc:
-        return _failed(n, k, hess, unit, f"the eigensolver failed: {exc}", started)
+        return StabilityResult.unchecked(n, f"the stability computation failed: {exc}", hess.multipliers, unit,
+                                         k=k, gradient_evaluations=hess.evaluations,
+                                         wall_time_s=time.perf_counter() - started)
     W = W / np.linalg.norm(W, axis=0)
     residuals = np.linalg.norm(prob.operator(W) - W * lam, axis=0) / np.maximum(np.abs(lam), unit)
     checked = bool(np.all(np.isfinite(lam)) and np.all(residuals <= RESIDUAL_TOL))
@@ -296,8 +310,3 @@ def stability(mesh, options: RelaxOptions | dict | None = None, *, k: int = 12, 
     return StabilityResult(lam, modes, U, int(np.sum(lam < -NEGATIVE_TOL * unit)), checked, reason, residuals,
                            hess.multipliers, unit, iterations, hess.evaluations, time.perf_counter() - started)
 
-
-def _failed(n, k, hess, unit, reason, started) -> StabilityResult:
-    nan = np.full(k, math.nan)
-    return StabilityResult(nan, np.zeros((k, n, 3)), np.zeros((k, n)), 0, False, reason, nan, hess.multipliers, unit,
-                           0, hess.evaluations, time.perf_counter() - started)

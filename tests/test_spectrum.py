@@ -151,3 +151,17 @@ def test_ade_enters_the_spectrum():
     assert np.all(stiff.eigenvalues >= soft.eigenvalues[:12] - tol)
     assert np.all(stiff.eigenvalues <= soft.eigenvalues[1:13] + tol)
     assert np.max(stiff.eigenvalues - soft.eigenvalues[:12]) > 0.1 * soft.unit, (soft.eigenvalues, stiff.eigenvalues)
+
+
+def test_a_failing_solve_is_an_unchecked_result_not_an_exception(monkeypatch):
+    import helfrich.spectrum as spectrum
+    from helfrich.errors import SolverError
+
+    def broken(*args, **kwargs):
+        raise SolverError("factor is exactly singular")
+
+    monkeypatch.setattr(spectrum, "SPDSolver", broken)
+    r = stability(helfrich.icosphere(3), k=4, multipliers=(0.0, 0.0))
+    assert not r.checked and "factor is exactly singular" in r.reason
+    assert r.eigenvalues.shape == (4,) and np.all(np.isnan(r.eigenvalues))
+    assert r.to_dict()["checked"] is False
