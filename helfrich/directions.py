@@ -120,7 +120,6 @@ class Newton:
 
     def __init__(self):
         self.cg_iterations: list = []
-        self.negative_curvature = 0
 
     def _preconditioner(self, run):
         """r -> T r projected onto the constraints' tangent space, (T - T C (C^T T C)^-1 C^T T) r
@@ -160,7 +159,6 @@ class Newton:
             if dHd <= 1e-14 * float(np.sum(d * d)) * abs(rz0) / max(float(np.sum(z * z)), 1e-300) or not math.isfinite(dHd):
                 # negative curvature (Steihaug): the last positive-curvature iterate, or at the start
                 # the preconditioned gradient (the line search scales it)
-                self.negative_curvature += 1
                 self.cg_iterations.append(j)
                 return p if j else d
             alpha = rz / dHd

@@ -301,6 +301,7 @@ class Relaxation:
         self.lam = (math.nan,) * (3 if self.bc else 2)
         self.stability: StabilityResult | None = None  # of the converged mesh
         self.escapes: list = []
+        self._crossings = None  # (mesh, crossing face pairs) of the last mesh counted
         self.metric, self.metric_it = None, self.it0
         # the sparse factor costs ~n^1.5 against ~n for an iteration: refactor less often on large
         # meshes so that its share stays the same (every 10 iterations up to 40k vertices, 20 at 160k)
@@ -571,6 +572,13 @@ class Relaxation:
 
     # --- second order ----------------------------------------------------------------------------
 
+    def crossing_pairs(self) -> int:
+        """Pairs of crossing faces of the current mesh, counted once per mesh (the second-order
+        check and the result both ask for the converged one)."""
+        if self._crossings is None or self._crossings[0] is not self.mesh:
+            self._crossings = (self.mesh, int(self_intersections(self.mesh).shape[0]))
+        return self._crossings[1]
+
     def check_stability(self) -> StabilityResult:
         """Lowest eigenpairs of the constrained second variation at the current mesh, with the
         run's multipliers; a solver failure becomes an unchecked result, never an exception."""
@@ -585,7 +593,7 @@ class Relaxation:
         go on (returns None) or stop with ``saddle``. Returns the stop (status, message) or None."""
         if not self.options.stability:
             return "converged", message
-        if self_intersections(self.mesh).shape[0]:  # not a membrane: result() reports it, no escape from it
+        if self.crossing_pairs():  # not a membrane: result() reports it, no escape from it
             return "converged", message
         st = self.stability = self.check_stability()
         if not st.checked or st.n_negative == 0:
@@ -707,7 +715,7 @@ class Relaxation:
         except SolverError:  # the cross-check is a diagnostic: its failure must not hide the result
             e_check = math.nan
         q = quality(X)
-        crossings = self_intersections(X).shape[0]
+        crossings = self.crossing_pairs()
         if crossings and status == "converged":  # an equilibrium of a surface that passes through itself
             status, message = "self_intersecting", (f"{message}, but the surface intersects itself ({crossings} pairs of "
                                                     "crossing faces): not an embedded membrane")
