@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
@@ -82,6 +82,10 @@ class StabilityResult:
         The multipliers of the Lagrangian (lambda_A, lambda_V[, lambda_M]), as in RelaxResult.
     unit : float
         kappa_b / R0^4, the natural scale of the eigenvalues.
+    reduced : (k,) float
+        ``eigenvalues / unit``, fixed on creation: dimensionless, so it survives a result's
+        conversion to other length units even where the eigenvalues themselves under- or overflow
+        (a radius of 1e150 makes them 1e-600).
     """
 
     eigenvalues: np.ndarray
@@ -96,6 +100,10 @@ class StabilityResult:
     iterations: int = 0
     gradient_evaluations: int = 0
     wall_time_s: float = 0.0
+    reduced: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        self.reduced = np.asarray(self.eigenvalues) / self.unit
 
     @classmethod
     def unchecked(cls, n_vertices: int, reason: str, multipliers: tuple, unit: float, *, k: int = 0,
@@ -115,7 +123,7 @@ class StabilityResult:
         vals = self.eigenvalues
         return {"checked": bool(self.checked), "n_negative": int(self.n_negative),
                 "lowest": [float(x) for x in vals], "unit": float(self.unit),
-                "lowest_reduced": [float(x / self.unit) for x in vals], "reason": self.reason,
+                "lowest_reduced": [float(x) for x in self.reduced], "reason": self.reason,
                 "max_residual": float(np.max(self.residuals)) if len(self.residuals) else math.nan,
                 "gradient_evaluations": int(self.gradient_evaluations), "wall_time_s": float(self.wall_time_s)}
 

@@ -275,6 +275,13 @@ def test_huge_and_tiny_meshes_relax_like_ordinary_ones(scale):
         assert r.terms.area == pytest.approx(ref.terms.area * scale**2, rel=1e-12)
         assert r.multipliers[0] == pytest.approx(ref.multipliers[0] / scale**2, rel=1e-10)
     assert any("scaled to radius 1" in w for w in r.warnings)
+    # the stability check too: the same spectrum in units of kappa_b / R0^4, eigenvalues scaled by
+    # 1/L^4 where float64 holds them
+    assert r.stability.checked and r.stability.n_negative == ref.stability.n_negative == 0
+    np.testing.assert_allclose(r.stability.to_dict()["lowest_reduced"], ref.stability.to_dict()["lowest_reduced"],
+                               rtol=1e-6)
+    if 1e-60 < scale < 1e60:
+        np.testing.assert_allclose(r.stability.eigenvalues, ref.stability.eigenvalues / scale**4, rtol=1e-6)
 
 
 def _children(pid):
