@@ -428,8 +428,9 @@ def _sweep_locked(out, pts, settings, inputs, grid, resolution, continuation, wo
                 # local workers already said it as the point finished; a Dask worker's log is its own
                 logger.log(logging.INFO if scheduler is not None else logging.DEBUG, "  %s", _point_line(s))
                 chain.finished(s)
+                # after every finished point, even when two finish in the same wait
+                _write_manifest(out, meta, records)
                 submit_next(chain)
-            _write_manifest(out, meta, records)  # after every finished point
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: stop the workers instead of waiting for them
         pool.abort()
         _write_manifest(out, meta, records)
