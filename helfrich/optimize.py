@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .adapt import AdaptReport, adapt, out_of_band, target_edge_lengths
 from .assembly import mass_matrix, stiffness_matrix
 from .constraints import Targets, retract
 from .directions import make_direction
@@ -76,6 +77,10 @@ STALL_GNORM = 0.1
 STALL_ANGLE_DEG = 5.0
 CREASE_DEG = 40.0  # a stalled run on an input with sharper dihedral angles is restarted once ...
 FAIRED_DEG = 30.0  # ... from a smooth stand-in (fairing, for non-star-shaped inputs, stops below this)
+# an adaptive run remeshes when more than this fraction of its edges left the band the size
+# field allows (or triangles degrade); below it, each split or collapse would cost a restart of
+# the optimizer's memory for a change the energy hardly sees
+ADAPT_FRACTION = 0.05
 QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribution on demand)
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
@@ -289,8 +294,12 @@ class Relaxation:
         self.ade = dict(ade_modulus=options.ade_modulus, reduced_area_difference0=options.reduced_area_difference0)
         self.it0 = 0
         self.irregular_input = False
-        X = self._prepare(mesh) if resume is None else self._resume(mesh, resume)
         self.R0 = math.sqrt(targets.area / (4 * math.pi))
+        self.size_field = options.size_field(self.R0) if options.adaptive else None
+        self.adapt_report: AdaptReport | None = None  # of the last remeshing event that changed the mesh
+        self.budget_warned = False
+        self.adapt_interval = self.next_adapt = options.redistribute_every
+        X = self._prepare(mesh) if resume is None else self._resume(mesh, resume)
         self.scale = 8 * math.pi * options.kappa_b
         self.penalty_terms = (dict(area=targets.area, volume=targets.volume, c_A=options.c_A, c_V=options.c_V)
                               if self.penalty else {})
@@ -314,6 +323,9 @@ class Relaxation:
     def _prepare(self, mesh):
         """Scale to the target area; repair poor input triangles."""
         X, opts, targets = mesh, self.options, self.targets
+        if self.size_field is not None:  # resolve the start's curvature before the first step
+            X, rep = adapt(X, opts.size_field(math.sqrt(X.area / (4 * math.pi))))
+            self._note_budget(rep)
         if not self.penalty and not math.isclose(X.area, targets.area, rel_tol=1e-12):
             # reach the target area by a uniform scaling (exact, keeps the shape and v); a homotopy
             # in area and volume together can drive v past 1 and empty the constraint set
@@ -336,12 +348,14 @@ class Relaxation:
         if str(ck["input_sha256"]) != self.input_sha256:
             raise CheckpointError(f"checkpoint '{path}' was written for another input mesh (its SHA-256 of vertices and "
                                   "faces differs): resume with the mesh that run started from, or start afresh")
-        if ck["vertices"].shape != mesh.vertices.shape or ck["faces"].shape != mesh.faces.shape:
+        if not self.options.adaptive and (ck["vertices"].shape != mesh.vertices.shape
+                                          or ck["faces"].shape != mesh.faces.shape):
             raise CheckpointError(f"checkpoint '{path}' belongs to a mesh with other connectivity "
                                   f"({ck['vertices'].shape[0]} vertices, {ck['faces'].shape[0]} faces)")
         self._check_resumed_options(path, json.loads(str(ck["options"])))
         # edge flips may have changed the connectivity on the same vertices
-        X = mesh.with_vertices(ck["vertices"]) if np.array_equal(ck["faces"], mesh.faces) else Mesh(ck["vertices"], ck["faces"])
+        same = ck["faces"].shape == mesh.faces.shape and np.array_equal(ck["faces"], mesh.faces)
+        X = mesh.with_vertices(ck["vertices"]) if same else Mesh(ck["vertices"], ck["faces"])
         self.A_t, self.V_t = float(ck["A_t"]), float(ck["V_t"])
         self.M_t = float(ck["M_t"]) if self.bc and "M_t" in ck else None
         if self.bc and (self.M_t is None or not math.isfinite(self.M_t)):
@@ -533,7 +547,14 @@ class Relaxation:
             it % QUALITY_EVERY == 0 and np.degrees(corner_angles(X.vertices, X.faces).min()) < 10.0))
         if not due:
             return None
-        Xr = redistribute_tangentially(X)
+        size = None
+        if self.size_field is not None:
+            targets = target_edge_lengths(X, self.size_field)
+            poor = quality(X)["min_angle_deg"] < 15.0
+            if poor or (it >= self.next_adapt and out_of_band(X, targets[0]) > ADAPT_FRACTION):
+                return self.adapt(it, targets)
+            size = targets[0]  # the mesh fits its size field: only redistribute, keeping the grading
+        Xr = redistribute_tangentially(X, size=size)
         nflips = 0
         # flips change the lumped energy by up to ~1e-2 (connectivity dependence) and break
         # the symmetry of structured meshes: on good inputs only once triangles degrade
@@ -552,6 +573,43 @@ class Relaxation:
             self.metric = None
         return before
 
+    def adapt(self, it: int, targets=None):
+        """Remesh to the size field (splits, collapses, flips, weighted redistribution) and
+        retract; the run restarts its memory and metric on the new connectivity. Returns the
+        energy before, or None if the mesh was kept."""
+        X = self.mesh
+        Xr, rep = adapt(X, self.size_field, targets=targets)
+        self._note_budget(rep)
+        old_directions, self.directions = self.directions, None  # per vertex: not for a new numbering
+        Xr, res = self.place(Xr)
+        if res > RETRACTION_TOL:
+            logger.debug("remeshing at iteration %d skipped: the retraction did not converge (%.1e)", it, res)
+            self.directions = old_directions
+            return None
+        before = self.objective(self.current)
+        self.mesh, self.current = Xr, self.evaluate(Xr)
+        self._forget()
+        self.metric = None
+        self.adapt_report = rep
+        # each event restarts the optimizer's memory: the next waits twice as long (unless
+        # triangles degrade), so that a run that follows its shape early still converges
+        self.adapt_interval *= 2
+        self.next_adapt = it + self.adapt_interval
+        return before
+
+    def _note_budget(self, rep: AdaptReport) -> None:
+        """Say once when the vertex budget, not the curvature, set the finest edges."""
+        if not rep.budget_limited or self.budget_warned:
+            return
+        self.budget_warned = True
+        o = self.options
+        msg = (f"the vertex budget max_vertices = {o.max_vertices} limited the mesh: the curvature asked for about "
+               f"{rep.needed_vertices} vertices, and the most curved region is resolved at "
+               f"{rep.resolution_angle:.2f} rad per edge instead of edge_angle = {o.edge_angle:g}; raise max_vertices "
+               f"(--max-vertices {int(1.2 * rep.needed_vertices)}) or edge_angle for a coarser target")
+        logger.warning(msg)
+        self.notes.append(msg)
+
     def record(self, it: int, t: float, energy_before_remesh) -> dict:
         """Append this iteration's figures to the history and return them."""
         cur = self.current
@@ -565,7 +623,10 @@ class Relaxation:
             rec["lambda_mean_curvature"] = self.lam[2]
         if self.options.ade_modulus > 0:
             rec["ade"] = cur.terms.ade
-        if it % 10 == 0 or it == self.it0 + 1:
+        if energy_before_remesh is not None and self.adapt_report is not None:
+            rec["remesh"] = self.adapt_report.to_dict()
+            self.adapt_report = None
+        if it % 10 == 0 or it == self.it0 + 1 or "remesh" in rec:
             rec.update(quality(self.mesh))
         self.history.append(rec)
         return rec

@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from .adapt import SizeField
 from .constraints import Targets, resolve_targets
 from .energy import check_ade, check_parameters
 from .estimators import DEFAULT_SMOOTHING, METHODS, get_estimator
@@ -63,6 +64,11 @@ class RelaxOptions:
         ``normal_motion``: move vertices along their normals only; ``redistribute_every``:
         iterations between tangential redistributions (0: never); ``remesh``: Delaunay
         flips and the one restart of a stalled creased start.
+    Adaptive mesh (:mod:`helfrich.adapt`; off by default)
+        ``adaptive``: at the start and at every redistribution, split, collapse and flip
+        edges towards the target length ``edge_angle`` / ``|kappa_max|`` (radians the normal
+        turns per edge), bounded by ``h_min`` and ``h_max`` (in units of R0 = sqrt(A0 / 4 pi))
+        and graded; the vertex count changes during the run, up to ``max_vertices``.
     Second order
         ``stability``: after convergence, compute the lowest eigenvalues of the constrained
         second variation (:func:`helfrich.stability`); ``escape_saddles``: at an unstable
@@ -112,6 +118,11 @@ class RelaxOptions:
     normal_motion: bool = True
     redistribute_every: int = 25
     remesh: bool = True
+    adaptive: bool = False
+    edge_angle: float = 0.1
+    h_min: float = 0.01
+    h_max: float = 0.15
+    max_vertices: int = 20000
     progress_every: int = 0
     checkpoint_every: int = 50
     stability: bool = True
@@ -135,12 +146,12 @@ class RelaxOptions:
                 put(name, float(val))
         for name in ("c_A", "c_V", "gtol", "ftol"):  # gtol = 0 or ftol = 0 switches that criterion off
             put(name, finite_number(name, getattr(self, name), nonnegative=True))
-        for name in ("smoothing", "volume_rate"):
+        for name in ("smoothing", "volume_rate", "edge_angle", "h_min", "h_max"):
             put(name, finite_number(name, getattr(self, name), positive=True))
         for name, low in (("memory", 1), ("max_iter", 0), ("redistribute_every", 0), ("progress_every", 0),
-                          ("checkpoint_every", 1)):
+                          ("checkpoint_every", 1), ("max_vertices", 12)):
             put(name, integer(name, getattr(self, name), minimum=low))
-        for name in ("normal_motion", "remesh", "stability", "escape_saddles"):
+        for name in ("normal_motion", "remesh", "stability", "escape_saddles", "adaptive"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if not isinstance(self.method, str):
@@ -154,6 +165,11 @@ class RelaxOptions:
             raise ValueError("give at most one of volume, volume_fraction and reduced_volume")
         if self.reduced_volume is not None and self.reduced_volume > 1:
             raise ValueError(f"reduced_volume must be in (0, 1] (1 is a sphere), got {self.reduced_volume}")
+        if self.h_min > self.h_max:
+            raise ValueError(f"h_min ({self.h_min:g} R0) must not exceed h_max ({self.h_max:g} R0)")
+        if self.edge_angle > 1.0:
+            raise ValueError(f"edge_angle is the normal's turn per edge in radians, at most 1 (about 6 edges around a "
+                             f"circle); got {self.edge_angle}")
         if self.volume_rate > 0.5:
             raise ValueError(f"volume_rate must be in (0, 0.5], got {self.volume_rate}")
         if self.constraints == "penalty" and self.c_A <= 0 and self.c_V <= 0:
@@ -188,6 +204,11 @@ class RelaxOptions:
         if self.penalty:
             check_parameters(self.kappa_b, self.H0, t.area, t.volume, self.c_A, self.c_V)
         return t
+
+    def size_field(self, R0: float):
+        """The :class:`helfrich.adapt.SizeField` of an adaptive run on a vesicle of radius R0."""
+        return SizeField(edge_angle=self.edge_angle, h_min=self.h_min * R0, h_max=self.h_max * R0,
+                         max_vertices=self.max_vertices)
 
     def with_targets(self, targets: Targets) -> "RelaxOptions":
         """The same options with absolute targets (for restarts and refinement levels, which

@@ -33,15 +33,22 @@ def quality(mesh) -> dict:
     }
 
 
-def redistribute_tangentially(mesh, sweeps: int = 3, rate: float = 0.5):
+def redistribute_tangentially(mesh, sweeps: int = 3, rate: float = 0.5, size=None):
     """Move every vertex towards the area-weighted centroid of its incident faces, within
     its tangent plane, ``sweeps`` times. Normal motion is removed, so the surface changes
-    only at second order in the step while triangles become more regular."""
+    only at second order in the step while triangles become more regular.
+
+    With ``size`` (n,) target edge lengths, each face weighs area / h_f^2 (h_f the mean of
+    its corners'): the fixed point has faces in proportion to the size field instead of equal
+    faces, so an adapted mesh keeps its grading."""
     V = mesh.vertices.copy()
     F = mesh.faces
     n = V.shape[0]
+    inv_h2 = None if size is None else 1.0 / np.asarray(size, dtype=float)[F].mean(axis=1) ** 2
     for _ in range(sweeps):
         _, areas = face_normals_and_areas(V, F)
+        if inv_h2 is not None:
+            areas = areas * inv_h2
         target = sum_at_vertices(F, V[F].mean(axis=1) * areas[:, None], n) / sum_at_vertices(F, areas, n)[:, None]
         u = target - V
         nv = vertex_normals(V, F)

@@ -37,7 +37,8 @@ __all__ = ["main", "build_parser", "options_from_args"]
 logger = logging.getLogger("helfrich.cli")
 
 PROG = "helfrich-relax"
-GENERATORS = ("icosphere", "ellipsoid", "torus", "irregular-icosphere", "irregular-ellipsoid", "irregular-torus")
+GENERATORS = ("icosphere", "ellipsoid", "torus", "irregular-icosphere", "irregular-ellipsoid", "irregular-torus",
+              "stomatocyte", "pear")
 DEFAULTS = RelaxOptions()
 CLI_PROGRESS_EVERY = 25  # the command line reports progress unless -q; the library is silent by default
 
@@ -138,6 +139,16 @@ def _numerics_arguments(p) -> None:
                      help="let vertices move tangentially too (default: along their normals only)")
     num.add_argument("--no-remesh", dest="remesh", action="store_const", const=False,
                      help="no Delaunay flips and no restart of a stalled creased start")
+    num.add_argument("--adaptive", action="store_const", const=True,
+                     help="adaptive mesh: split, collapse and flip edges towards a length that follows the "
+                          "curvature (necks, buds, cups); the vertex count changes during the run")
+    num.add_argument("--edge-angle", type=finite,
+                     help=f"--adaptive: radians the normal may turn along one edge (default {d.edge_angle:g})")
+    num.add_argument("--h-min", type=finite, help=f"--adaptive: shortest target edge, in R0 (default {d.h_min:g})")
+    num.add_argument("--h-max", type=finite, help=f"--adaptive: longest target edge, in R0 (default {d.h_max:g})")
+    num.add_argument("--max-vertices", type=int,
+                     help=f"--adaptive: vertex budget (default {d.max_vertices}); a budget that cannot resolve the "
+                          "curvature is reported with the count it would need")
     num.add_argument("--no-stability", dest="stability", action="store_const", const=False,
                      help="skip the second-order check after convergence (the lowest eigenvalues of the constrained "
                           "Hessian; a few seconds at 2.5k vertices, see docs/stability.md)")
@@ -238,6 +249,10 @@ def _generated(kind: str, args) -> tuple:
         "irregular-icosphere": lambda: g.irregular_icosphere(s, args.radius, args.jitter, args.seed),
         "irregular-ellipsoid": lambda: g.irregular_ellipsoid(*args.axes, resolution=s, jitter=args.jitter, seed=args.seed),
         "irregular-torus": lambda: g.irregular_torus(R, r, s, args.jitter, args.seed),
+        # cup and pear: at the requested reduced volume (else a typical one), edges 0.08 at resolution 4,
+        # halved per resolution step
+        "stomatocyte": lambda: g.stomatocyte(args.reduced_volume or 0.55, edge=0.08 * 2.0 ** (4 - s)),
+        "pear": lambda: g.budded_pear(args.reduced_volume or 0.75, edge=0.08 * 2.0 ** (4 - s)),
     }[kind]
     params = {"generate": kind, "resolution": s, "radius": args.radius, "axes": list(args.axes),
               "radii": list(args.radii), "jitter": args.jitter, "seed": args.seed}

@@ -1,0 +1,210 @@
+"""Adaptive remeshing: size field, splits, collapses, the cup and pear starts, and relax with a
+changing vertex count."""
+
+import math
+
+import numpy as np
+import pytest
+
+import helfrich
+from helfrich.adapt import (
+    COLLAPSE_RATIO,
+    SPLIT_RATIO,
+    SizeField,
+    adapt,
+    collapse_short_edges,
+    out_of_band,
+    split_long_edges,
+    target_edge_lengths,
+    vertex_curvature,
+)
+from helfrich.generators import budded_pear, stomatocyte, surface_of_revolution
+from helfrich.geometry import corner_angles, edge_lengths, face_normals_and_areas
+from helfrich.intersections import self_intersections
+from helfrich.testing import energy_monotone
+
+
+def _outward(mesh):
+    """Every face normal points away from the origin (a star-shaped mesh with no fold)."""
+    n, _ = face_normals_and_areas(mesh.vertices, mesh.faces)
+    return np.all(np.einsum("ij,ij->i", n, mesh.vertices[mesh.faces].mean(axis=1)) > 0)
+
+
+def test_vertex_curvature_is_one_over_radius_on_a_sphere():
+    """|theta| / (circumcentre distance) on an icosphere of radius 2 is 1/2 up to O(h^2):
+    1.5 % at 162 vertices, and the error falls about 4-fold per subdivision (rate 2)."""
+    err = [np.abs(vertex_curvature(helfrich.icosphere(s, radius=2.0)) / 0.5 - 1).max() for s in (2, 3, 4)]
+    assert err[0] < 0.02
+    assert all(a / b > 3.5 for a, b in zip(err, err[1:]))
+
+
+def test_target_lengths_follow_curvature_are_clipped_and_graded():
+    m = helfrich.ellipsoid(1, 1, 0.3, resolution=4)  # rim curvature a / c^2 = 11, poles c / a^2 = 0.3
+    size = SizeField(edge_angle=0.2, h_min=0.03, h_max=0.2, grading=1.3)
+    h, needed, limited = target_edge_lengths(m, size)
+    assert h.min() >= 0.03 - 1e-15 and h.max() <= 0.2 + 1e-15
+    rim, pole = np.abs(m.vertices[:, 2]) < 0.02, np.abs(m.vertices[:, 2]) > 0.299
+    assert h[rim].max() < 0.05 and np.all(h[pole] == 0.2)
+    i, j = m.topology.edges.T
+    assert np.all(h[i] <= 1.3 * h[j] * (1 + 1e-12)) and np.all(h[j] <= 1.3 * h[i] * (1 + 1e-12))
+    assert not limited and needed > m.n_vertices / 10
+
+
+def test_budget_scales_the_field_up():
+    m = helfrich.icosphere(4)
+    free, n_free, _ = target_edge_lengths(m, SizeField(edge_angle=0.05, h_min=0.01, h_max=0.2))
+    h, needed, limited = target_edge_lengths(m, SizeField(edge_angle=0.05, h_min=0.01, h_max=0.2, max_vertices=800))
+    assert limited and needed == n_free > 800
+    assert np.all(h > free)
+    fine, rep = adapt(m, SizeField(edge_angle=0.05, h_min=0.01, h_max=0.2, max_vertices=800))
+    assert rep.budget_limited and 500 < fine.n_vertices < 1.3 * 800
+
+
+def test_splits_put_new_vertices_on_the_sphere_and_keep_orientation():
+    m = helfrich.icosphere(2)  # edges ~0.25
+    h = np.full(m.n_vertices, 0.08)
+    fine, h2, n = split_long_edges(m, h)
+    L = edge_lengths(fine.vertices, fine.topology.edges)
+    assert n > 0 and fine.n_vertices == m.n_vertices + n and h2.shape == (fine.n_vertices,)
+    assert L.max() <= SPLIT_RATIO * 0.08 * 1.05  # the passes stop when none is left (tolerance: max_passes)
+    # the curved midpoint lies on the circle arc the end points' normals define: the first
+    # generation is on the sphere up to O(L^4), later ones use interpolated normals; all are at
+    # least 3x closer than the first chords' midpoints (sagitta L^2 / 8 = 7.8e-3 for L = 0.25)
+    assert np.abs(np.linalg.norm(fine.vertices, axis=1) - 1).max() < 7.8e-3 / 3
+    assert fine.volume > 0 and fine.topology.euler_characteristic == 2 and _outward(fine)
+
+
+def test_collapses_coarsen_and_never_fold():
+    m = helfrich.irregular_icosphere(4, seed=3)  # 2562 vertices, edges ~0.08
+    h = np.full(m.n_vertices, 0.2)
+    coarse, h2, n = collapse_short_edges(m, h)
+    assert n > 1000 and coarse.n_vertices == m.n_vertices - n and h2.shape == (coarse.n_vertices,)
+    assert coarse.topology.euler_characteristic == 2 and _outward(coarse)
+    assert np.abs(np.linalg.norm(coarse.vertices, axis=1) - 1).max() < 5e-3
+    # no collapse made an edge the next split would cut again
+    i, j = coarse.topology.edges.T
+    assert edge_lengths(coarse.vertices, coarse.topology.edges).max() <= SPLIT_RATIO * 0.2 * (1 + 1e-12)
+
+
+def test_adapt_fits_the_band_on_a_cup():
+    """The stomatocyte start: after one call at most ~3 % of edges lie outside [4/5, 4/3] of
+    their targets, no triangle below 20 degrees, still a closed embedded sphere, and the neck
+    (curvature ~ 1/lip = 12.5) gets edges near h_min."""
+    m = stomatocyte(0.55)
+    R0 = math.sqrt(m.area / (4 * math.pi))
+    size = SizeField(edge_angle=0.1, h_min=0.01 * R0, h_max=0.15 * R0)
+    a, rep = adapt(m, size)
+    h, _, _ = target_edge_lengths(a, size)
+    assert out_of_band(a, h) <= 0.035
+    assert np.degrees(corner_angles(a.vertices, a.faces).min()) > 20
+    assert a.topology.euler_characteristic == 2 and self_intersections(a).shape[0] == 0
+    assert rep.splits > 0 and rep.collapses > 0 and rep.n_vertices == a.n_vertices
+    assert abs(a.reduced_volume - m.reduced_volume) < 2e-3  # splits on the smooth surface keep v
+    L = edge_lengths(a.vertices, a.topology.edges)
+    assert L.min() < 2 * COLLAPSE_RATIO * 0.01 * R0 and L.max() > 0.1 * R0
+
+
+def test_neck_circumference_has_many_edges():
+    """At the cup's neck (radius 0.15) the adapted mesh has far more than 10 edges around."""
+    a, _ = adapt(stomatocyte(0.55), SizeField(edge_angle=0.1, h_min=0.01, h_max=0.15))
+    X = a.vertices
+    r = np.hypot(X[:, 0], X[:, 1])
+    z_neck = X[np.argmin(np.where(X[:, 2] > 0.5, r, np.inf)), 2]
+    band = np.abs(X[:, 2] - z_neck) < 0.01
+    assert np.unique(np.round(np.arctan2(X[band, 1], X[band, 0]), 2)).size > 20
+
+
+@pytest.mark.parametrize("v", [0.5, 0.55, 0.6, 0.7])
+def test_stomatocyte_start_has_the_requested_shape(v):
+    m = stomatocyte(v)
+    assert abs(m.reduced_volume - v) < 0.015  # the lip, not counted by the two-sphere formula
+    assert np.degrees(corner_angles(m.vertices, m.faces).min()) > 25
+    assert self_intersections(m).shape[0] == 0 and m.topology.euler_characteristic == 2
+    assert m.volume > 0
+
+
+def test_budded_pear_start():
+    m = budded_pear(0.75)
+    assert abs(m.reduced_volume - 0.75) < 0.02 and m.volume > 0
+    assert self_intersections(m).shape[0] == 0 and np.degrees(corner_angles(m.vertices, m.faces).min()) > 25
+    with pytest.raises(ValueError, match="0.71 <= reduced_volume"):
+        budded_pear(0.6)
+
+
+def test_surface_of_revolution_of_a_circle_is_a_sphere():
+    t = np.linspace(-np.pi / 2, np.pi / 2, 2001)
+    r, z = np.cos(t), np.sin(t)
+    r[0] = r[-1] = 0.0
+    m = surface_of_revolution(r, z, edge=0.05)
+    assert abs(m.area / (4 * np.pi) - 1) < 2e-3 and abs(m.volume / (4 / 3 * np.pi) - 1) < 3e-3
+    assert np.allclose(np.linalg.norm(m.vertices, axis=1), 1, atol=1e-6)
+    with pytest.raises(ValueError, match="r = 0"):
+        surface_of_revolution(r + 0.1, z)
+
+
+# --- relax with an adaptive mesh ------------------------------------------------------------------
+
+COARSE = dict(adaptive=True, edge_angle=0.3, h_max=0.35, stability=False)
+
+
+@pytest.fixture(scope="module")
+def adaptive_prolate():
+    """An adaptive relaxation to v = 0.85 from a coarse 162-vertex sphere (~650 vertices, 30 s)."""
+    return helfrich.relax(helfrich.icosphere(2), reduced_volume=0.85, max_iter=1500, **COARSE)
+
+
+@pytest.mark.slow
+def test_adaptive_relax_converges_on_a_new_mesh(adaptive_prolate):
+    r = adaptive_prolate
+    assert r.status == "converged", r.message
+    assert r.mesh.n_vertices > 3 * 162
+    assert abs(r.reduced_volume - 0.85) < 1e-6
+    # Seifert's prolate at v = 0.85: e = 1.286 (read off the published figure, +-0.01)
+    assert abs(r.e - 1.286) < 0.015
+    events = [h for h in r.history if "remesh" in h]
+    assert events and all(h["energy_before_redistribution"] is not None for h in events)
+    assert all(h["remesh"]["n_vertices"] > 0 for h in events)
+    # events wait twice as long each time, so that the run converges on its last mesh
+    gaps = np.diff([h["iteration"] for h in events])
+    assert np.all(gaps[1:] >= 2 * gaps[:-1] - 1) if gaps.size > 1 else True
+    assert energy_monotone(r.history)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known (issue 11): the finer adaptive run (edge_angle 0.2, ~1500 vertices) "
+                   "reaches max_iter = 1500 unconverged (e 1.28518, dual gradient ~1e-3): L-BFGS in the H1 metric "
+                   "converges slowly on graded meshes, so there is no converged discretisation reference yet")
+def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_error(adaptive_prolate):
+    """Remesh the converged prolate to another size field and relax again (fixed mesh): e moves
+    by less than the discretisation error, measured as the distance to the same adaptive run at
+    a finer size field (edge_angle 0.2: 1.285 against 1.2845, 7e-4)."""
+    r = adaptive_prolate
+    other, _ = adapt(r.mesh, SizeField(edge_angle=0.25, h_min=0.01, h_max=0.3))
+    assert other.n_vertices != r.mesh.n_vertices
+    again = helfrich.relax(other, reduced_volume=0.85, max_iter=600, stability=False)
+    fine = helfrich.relax(helfrich.icosphere(2), reduced_volume=0.85, max_iter=1500,
+                          **{**COARSE, "edge_angle": 0.2, "h_max": 0.25})
+    assert fine.status == "converged", fine.message
+    discretisation = abs(r.e - fine.e)
+    assert 0 < abs(again.e - r.e) < discretisation
+
+
+@pytest.mark.slow
+def test_adaptive_checkpoint_resumes_on_the_changed_mesh(tmp_path):
+    ck = tmp_path / "run.npz"
+    start = helfrich.icosphere(2)
+    first = helfrich.relax(start, reduced_volume=0.95, max_iter=40, checkpoint=ck, **COARSE)
+    assert first.mesh.n_vertices != start.n_vertices
+    resumed = helfrich.relax(start, reduced_volume=0.95, max_iter=20, resume=ck, **COARSE)
+    # the run goes on from the checkpoint's mesh (another vertex count than the input's)
+    assert resumed.history[:40] == first.history
+    assert resumed.history[40]["iteration"] == 41 and len(resumed.history) == 60
+    assert resumed.history[40]["energy"] <= first.history[-1]["energy"] * (1 + 1e-12)
+
+
+def test_budget_too_small_is_reported():
+    r = helfrich.relax(stomatocyte(0.6), reduced_volume=0.6, adaptive=True, max_vertices=1500, max_iter=30,
+                       stability=False)
+    assert any("max_vertices = 1500" in w and "--max-vertices" in w for w in r.warnings)
+    assert r.mesh.n_vertices < 1.3 * 1500
+    assert np.degrees(corner_angles(r.mesh.vertices, r.mesh.faces).min()) > 5
