@@ -24,6 +24,9 @@ __all__ = [
     "irregular_torus",
     "icosphere_subdivisions_for",
     "branch_start",
+    "surface_of_revolution",
+    "stomatocyte",
+    "budded_pear",
     "reference_surface",
 ]
 
@@ -239,6 +242,150 @@ def irregular_torus(R: float = 3.0, r: float = 1.0, resolution=32, jitter: float
     return Mesh(_jitter(place, P, step, normal_of, F, rng), F)
 
 
+def surface_of_revolution(r, z, edge: float = 0.08) -> Mesh:
+    """The closed surface swept by the profile (r(s), z(s)) about the z axis, meshed in rings:
+    rings every ``edge`` of arc length, each with round(2 pi r / edge) vertices (at least 3),
+    alternate rings turned by half a segment, neighbouring rings zipped by angle, a fan at
+    each pole. Edges are about ``edge`` long everywhere, so necks and cups are sampled as
+    finely as the rest (a conformal or equal-area map of a sphere is not: behind a neck of
+    radius 0.15 it leaves a few vertices for a whole inner sphere, or slivers).
+
+    Parameters
+    ----------
+    r, z : (k,) array_like
+        The profile sampled densely from one pole to the other: r = 0 exactly at both ends
+        and r > 0 in between. It may fold back in z (a cup).
+    edge : float
+        Target edge length, in the profile's units.
+
+    Faces are oriented outwards (:class:`helfrich.Mesh` fixes the global orientation).
+    """
+    r, z = np.asarray(r, dtype=float), np.asarray(z, dtype=float)
+    if r.ndim != 1 or r.shape != z.shape or r.size < 8 or r[0] != 0 or r[-1] != 0 or np.any(r[1:-1] <= 0):
+        raise ValueError("the profile must be two 1-D arrays of the same length (at least 8 samples), with r = 0 "
+                         "at both ends and r > 0 in between")
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(r), np.diff(z)))])
+    if not (edge > 0 and 4 * edge < s[-1]):
+        raise ValueError(f"edge must be positive and well below the profile's length {s[-1]:.3g}, got {edge!r}")
+    n_rings = max(int(round(s[-1] / edge)) - 1, 2)
+    sk = np.linspace(0.0, s[-1], n_rings + 2)[1:-1]
+    rk, zk = np.interp(sk, s, r), np.interp(sk, s, z)
+    counts = np.maximum(np.round(2 * np.pi * rk / edge).astype(np.int64), 3)
+    start = np.concatenate([[1], 1 + np.cumsum(counts)])  # vertex 0: first pole; rings; last vertex: other pole
+    ring = np.repeat(np.arange(n_rings), counts)
+    local = np.arange(counts.sum()) - (start[ring] - 1)
+    phi = 2 * np.pi * (local + 0.5 * (ring % 2)) / counts[ring]
+    V = np.concatenate([[[0.0, 0.0, z[0]]], np.stack([rk[ring] * np.cos(phi), rk[ring] * np.sin(phi), zk[ring]], 1),
+                        [[0.0, 0.0, z[-1]]]])
+    last = V.shape[0] - 1
+    faces = [_fan(0, start[0], counts[0], reverse=True)]
+    faces += [_zip_rings(start[k], counts[k], start[k + 1], counts[k + 1], 0.5 * (k % 2), 0.5 * ((k + 1) % 2))
+              for k in range(n_rings - 1)]
+    faces.append(_fan(last, start[-2], counts[-1], reverse=False))
+    return Mesh(V, np.concatenate(faces))
+
+
+def _fan(pole, first, n, reverse):
+    i = first + np.arange(n)
+    j = first + (np.arange(n) + 1) % n
+    p = np.full(n, pole)
+    return np.stack([p, j, i] if reverse else [i, j, p], axis=1)
+
+
+def _zip_rings(a0, na, b0, nb, oa, ob):
+    """Triangles between ring A (na vertices from index a0, angles 2 pi (i + oa) / na) and the
+    ring B above it: walk both rings by increasing angle; each step forward on A makes
+    (a_i, a_i+1, b_j), each step on B makes (a_i, b_j+1, b_j), so neighbours share edges in
+    opposite directions."""
+    ta = 2 * np.pi * (np.arange(1, na + 1) + oa) / na  # the next A vertex of each A step
+    tb = 2 * np.pi * (np.arange(1, nb + 1) + ob) / nb
+    # both rings start at their first vertex; the one that starts later in angle is advanced
+    # first, so that each step's triangle spans the smallest angular gap
+    is_a = np.concatenate([np.ones(na, bool), np.zeros(nb, bool)])
+    order = np.argsort(np.concatenate([ta, tb]), kind="stable")
+    is_a = is_a[order]
+    ia = np.cumsum(is_a) - is_a  # A steps done before this one
+    ib = np.cumsum(~is_a) - ~is_a
+    ai, an = a0 + ia % na, a0 + (ia + 1) % na
+    bj, bn = b0 + ib % nb, b0 + (ib + 1) % nb
+    return np.where(is_a[:, None], np.stack([ai, an, bj], 1), np.stack([ai, bn, bj], 1))
+
+
+def _arc(center, radius, a0, a1, n):
+    t = np.linspace(a0, a1, n)
+    return center[0] + radius * np.cos(t), center[1] + radius * np.sin(t)
+
+
+def _profile(pieces):
+    """Concatenate (r, z) pieces, dropping each piece's first point (the previous one's last)."""
+    r = np.concatenate([pieces[0][0]] + [p[0][1:] for p in pieces[1:]])
+    z = np.concatenate([pieces[0][1]] + [p[1][1:] for p in pieces[1:]])
+    r[0] = r[-1] = 0.0
+    return np.maximum(r, 0.0), z
+
+
+def stomatocyte(reduced_volume: float = 0.55, edge: float = 0.08, neck: float = 0.15, lip: float = 0.08) -> Mesh:
+    """A cup: a unit sphere with a spherical invagination open to the outside through a neck at
+    the top (a stomatocyte start), meshed by :func:`surface_of_revolution`.
+
+    The profile is three circle arcs, tangent where they meet: the outer sphere (radius 1), a lip
+    of radius ``lip`` whose innermost point is at radius ``neck`` from the axis, and the inner
+    sphere (radius r_i) hanging from the lip. r_i is chosen so that the two nested spheres alone
+    have the requested reduced volume, (1 - r_i^3) / (1 + r_i^2)^(3/2) = v; the lip moves v by
+    about 0.01, which a relaxation's volume homotopy absorbs. Needs 0.2 <= v <= 0.85.
+    """
+    v = float(reduced_volume)
+    if not 0.2 <= v <= 0.85:
+        raise ValueError(f"a stomatocyte start needs 0.2 <= reduced_volume <= 0.85, got {reduced_volume}")
+    ri = _solve_monotone(lambda x: (1 - x**3) / (1 + x**2) ** 1.5 - v, 0.0, 0.95)
+    rho, x = lip, neck + lip
+    cz = math.sqrt((1 - rho) ** 2 - x**2)  # lip centre: inside the unit sphere, tangent to it
+    zc = cz - math.sqrt((ri + rho) ** 2 - x**2)  # inner centre: tangent to the lip from inside
+    a_out = math.atan2(cz, x)  # direction of the lip centre seen from the origin
+    a_in = math.atan2(cz - zc, x)  # ... and from the inner centre
+    n = 1500
+    outer = _arc((0.0, 0.0), 1.0, -0.5 * np.pi, a_out, n)
+    lip_arc = _arc((x, cz), rho, a_out, a_in + np.pi, n)  # over the top and down into the cup
+    inner = _arc((0.0, zc), ri, a_in, -0.5 * np.pi, n)
+    r, z = _profile([outer, lip_arc, inner])
+    return surface_of_revolution(r, z, edge)
+
+
+def budded_pear(reduced_volume: float = 0.75, edge: float = 0.08, neck: float = 0.2, lip: float = 0.1) -> Mesh:
+    """Two spheres, radius 1 and r_2 <= 1, joined by a neck of radius ``neck`` (a concave lip of
+    radius ``lip`` tangent to both): a pear or budded start, meshed by
+    :func:`surface_of_revolution`. r_2 is chosen so that the two spheres alone have the
+    requested reduced volume, (1 + r_2^3) / (1 + r_2^2)^(3/2) = v; needs 0.71 <= v <= 0.99."""
+    v = float(reduced_volume)
+    if not 0.71 <= v <= 0.99:
+        raise ValueError(f"a budded-pear start needs 0.71 <= reduced_volume <= 0.99 (two equal spheres have "
+                         f"v = 0.707), got {reduced_volume}")
+    r2 = _solve_monotone(lambda x: v - (1 + x**3) / (1 + x**2) ** 1.5, 0.0, 1.0)
+    rho, x = lip, neck + lip
+    cz = math.sqrt((1 + rho) ** 2 - x**2)  # lip centre: outside the big sphere, tangent to it
+    z2 = cz + math.sqrt((r2 + rho) ** 2 - x**2)  # small sphere's centre above the lip
+    a1 = math.atan2(cz, x)
+    a2 = math.atan2(cz - z2, x)
+    n = 1500
+    big = _arc((0.0, 0.0), 1.0, -0.5 * np.pi, a1, n)
+    lip_arc = _arc((x, cz), rho, a1 + np.pi, a2 + np.pi, n)  # the concave side: facing the axis
+    small = _arc((0.0, z2), r2, a2, 0.5 * np.pi, n)
+    r, z = _profile([big, lip_arc, small])
+    return surface_of_revolution(r, z, edge)
+
+
+def _solve_monotone(f, lo, hi, iterations: int = 80) -> float:
+    """Root of a function of one variable that changes sign on [lo, hi], by bisection."""
+    flo = f(lo)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if (f(mid) > 0) == (flo > 0):
+            lo, flo = mid, f(mid)
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
 def branch_start(family: str, reduced_volume: float, resolution: int = 3) -> Mesh:
     """A starting shape for relaxing to ``reduced_volume`` on a given branch.
 
@@ -248,6 +395,7 @@ def branch_start(family: str, reduced_volume: float, resolution: int = 3) -> Mes
     (1, 1, 0.35) start at 642 vertices; this one stays oblate there. ``"pear"``: the prolate start
     with its upper half stretched 1.4-fold along z, up-down asymmetric (a symmetric start cannot
     break its symmetry by descent, so pear-shaped equilibria of the bilayer-coupling model need one).
+    ``"stomatocyte"``: :func:`stomatocyte` at the target (clipped to [0.2, 0.85]).
     """
     if family == "sphere":
         return icosphere(resolution)
@@ -255,12 +403,14 @@ def branch_start(family: str, reduced_volume: float, resolution: int = 3) -> Mes
         return ellipsoid(1, 1, 1.0 + 1.3 * max(1 - reduced_volume, 0.05) / 0.2, resolution=resolution)
     if family == "oblate":
         return ellipsoid(1, 1, max(0.3, reduced_volume - 0.35), resolution=resolution)
+    if family == "stomatocyte":  # a cup at the target volume; edges 0.16 at resolution 3 (~650 vertices)
+        return stomatocyte(min(max(reduced_volume, 0.2), 0.85), edge=0.08 * 2.0 ** (4 - resolution))
     if family == "pear":
         m = branch_start("prolate", reduced_volume, resolution)
         V = m.vertices.copy()
         V[:, 2] *= np.where(V[:, 2] > 0, 1.4, 1.0)
         return m.with_vertices(V)
-    raise ValueError(f"unknown shape family {family!r}; use sphere, prolate, oblate or pear")
+    raise ValueError(f"unknown shape family {family!r}; use sphere, prolate, oblate, stomatocyte or pear")
 
 
 def reference_surface(family: str, n_vertices: int, irregular: bool = False, seed: int = 0) -> Mesh:

@@ -49,8 +49,8 @@ __all__ = ["sweep", "sweep_points", "sweep_report", "classify_shape", "SHAPES"]
 
 logger = logging.getLogger(__name__)
 
-SHAPES = ("sphere", "prolate", "oblate", "pear")
-BRANCH_STARTS = ("prolate", "oblate", "pear")  # starts that name the branch their chain follows
+SHAPES = ("sphere", "prolate", "oblate", "stomatocyte", "pear")
+BRANCH_STARTS = ("prolate", "oblate", "stomatocyte", "pear")  # starts that name the branch their chain follows
 # results: a saddle (an unstable equilibrium, kept when escape_saddles=False) is a point of its branch
 DONE_STATUSES = ("converged", "saddle")
 POINT_KEYS = ("shape", "H0", "kappa_b", "v", "da", "da0")  # da: Delta a (bilayer coupling), da0: the ADE's Delta a0
@@ -67,7 +67,8 @@ PEAR_SKEW = 0.15  # |skewness| of the vertices along the long axis above which a
 
 def classify_shape(mesh, H) -> str:
     """Branch of a relaxed shape from its principal axes (a0 <= a1 <= a2 = 1) and H:
-    "stomatocyte" (a region of negative H covering over 20 % of the area, up-down asymmetric),
+    "stomatocyte" (a region of negative H covering over 20 % of the area, asymmetric along one
+    principal axis: skewness above 0.15),
     "sphere", "pear" (prolate, asymmetric along its long axis: skewness above 0.15), "prolate"
     (two short axes alike) or "oblate" (two long axes alike).
 
@@ -86,7 +87,8 @@ def classify_shape(mesh, H) -> str:
         z = X @ evecs[:, axis]
         return abs(np.mean(z**3)) / max(np.mean(z**2) ** 1.5, 1e-300)
 
-    if A[H < 0].sum() > 0.2 * A.sum() and skew(0) > 0.3:
+    # a cup is nearly round outside: its symmetry axis need not be the shortest principal axis
+    if A[H < 0].sum() > 0.2 * A.sum() and max(skew(k) for k in range(3)) > PEAR_SKEW:
         return "stomatocyte"
     if a[0] > 0.97:
         return "sphere"

@@ -36,6 +36,19 @@ def test_generate(tmp_path):
     assert s["input"]["generate"] == "torus"
 
 
+def test_generate_stomatocyte_adaptive(tmp_path):
+    """--generate stomatocyte builds the cup at the requested v; --adaptive remeshes it before the
+    first step (more vertices than the start's ~2500 at resolution 4)."""
+    out = tmp_path / "cup.vtu"
+    argv = ["--generate", "stomatocyte", "--reduced-volume", "0.6", "--adaptive", "--max-vertices", "6000",
+            "--max-iter", "2", "--no-stability", "-o", str(out), "-q"]
+    assert main(argv) in (0, 1)
+    s = json.loads(out.with_suffix(".json").read_text())
+    assert s["input"]["generate"] == "stomatocyte" and s["options"]["adaptive"] is True
+    assert s["reduced_volume"] == pytest.approx(0.6, abs=0.01)
+    assert 2600 < helfrich.read(out).n_vertices <= 1.3 * 6000
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [

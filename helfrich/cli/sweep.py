@@ -37,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reduced-area-difference0", type=_floats,
                    help="comma-separated Delta a0 values of the ADE term (a grid axis; needs --ade-modulus)")
     p.add_argument("--ade-modulus", type=float, help="ADE modulus kbar >= 0 of every point (energy units)")
-    p.add_argument("--shapes", default="prolate,oblate", help="comma-separated: sphere, prolate, oblate, pear or mesh files")
+    p.add_argument("--shapes", default="prolate,oblate", help="comma-separated: sphere, prolate, oblate, stomatocyte, pear or mesh files")
     p.add_argument("--resolution", type=int, default=3, help="icosphere level of generated starts (default 3)")
     p.add_argument("--no-continuation", action="store_true", help="start every point from its generated shape")
     p.add_argument("--workers", type=int, help="local processes (default: CPU count)")
