@@ -119,7 +119,7 @@ def test_bad_grids():
         S.sweep("unused", [1.2])
     with pytest.raises(ValueError, match="kappa_b must be > 0"):
         S.sweep("unused", [0.8], kappa_bs=[-1.0])
-    with pytest.raises(ValueError, match="neither one of sphere, prolate, oblate, pear nor a mesh file"):
+    with pytest.raises(ValueError, match="neither one of sphere, prolate, oblate, stomatocyte, pear nor a mesh file"):
         S.sweep("unused", [0.8], shapes=["cube"])
     assert not os.path.exists("unused")
 
