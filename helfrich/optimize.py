@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .adapt import AdaptReport, adapt, out_of_band, target_edge_lengths
+from .branches import classify_shape, find_neck, limit_energy
 from .assembly import mass_matrix, stiffness_matrix
 from .constraints import Targets, retract
 from .directions import make_direction
@@ -68,7 +69,7 @@ __all__ = ["RelaxResult", "Relaxation", "relax", "relax_coarse_to_fine", "cross_
 
 logger = logging.getLogger(__name__)
 
-STATUSES = ("converged", "saddle", "max_iterations", "stalled", "line_search_failed", "non_finite", "mesh_degenerate",
+STATUSES = ("converged", "saddle", "budded", "max_iterations", "stalled", "line_search_failed", "non_finite", "mesh_degenerate",
             "self_intersecting", "solver_failed", "interrupted")
 # an energy that stops changing with a dual gradient norm above STALL_GNORM on triangles that
 # have collapsed below STALL_ANGLE_DEG has stalled (a fine mesh of an irregular start can keep a
@@ -81,6 +82,7 @@ FAIRED_DEG = 30.0  # ... from a smooth stand-in (fairing, for non-star-shaped in
 # field allows (or triangles degrade); below it, each split or collapse would cost a restart of
 # the optimizer's memory for a change the energy hardly sees
 ADAPT_FRACTION = 0.05
+NECK_RESOLUTION = 3  # a neck narrower than this many h_min is closed: the run ends "budded"
 QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribution on demand)
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
@@ -102,7 +104,10 @@ class RelaxResult:
     gradient is still large: a degenerate mesh or a crease), ``line_search_failed``,
     ``non_finite``, ``mesh_degenerate``, ``self_intersecting`` (it would have converged, but the
     surface passes through itself), ``solver_failed`` (a linear solve failed; the message says
-    which), ``interrupted``. ``history`` has one dict per iteration.
+    which), ``budded`` (an adaptive run's neck closed below what the mesh resolves: ``neck``
+    holds its radius, position, compartments and limit-shape energy), ``interrupted``.
+    ``history`` has one dict per iteration. ``branch`` names the shape reached, classified from
+    the shape (:func:`helfrich.branches.classify_shape`).
     """
 
     mesh: object
@@ -143,6 +148,15 @@ class RelaxResult:
     """Lowest eigenvalues of the constrained second variation at the final mesh (computed when the
     run converged and ``options.stability``; None otherwise)."""
     escapes: list = field(default_factory=list)
+    neck: dict | None = None
+    """Of a ``budded`` run: ``radius``, ``centre``, ``axis``, ``compartments`` (area and volume of
+    each side), ``limit_e`` (two spheres with the same area and volume, e = sum of (1 - H0 R)^2)
+    and ``e_over_limit`` (e / limit_e - 1). None otherwise."""
+
+    @property
+    def branch(self) -> str:
+        """The branch of the final shape: sphere, prolate, oblate, stomatocyte, pear, budded."""
+        return "budded" if self.status == "budded" else classify_shape(self.mesh, self.H)
     """One record per step taken along an unstable mode (energy before and after, eigenvalue)."""
 
     def stability_summary(self) -> dict:
@@ -298,6 +312,7 @@ class Relaxation:
         self.size_field = options.size_field(self.R0) if options.adaptive else None
         self.adapt_report: AdaptReport | None = None  # of the last remeshing event that changed the mesh
         self.budget_warned = False
+        self.neck = None  # of a budded run
         self.adapt_interval = self.next_adapt = options.redistribute_every
         X = self._prepare(mesh) if resume is None else self._resume(mesh, resume)
         self.scale = 8 * math.pi * options.kappa_b
@@ -597,6 +612,26 @@ class Relaxation:
         self.next_adapt = it + self.adapt_interval
         return before
 
+    def check_neck(self):
+        """("budded", message) when the neck along the long axis is narrower than NECK_RESOLUTION
+        shortest target edges: the mesh cannot follow it further, and the shape is at its limit
+        of two compartments joined at a point. Records the neck and the limit energy."""
+        neck = find_neck(self.mesh)
+        if neck is None or neck.radius >= NECK_RESOLUTION * self.size_field.h_min:
+            return None
+        o, terms = self.options, self.current.terms
+        d = neck.to_dict()
+        try:
+            d["limit_e"] = limit_energy(terms.area, terms.volume, o.H0)
+            d["e_over_limit"] = terms.e / d["limit_e"] - 1
+        except ValueError:  # v below 1/sqrt(2): more than two spheres
+            d["limit_e"] = d["e_over_limit"] = math.nan
+        self.neck = d
+        parts = ", ".join(f"area {c['area']:.4g}, volume {c['volume']:.4g}" for c in neck.compartments)
+        return "budded", (f"the neck closed to radius {neck.radius:.3g} (below {NECK_RESOLUTION} x h_min = "
+                          f"{NECK_RESOLUTION * self.size_field.h_min:.3g}); compartments: {parts}; e {terms.e:.5f} "
+                          f"against the two-sphere limit {d['limit_e']:.5f}")
+
     def _note_budget(self, rep: AdaptReport) -> None:
         """Say once when the vertex budget, not the curvature, set the finest edges."""
         if not rep.budget_limited or self.budget_warned:
@@ -725,6 +760,10 @@ class Relaxation:
         self.accept(trial, cg)
         rec = self.record(it, trial.t, self.remesh(it))
         o = self.options
+        if self.size_field is not None and it % max(o.redistribute_every, 1) == 0:
+            stop = self.check_neck()
+            if stop:
+                return stop
         if o.progress_every and it % o.progress_every == 0:
             logger.info("it %5d  W %.8g  e %.6f  v %.6f  |g| %.2e  step %.2e", it, rec["energy"], rec["e"],
                         rec["reduced_volume"], self.gradient_norm, trial.t)
@@ -785,7 +824,7 @@ class Relaxation:
             wall_time_s=time.perf_counter() - self.started, targets=self.targets, history=self.history, quality=q,
             gradient_norm=self.gradient_norm, relative_energy_change=self.relative_change, multipliers=self.lam,
             sigma=self.current.sigma, H=self.current.state.kappa, e_check=e_check,
-            stability=self.stability, escapes=list(self.escapes),
+            stability=self.stability, escapes=list(self.escapes), neck=self.neck,
             # an interrupted run is not at an equilibrium: the estimators' disagreement says nothing there
             warnings=self.notes + _result_warnings(terms.e, e_check if status != "interrupted" else math.nan, q,
                                                    crossings), options=o)

@@ -37,9 +37,9 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
+from .branches import classify_shape
 from .charts import area_difference_chart, phase_diagram_chart
 from .generators import branch_start
-from .geometry import vertex_areas
 from .io import file_sha256, read, write, write_json, write_jsonl
 from .optimize import relax
 from .options import RelaxOptions
@@ -60,41 +60,6 @@ RERUN_STATUSES = ("interrupted",)  # points stopped by a signal are not results:
 
 def _start_mesh(shape: str, v: float, resolution: int):
     return branch_start(shape, v, resolution) if shape in SHAPES else read(shape)  # else: a user mesh
-
-
-PEAR_SKEW = 0.15  # |skewness| of the vertices along the long axis above which a prolate is a pear
-
-
-def classify_shape(mesh, H) -> str:
-    """Branch of a relaxed shape from its principal axes (a0 <= a1 <= a2 = 1) and H:
-    "stomatocyte" (a region of negative H covering over 20 % of the area, asymmetric along one
-    principal axis: skewness above 0.15),
-    "sphere", "pear" (prolate, asymmetric along its long axis: skewness above 0.15), "prolate"
-    (two short axes alike) or "oblate" (two long axes alike).
-
-    Parameters
-    ----------
-    mesh : Mesh
-    H : (n,) float64
-        Nodal mean curvature (sign convention of :mod:`helfrich`).
-    """
-    X = mesh.vertices - mesh.vertices.mean(axis=0)
-    evals, evecs = np.linalg.eigh(X.T @ X)
-    a = np.sqrt(evals / evals.max())
-    A = vertex_areas(mesh.vertices, mesh.faces)
-
-    def skew(axis):
-        z = X @ evecs[:, axis]
-        return abs(np.mean(z**3)) / max(np.mean(z**2) ** 1.5, 1e-300)
-
-    # a cup is nearly round outside: its symmetry axis need not be the shortest principal axis
-    if A[H < 0].sum() > 0.2 * A.sum() and max(skew(k) for k in range(3)) > PEAR_SKEW:
-        return "stomatocyte"
-    if a[0] > 0.97:
-        return "sphere"
-    if a[1] - a[0] < a[2] - a[1]:
-        return "pear" if skew(2) > PEAR_SKEW else "prolate"
-    return "oblate"
 
 
 POINT_FREE_OPTIONS = ("kappa_b", "H0", "reduced_volume", "progress_every", "checkpoint_every")

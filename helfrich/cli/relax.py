@@ -25,6 +25,7 @@ from ..estimators import DEFAULT_SMOOTHING, METHODS
 from ..geometry import vertex_areas
 from ..interrupts import Terminated, deferred_interrupts
 from ..intersections import self_intersections
+from ..branches import classify_shape
 from ..io import SUPPORTED_READ, SUPPORTED_WRITE, file_sha256, read, write, write_json, write_jsonl, write_text_atomic
 from ..optimize import cross_check_method, relax, relax_coarse_to_fine
 from ..options import CONSTRAINTS, FIELDS, OPTIMIZERS, RelaxOptions, read_config
@@ -192,12 +193,14 @@ def build_parser() -> argparse.ArgumentParser:
             "  helfrich-relax cell.vtu --reduced-volume 0.6 -o relaxed.vtu\n"
             "  helfrich-relax --generate ellipsoid --axes 1,1,2 --resolution 3 --reduced-volume 0.8\n"
             "  helfrich-relax cell.vtu --max-iter 0 -o cell-H.vtu     (curvature and energy only)\n"
+            "  helfrich-relax --generate stomatocyte --reduced-volume 0.55 --adaptive --optimizer newton\n"
             "  helfrich-relax --config relaxed.json --gtol 1e-6 -o finer.vtu   (repeat a run, tighter)\n"
             "Outputs: the mesh (VTU point data H of the estimator named in the summary, H_minus_H0,\n"
             "displacement, vertex_area), a JSON summary (with the options, for --config), a JSON-lines\n"
             "history and a checkpoint; all written atomically, never over the input.\n"
-            "Exit codes: 0 converged (or evaluated), 1 run stopped otherwise (reason on stderr; outputs\n"
-            "hold the last good mesh), 2 bad input or options, 130 interrupted (state saved; --resume)."
+            "Exit codes: 0 converged, budded (a neck closed: see \"neck\" in the summary) or evaluated,\n"
+            "1 run stopped otherwise (reason on stderr; outputs hold the last good mesh), 2 bad input or\n"
+            "options, 130 interrupted (state saved; --resume)."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -344,6 +347,7 @@ class _Run:
             "reduced_area_difference": terms.reduced_area_difference, "iterations": iterations,
             "wall_time_s": time.perf_counter() - self.t0,
             "mean_curvature": {"min": float(H.min()), "max": float(H.max()), "mean": float(np.mean(H))},
+            "branch": "budded" if status == "budded" else classify_shape(mesh, H),
         }
 
     def evaluate(self) -> int:
@@ -400,7 +404,9 @@ class _Run:
         logger.info("wrote %s, %s, %s", self.out, self.summary_path, history_path)
         for w in res.warnings:
             print(f"{PROG}: warning: {w}", file=sys.stderr)
-        if res.status == "converged":
+        if res.status in ("converged", "budded"):  # a closed neck is an end state: its limit shape is reported
+            if res.neck is not None:
+                logger.info("budded: %s", res.message)
             return EXIT_OK
         print(f"{PROG}: {res.status}: {res.message} (last good mesh in {self.out}; resume with --resume {checkpoint})",
               file=sys.stderr)
@@ -429,7 +435,7 @@ class _Run:
             "quality": res.quality, "history": str(history_path.resolve()), "checkpoint": str(checkpoint.resolve()),
             "optimizer": self.options.optimizer, "constraints": self.options.constraints,
             "levels": res.levels, "warnings": res.warnings,
-            "stability": res.stability_summary(), "escapes": res.escapes,
+            "stability": res.stability_summary(), "escapes": res.escapes, "neck": res.neck,
         })
         write_json(self.summary_path, summary)
 

@@ -1,0 +1,152 @@
+"""Which branch a shape is on, and its neck: classification from the shape itself (never from the
+start it was relaxed from), the narrowest neck along the long axis, the compartments a neck
+separates, and the energy of the limit shape it closes to.
+
+Limit shapes (Seifert, Berndl and Lipowsky 1991): in the spontaneous-curvature model a bud's
+neck can shrink to a point; the limit is two spheres joined at that point, with the vesicle's
+area and volume, and energy the sum of the spheres'. A sphere of radius R has
+W = 2 kappa_b 4 pi R^2 (1/R - H0)^2, i.e. e = W / (8 pi kappa_b) = (1 - H0 R)^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import edge_lengths, face_normals_and_areas, vertex_areas
+
+__all__ = ["classify_shape", "BRANCHES", "Neck", "find_neck", "two_sphere_radii", "limit_energy", "PEAR_SKEW",
+           "BUDDED_NECK"]
+
+BRANCHES = ("sphere", "prolate", "oblate", "stomatocyte", "pear", "budded", "other")
+PEAR_SKEW = 0.15  # |skewness| of the vertices along the long axis above which a prolate is a pear
+BUDDED_NECK = 0.1  # a neck narrower than this many R0 makes a shape "budded"
+
+
+@dataclass
+class Neck:
+    """The narrowest cross-section along a shape's long axis, between two wider ones.
+
+    ``radius`` (length units), ``centre`` (3,) on the axis, ``axis`` (3,) unit vector from the
+    first compartment to the second; ``compartments``: [{"area", "volume"}, ...] of the two
+    sides of the plane through the neck (volumes closed by the neck's disk).
+    """
+
+    radius: float
+    centre: np.ndarray
+    axis: np.ndarray
+    compartments: list
+
+    def to_dict(self) -> dict:
+        return {"radius": self.radius, "centre": self.centre.tolist(), "axis": self.axis.tolist(),
+                "compartments": self.compartments}
+
+
+def _principal_axes(X: np.ndarray):
+    c = X.mean(axis=0)
+    evals, evecs = np.linalg.eigh((X - c).T @ (X - c))
+    return c, evals, evecs
+
+
+def find_neck(mesh, min_ratio: float = 2.0) -> Neck | None:
+    """The neck of a pear, dumbbell or budded shape, or None.
+
+    Vertices are binned along the long principal axis (bins about one shortest edge wide, at
+    most 400); each bin's radius is its vertices' mean distance from the axis. The neck is the
+    narrowest interior bin whose cross-section is one ring (distances within 30 % of their
+    mean: a cup's section is two rings) and that is ``min_ratio`` times narrower than the
+    widest bins on both sides. Vectorized (bincount over bins).
+    """
+    X = mesh.vertices
+    c, _, evecs = _principal_axes(X)
+    axis = evecs[:, 2]
+    z = (X - c) @ axis
+    d = np.linalg.norm((X - c) - z[:, None] * axis, axis=1)
+    L = edge_lengths(X, mesh.topology.edges)
+    span = z.max() - z.min()
+    nb = int(min(400, max(8, span / max(L.min(), 1e-300))))
+    b = np.minimum(((z - z.min()) / span * nb).astype(np.int64), nb - 1)
+    cnt = np.bincount(b, minlength=nb).astype(float)
+    mean = np.bincount(b, d, nb) / np.maximum(cnt, 1)
+    spread = np.sqrt(np.maximum(np.bincount(b, d**2, nb) / np.maximum(cnt, 1) - mean**2, 0.0))
+    ring = (cnt >= 3) & (spread <= 0.3 * np.maximum(mean, 1e-300))
+    left = np.maximum.accumulate(mean)
+    right = np.maximum.accumulate(mean[::-1])[::-1]
+    ok = ring & (left >= min_ratio * mean) & (right >= min_ratio * mean)
+    ok[[0, -1]] = False
+    if not ok.any():
+        return None
+    k = int(np.flatnonzero(ok)[np.argmin(mean[ok])])
+    centre = c + (z.min() + (k + 0.5) * span / nb) * axis
+    return Neck(float(mean[k]), centre, axis, _compartments(mesh, centre, axis))
+
+
+def _compartments(mesh, centre, axis) -> list:
+    """Area and volume of each side of the plane (centre, axis). Volumes are cones from the
+    neck centre: the disk that closes each side passes through it and adds nothing."""
+    X, F = mesh.vertices, mesh.faces
+    _, areas = face_normals_and_areas(X, F)
+    side = ((X[F].mean(axis=1) - centre) @ axis) > 0
+    P = X[F] - centre
+    vol = np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2])) / 6.0
+    return [{"area": float(areas[s].sum()), "volume": float(vol[s].sum())} for s in (~side, side)]
+
+
+def two_sphere_radii(area: float, volume: float) -> tuple[float, float]:
+    """Radii R1 >= R2 of two spheres with total area ``area`` and volume ``volume``: with
+    x = R2 / R1, (1 + x^3) / (1 + x^2)^(3/2) is the reduced volume v, which must lie in
+    [1/sqrt(2), 1] (two equal spheres to one). Solved by bisection on x in [0, 1]."""
+    v = 6 * math.sqrt(math.pi) * volume / area**1.5
+    if not (1 / math.sqrt(2) - 1e-12 <= v <= 1 + 1e-12):
+        raise ValueError(f"two spheres cannot have reduced volume {v:.4f}: it must lie in [0.7071, 1]")
+    lo, hi = 0.0, 1.0  # f decreases from 1 (x = 0) to 1/sqrt(2) (x = 1)
+    for _ in range(80):
+        x = 0.5 * (lo + hi)
+        lo, hi = (x, hi) if (1 + x**3) / (1 + x**2) ** 1.5 > v else (lo, x)
+    x = 0.5 * (lo + hi)
+    R1 = math.sqrt(area / (4 * math.pi * (1 + x**2)))
+    return R1, x * R1
+
+
+def limit_energy(area: float, volume: float, H0: float = 0.0) -> float:
+    """e = W / (8 pi kappa_b) of the two-sphere limit shape with this area and volume:
+    (1 - H0 R1)^2 + (1 - H0 R2)^2 (H0 in the sign of H: a bud bulging outwards)."""
+    R1, R2 = two_sphere_radii(area, volume)
+    return (1 - H0 * R1) ** 2 + (1 - H0 * R2) ** 2
+
+
+def classify_shape(mesh, H) -> str:
+    """Branch of a relaxed shape from its principal axes (a0 <= a1 <= a2 = 1), its neck and H:
+    "budded" (a neck narrower than 0.1 R0 along the long axis), "stomatocyte" (a region of
+    negative H covering over 20 % of the area, asymmetric along one principal axis: skewness
+    above 0.15), "sphere", "pear" (prolate, asymmetric along its long axis: skewness above
+    0.15), "prolate" (two short axes alike) or "oblate" (two long axes alike).
+
+    Parameters
+    ----------
+    mesh : Mesh
+    H : (n,) float64
+        Nodal mean curvature (sign convention of :mod:`helfrich`).
+    """
+    X = mesh.vertices - mesh.vertices.mean(axis=0)
+    _, evals, evecs = _principal_axes(mesh.vertices)
+    a = np.sqrt(evals / evals.max())
+    A = vertex_areas(mesh.vertices, mesh.faces)
+
+    def skew(axis):
+        z = X @ evecs[:, axis]
+        return abs(np.mean(z**3)) / max(np.mean(z**2) ** 1.5, 1e-300)
+
+    neck = find_neck(mesh)
+    if neck is not None and neck.radius < BUDDED_NECK * math.sqrt(A.sum() / (4 * math.pi)):
+        return "budded"
+    # a cup is nearly round outside: its symmetry axis need not be the shortest principal axis
+    if A[H < 0].sum() > 0.2 * A.sum() and max(skew(k) for k in range(3)) > PEAR_SKEW:
+        return "stomatocyte"
+    if a[0] > 0.97:
+        return "sphere"
+    if a[1] - a[0] < a[2] - a[1]:
+        return "pear" if skew(2) > PEAR_SKEW else "prolate"
+    return "oblate"

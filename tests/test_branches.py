@@ -1,0 +1,87 @@
+"""Branch classification, necks, compartments and the two-sphere limit energy."""
+
+import math
+
+import numpy as np
+import pytest
+
+import helfrich
+from helfrich.branches import classify_shape, find_neck, limit_energy, two_sphere_radii
+from helfrich.generators import branch_start, budded_pear, stomatocyte
+
+
+def test_two_sphere_radii_invert_area_and_volume():
+    for R1, R2 in ((1.0, 1.0), (1.0, 0.5), (2.0, 0.1)):
+        A, V = 4 * np.pi * (R1**2 + R2**2), 4 / 3 * np.pi * (R1**3 + R2**3)
+        # v(x) is flat at x = 1 (two equal spheres), so x is found to ~sqrt(eps) = 1e-8 there
+        assert two_sphere_radii(A, V) == pytest.approx((R1, R2), rel=1e-8)
+    with pytest.raises(ValueError, match="two spheres cannot"):
+        two_sphere_radii(4 * np.pi * 2, 0.5)  # v = 0.35
+
+
+def test_limit_energy_is_the_sum_of_the_spheres():
+    """e of a sphere of radius R at H0 is (1 - H0 R)^2: 2 for two spheres at H0 = 0, and the bud
+    of radius 1/H0 costs nothing."""
+    A, V = 4 * np.pi * 2, 4 / 3 * np.pi * 2
+    assert limit_energy(A, V) == pytest.approx(2.0)
+    A, V = 4 * np.pi * (1 + 0.25), 4 / 3 * np.pi * (1 + 0.125)
+    assert limit_energy(A, V, H0=2.0) == pytest.approx(1.0 + 0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("neck", [0.05, 0.02])
+def test_find_neck_measures_a_thin_neck_and_its_compartments(neck):
+    m = budded_pear(0.75, neck=neck, lip=0.05)
+    n = find_neck(m)
+    # the bin's mean distance overestimates the innermost radius by the lip's curvature over
+    # half a bin width: within 30 % at these necks
+    assert n is not None and n.radius == pytest.approx(neck, rel=0.3)
+    (a1, a2) = n.compartments
+    assert a1["area"] + a2["area"] == pytest.approx(m.area, rel=1e-12)
+    assert a1["volume"] + a2["volume"] == pytest.approx(m.volume, rel=1e-12)
+    # the big sphere (radius 1) and the small one (radius r2 from v = 0.75) with their lips
+    big, small = sorted((a1, a2), key=lambda c: -c["volume"])
+    assert big["volume"] == pytest.approx(4 / 3 * np.pi, rel=0.02)
+    assert classify_shape(m, helfrich.mean_curvature(m)) == "budded"
+
+
+def test_no_neck_on_convex_or_cup_shapes():
+    for m in (helfrich.icosphere(3), helfrich.ellipsoid(1, 1, 2, 3), helfrich.ellipsoid(1, 1, 0.4, 3),
+              stomatocyte(0.55)):
+        assert find_neck(m) is None
+
+
+@pytest.mark.parametrize("family, expected", [("sphere", "sphere"), ("prolate", "prolate"), ("oblate", "oblate"),
+                                              ("pear", "pear")])
+def test_classify_branch_starts(family, expected):
+    m = branch_start(family, 0.8, 3)
+    assert classify_shape(m, helfrich.mean_curvature(m)) == expected
+
+
+@pytest.mark.parametrize("v", [0.5, 0.55, 0.6])
+def test_classify_cups(v):
+    m = stomatocyte(v)
+    assert classify_shape(m, helfrich.mean_curvature(m)) == "stomatocyte"
+
+
+def test_relax_result_and_summary_name_the_branch(tmp_path):
+    from helfrich.cli import main
+    import json
+    r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.8, 3), reduced_volume=0.9, max_iter=300, stability=False)
+    assert r.branch == "prolate"
+    out = tmp_path / "p.vtu"
+    assert main(["--generate", "ellipsoid", "--axes", "1,1,0.5", "--resolution", "3", "--max-iter", "0", "-o",
+                 str(out), "-q"]) == 0
+    assert json.loads(out.with_suffix(".json").read_text())["branch"] == "oblate"
+
+
+def test_budded_status_when_a_neck_is_below_the_resolution():
+    """An adaptive run from two spheres joined by a neck of 0.02 (below 3 h_min = 0.03 R0) ends
+    at the first check with status budded, the neck and the limit energy in the result."""
+    m = budded_pear(0.75, neck=0.02, lip=0.05)
+    r = helfrich.relax(m, reduced_volume=0.75, H0=2.0, adaptive=True, max_iter=50, stability=False)
+    assert r.status == "budded" and r.branch == "budded", r.message
+    R0 = math.sqrt(r.terms.area / (4 * math.pi))
+    assert r.neck["radius"] < 3 * 0.01 * R0
+    assert r.neck["limit_e"] == pytest.approx(limit_energy(r.terms.area, r.terms.volume, 2.0))
+    assert sum(c["volume"] for c in r.neck["compartments"]) == pytest.approx(r.terms.volume, rel=1e-9)
+    assert np.isfinite(r.e) and np.degrees(helfrich.geometry.corner_angles(r.mesh.vertices, r.mesh.faces).min()) > 5
