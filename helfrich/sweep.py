@@ -322,6 +322,18 @@ def sweep(out_dir, reduced_volumes, *, H0s=(0.0,), kappa_bs=(1.0,), shapes=("pro
                              retry_failed, options)
 
 
+UPWARD = ("oblate", "stomatocyte")
+"""Families stable at low v (the discocyte below about 0.65, the cup below 0.59): their chains walk
+v upwards from there, so that continuation carries a shape of the family into the range where it
+is metastable, instead of carrying a near-sphere, which slides onto the prolate branch."""
+
+
+def _chain_order(points: list) -> list:
+    """A chain's points in the order continuation walks them: decreasing v from the sphere for
+    prolates, pears and user meshes; increasing v for the UPWARD families."""
+    return sorted(points, key=lambda p: p["v"] if p["shape"] in UPWARD else -p["v"])
+
+
 class _Chain:
     """One continuation chain, seen from the parent: which point runs next, and from which mesh.
 
@@ -369,7 +381,7 @@ def _sweep_locked(out, pts, settings, inputs, grid, resolution, continuation, wo
     groups = {}
     for p in pts:
         groups.setdefault(tuple(p[k] for k in CHAIN_KEYS) if continuation else p["id"], []).append(p)
-    chains = [_Chain(out, c, continuation) for c in groups.values()]
+    chains = [_Chain(out, _chain_order(c), continuation) for c in groups.values()]
     n_run = sum(1 for p in pts if p["id"] not in records)
     logger.info("sweep %s: %d points, %d done, %d to run in %d chain(s)", out, len(pts), len(records), n_run,
                 sum(1 for c in chains if c.next_point(records) is not None))

@@ -31,6 +31,7 @@ def test_six_points_with_continuation(done):
     assert m["version"] == helfrich.__version__
     warm = {(r["shape"], r["v"]): r["warm_start"] for r in recs.values()}
     assert warm[("prolate", 0.9)] is False and warm[("prolate", 0.8)] is True  # chain: from the larger v
+    assert warm[("oblate", 0.7)] is False and warm[("oblate", 0.8)] is True  # oblates: upwards from the smaller
     for r in recs.values():
         assert abs(r["reduced_volume"] - r["v"]) < 1e-8
         assert (out / "points" / r["id"] / "mesh.vtu").exists()
@@ -49,10 +50,16 @@ def test_prolate_chain_on_its_branch(done):
     _branch_and_energy(done[1], "prolate")
 
 
-@pytest.mark.xfail(strict=True, reason="known (issue 11): the oblate chain slides onto the prolate branch "
-                   "(measured at v = 0.9: e 1.1855, axes 0.59 : 0.73 : 1, at 162 and 642 vertices)")
 def test_oblate_chain_on_its_branch(done):
-    _branch_and_energy(done[1], "oblate")
+    """The oblate chain walks v upwards from its lowest point, which stays oblate. Where the
+    oblate is unstable in the spontaneous-curvature model (v = 0.8 is a saddle: one negative
+    eigenvalue at 642 and 2562 vertices) descent leaves it for the prolate, the ground state;
+    each point is then on one of the two branches at that branch's energy."""
+    recs = [r for r in done[1].values() if r["shape"] == "oblate"]
+    assert min(recs, key=lambda r: r["v"])["branch"] == "oblate"
+    for branch in ("oblate", "prolate"):
+        _branch_and_energy({r["id"]: {**r, "shape": branch} for r in recs if r["branch"] == branch}, branch)
+    assert {r["branch"] for r in recs} <= {"oblate", "prolate"}
 
 
 def test_rerun_skips_finished_points(done):
@@ -317,10 +324,10 @@ def test_points_record_stability_and_saddles_are_kept_and_drawn_open(tmp_path, m
 
 def test_a_point_that_left_its_branch_is_not_carried_down_the_chain(done):
     """Continuation never carries another branch's mesh: after an oblate point that ended on
-    another branch (the 162-vertex oblate at v = 0.9 slides onto the prolate), the chain's next
+    another branch (the 162-vertex oblate at v = 0.8, a saddle, escapes to the prolate), the chain's next
     point starts from its own oblate start; after one that kept its branch, it warm-starts."""
     _, recs = done
-    chain = sorted((r for r in recs.values() if r["shape"] == "oblate"), key=lambda r: -r["v"])
+    chain = sorted((r for r in recs.values() if r["shape"] == "oblate"), key=lambda r: r["v"])  # walked upwards
     assert any(r["branch"] != "oblate" for r in chain[:-1])  # the case this test is about occurs
     for prev, nxt in zip(chain, chain[1:]):
         assert nxt["warm_start"] == (prev["branch"] == "oblate"), (prev["id"], prev["branch"], nxt["warm_start"])
