@@ -43,7 +43,8 @@ from .mesh import Mesh
 from .remesh import delaunay_flips, redistribute_tangentially
 
 __all__ = ["SizeField", "AdaptReport", "edge_curvature", "vertex_curvature", "target_edge_lengths",
-           "split_long_edges", "collapse_short_edges", "out_of_band", "adapt", "SPLIT_RATIO", "COLLAPSE_RATIO"]
+           "estimated_vertices", "split_long_edges", "collapse_short_edges", "out_of_band", "adapt", "SPLIT_RATIO",
+           "COLLAPSE_RATIO"]
 
 SPLIT_RATIO = 4.0 / 3.0
 COLLAPSE_RATIO = 4.0 / 5.0
