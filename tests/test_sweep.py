@@ -136,7 +136,10 @@ def test_bad_grids():
     (helfrich.ellipsoid(1, 1, 2.0, resolution=3), "prolate"),
     (helfrich.ellipsoid(1.3, 1.3, 0.6, resolution=3), "oblate"),
     (helfrich.ellipsoid(1, 1, 1.02, resolution=3), "sphere"),  # within 3 % of round
-    (helfrich.ellipsoid(1, 1.15, 1.3, resolution=3), "prolate"),  # two short axes closer than the long one
+    # (1, 1.15, 1.3) was here: equally spaced axes, a tie decided by rounding (the moments of the
+    # symmetric mesh are exactly proportional), so it flipped when the eigen-solve's inputs moved
+    (helfrich.ellipsoid(1, 1.1, 1.3, resolution=3), "prolate"),  # two short axes closer than the long one
+    (helfrich.ellipsoid(1, 1.2, 1.3, resolution=3), "oblate"),  # two long axes closer than the short one
 ])
 def test_classify_shape_by_axes(mesh, expected):
     assert S.classify_shape(mesh, helfrich.mean_curvature(mesh)) == expected
