@@ -39,8 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from .adapt import AdaptReport, adapt, out_of_band, target_edge_lengths
-from .branches import classify_shape, find_neck, limit_energy
 from .assembly import mass_matrix, stiffness_matrix
+from .branches import classify_shape, find_neck, limit_energy
 from .constraints import Targets, retract
 from .directions import make_direction
 from .energy import EnergyTerms, ade_energy, energy
@@ -69,8 +69,8 @@ __all__ = ["RelaxResult", "Relaxation", "relax", "relax_coarse_to_fine", "cross_
 
 logger = logging.getLogger(__name__)
 
-STATUSES = ("converged", "saddle", "budded", "max_iterations", "stalled", "line_search_failed", "non_finite", "mesh_degenerate",
-            "self_intersecting", "solver_failed", "interrupted")
+STATUSES = ("converged", "saddle", "budded", "max_iterations", "stalled", "line_search_failed", "non_finite",
+            "mesh_degenerate", "self_intersecting", "solver_failed", "interrupted")
 # an energy that stops changing with a dual gradient norm above STALL_GNORM on triangles that
 # have collapsed below STALL_ANGLE_DEG has stalled (a fine mesh of an irregular start can keep a
 # dual norm near 1 at its converged shape, with good triangles: that is not a stall)
@@ -148,6 +148,7 @@ class RelaxResult:
     """Lowest eigenvalues of the constrained second variation at the final mesh (computed when the
     run converged and ``options.stability``; None otherwise)."""
     escapes: list = field(default_factory=list)
+    """One record per step taken along an unstable mode (energy before and after, eigenvalue)."""
     neck: dict | None = None
     """Of a ``budded`` run: ``radius``, ``centre``, ``axis``, ``compartments`` (area and volume of
     each side), ``limit_e`` (two spheres with the same area and volume, e = sum of (1 - H0 R)^2)
@@ -157,7 +158,6 @@ class RelaxResult:
     def branch(self) -> str:
         """The branch of the final shape: sphere, prolate, oblate, stomatocyte, pear, budded."""
         return "budded" if self.status == "budded" else classify_shape(self.mesh, self.H)
-    """One record per step taken along an unstable mode (energy before and after, eigenvalue)."""
 
     def stability_summary(self) -> dict:
         """``{checked, n_negative, lowest, reason, ...}`` for the JSON summary."""
