@@ -396,7 +396,7 @@ def adapt(mesh, size: SizeField, *, redistribute: int = 3, targets=None):
     size : SizeField
         Target edge lengths, in the mesh's length units.
     redistribute : int
-        Sweeps of size-weighted tangential redistribution at the end (0: none).
+        Sweeps of size-weighted tangential redistribution after each round (0: none).
     targets : (h, needed, limited), optional
         What :func:`target_edge_lengths` returned for ``mesh``, if already computed.
 
@@ -411,7 +411,6 @@ def adapt(mesh, size: SizeField, *, redistribute: int = 3, targets=None):
     try:
         # splitting a long edge leaves halves below the collapse threshold, which the next
         # collapses (in independent sets, a fraction per pass) merge again: rounds until the
-        # mesh fits the band
         # mesh fits the band; the redistribution between rounds evens out the caps (one short
         # edge between two long ones) whose collapse would make an edge too long
         for k in range(ROUNDS):
