@@ -1,5 +1,7 @@
 """Closed test surfaces with exact geometry: spheres, ellipsoids, tori, and seeded
-irregular variants whose vertices still lie on the exact surface.
+irregular variants whose vertices still lie on the exact surface; and starts for each branch
+of the phase diagram (:func:`branch_start`), the cup and the budded pear among them meshed as
+surfaces of revolution (:func:`surface_of_revolution`).
 
 Irregular variants move every vertex tangentially (on the exact surface) by a random
 vector of length ``jitter`` times its mean incident edge length, in a random direction.
