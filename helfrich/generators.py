@@ -260,7 +260,10 @@ def surface_of_revolution(r, z, edge: float = 0.08) -> Mesh:
     edge : float
         Target edge length, in the profile's units.
 
-    Faces are oriented outwards (:class:`helfrich.Mesh` fixes the global orientation).
+    Returns
+    -------
+    Mesh
+        Faces oriented outwards (:class:`helfrich.Mesh` fixes the global orientation).
     """
     r, z = np.asarray(r, dtype=float), np.asarray(z, dtype=float)
     if r.ndim != 1 or r.shape != z.shape or r.size < 8 or r[0] != 0 or r[-1] != 0 or np.any(r[1:-1] <= 0):
