@@ -31,6 +31,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -99,10 +100,7 @@ class AdaptReport:
         return bool(self.splits or self.collapses or self.flips)
 
     def to_dict(self) -> dict:
-        return {"splits": self.splits, "collapses": self.collapses, "flips": self.flips,
-                "n_vertices_before": self.n_vertices_before, "n_vertices": self.n_vertices,
-                "needed_vertices": self.needed_vertices, "budget_limited": self.budget_limited,
-                "resolution_angle": self.resolution_angle}
+        return dataclasses.asdict(self)
 
 
 def edge_curvature(mesh) -> np.ndarray:
@@ -206,8 +204,7 @@ def _independent_edges(cand, priority, edge_faces, n_faces) -> np.ndarray:
     """Candidate edges that rank first (highest priority) among the candidates of both their
     faces: no two of them share a face."""
     order = cand[np.argsort(-priority[cand], kind="stable")]
-    rank = np.empty(order.size, dtype=np.int64)
-    rank[:] = np.arange(order.size)
+    rank = np.arange(order.size, dtype=np.int64)
     best = np.full(n_faces, np.iinfo(np.int64).max)
     fl, fr = edge_faces[order, 0], edge_faces[order, 1]
     np.minimum.at(best, fl, rank)
@@ -308,10 +305,10 @@ def collapse_short_edges(mesh, h: np.ndarray, ratio: float = COLLAPSE_RATIO, max
         A = _adjacency(t.edges, t.n_vertices)
         cand = cand[_collapsible(t, A, cand)]
         e = _two_ring_independent(cand, short, t.edges, A)
-        e = _safe_collapses(mesh, h, e)
+        e, P = _safe_collapses(mesh, h, e)
         if e.size == 0:
             break
-        mesh, h = _apply_collapses(mesh, h, e)
+        mesh, h = _apply_collapses(mesh, h, e, P)
         total += e.size
     return mesh, h, total
 
@@ -334,12 +331,18 @@ def _collapse_map(n, i, j, P, V):
     return r, X
 
 
-def _safe_collapses(mesh, h, e) -> np.ndarray:
-    """The collapses of ``e`` (independent) that fold no face and make no edge too long."""
+def _proper(F: np.ndarray) -> np.ndarray:
+    """Mask of the faces whose three corners are distinct (a collapse removes the others)."""
+    return (F[:, 0] != F[:, 1]) & (F[:, 1] != F[:, 2]) & (F[:, 2] != F[:, 0])
+
+
+def _safe_collapses(mesh, h, e):
+    """(the collapses of ``e`` (independent) that fold no face and make no edge too long, their
+    merged positions)."""
     t = mesh.topology
     V, F = mesh.vertices, mesh.faces
     if e.size == 0:
-        return e
+        return e, np.zeros((0, 3))
     i, j = t.edges[e, 0], t.edges[e, 1]
     P, _ = _curved_midpoints(V, vertex_normals(V, F), i, j)
     r, X = _collapse_map(V.shape[0], i, j, P, V)
@@ -348,7 +351,7 @@ def _safe_collapses(mesh, h, e) -> np.ndarray:
     touched = owner[F].max(axis=1)  # independent collapses: at most one owner per face
     f = np.flatnonzero(touched >= 0)
     Fn = r[F[f]]
-    keep = (Fn[:, 0] != Fn[:, 1]) & (Fn[:, 1] != Fn[:, 2]) & (Fn[:, 2] != Fn[:, 0])
+    keep = _proper(Fn)
     f, Fn = f[keep], Fn[keep]
     n_old, _ = face_normals_and_areas(V, F[f])
     n_new, a_new = face_normals_and_areas(X, Fn)
@@ -358,19 +361,19 @@ def _safe_collapses(mesh, h, e) -> np.ndarray:
         bad |= L > SPLIT_RATIO * 0.5 * (h[Fn[:, a]] + h[Fn[:, b]])
     rejected = np.zeros(e.size, dtype=bool)
     rejected[touched[f][bad]] = True
-    return e[~rejected]
+    return e[~rejected], P[~rejected]
 
 
-def _apply_collapses(mesh, h, e):
+def _apply_collapses(mesh, h, e, P):
+    """Collapse the independent edges ``e`` (j onto i) to the positions ``P``; renumber."""
     t = mesh.topology
     V, F = mesh.vertices, mesh.faces
     i, j = t.edges[e, 0], t.edges[e, 1]
-    P, _ = _curved_midpoints(V, vertex_normals(V, F), i, j)
     r, X = _collapse_map(V.shape[0], i, j, P, V)
     hn = h.copy()
     hn[i] = np.minimum(h[i], h[j])
     Fn = r[F]
-    Fn = Fn[(Fn[:, 0] != Fn[:, 1]) & (Fn[:, 1] != Fn[:, 2]) & (Fn[:, 2] != Fn[:, 0])]
+    Fn = Fn[_proper(Fn)]
     alive = np.ones(V.shape[0], dtype=bool)
     alive[j] = False
     new_index = np.cumsum(alive) - 1
