@@ -130,8 +130,8 @@ def classify_shape(mesh, H) -> str:
     H : (n,) float64
         Nodal mean curvature (sign convention of :mod:`helfrich`).
     """
-    X = mesh.vertices - mesh.vertices.mean(axis=0)
-    _, evals, evecs = _principal_axes(mesh.vertices)
+    c, evals, evecs = _principal_axes(mesh.vertices)
+    X = mesh.vertices - c
     a = np.sqrt(evals / evals.max())
     A = vertex_areas(mesh.vertices, mesh.faces)
 

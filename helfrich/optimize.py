@@ -838,7 +838,7 @@ def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, ch
     ----------
     mesh : Mesh
         Closed starting shape. The result keeps its vertex numbering (Delaunay flips may
-        change the faces).
+        change the faces), except with ``adaptive=True``, whose splits and collapses renumber.
     options : RelaxOptions or dict, optional
         Every setting of the run (see :class:`helfrich.RelaxOptions`); defaults if omitted.
     **changes
