@@ -118,19 +118,24 @@ def _plot_points(ax, points, markers, colors) -> None:
                 style.setdefault("color", line.get_color())
 
 
-def phase_diagram_chart(points, path, *, title: str | None = None) -> Path:
+def phase_diagram_chart(points, path, *, title: str | None = None, notes=()) -> Path:
     """e against reduced volume: computed points ``[(v, e, branch[, unstable]), ...]`` over
-    Seifert's prolate and oblate branches (c0 = 0) and the stomatocyte level; unstable points
-    (saddles) are drawn open."""
+    Seifert's prolate and oblate branches (c0 = 0); unstable points (saddles) are drawn open.
+    Seifert's stomatocyte level (~1.98) is drawn only where no stomatocyte was computed.
+    ``notes`` (lines of text, e.g. the requested branches not reached) are written on the chart."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
     for ref, name, style in ((SEIFERT_PROLATE, "Seifert prolate", "-"), (SEIFERT_OBLATE, "Seifert oblate", "--")):
         v = sorted(ref)
         ax.plot(v, [ref[x] for x in v], style, color="0.4", lw=1.2, label=name)
-    ax.plot([0.5, 0.59], [STOMATOCYTE_E] * 2, ":", color="0.4", lw=1.2, label="stomatocyte (~1.98)")
+    if not any(p[2] == "stomatocyte" for p in points):
+        ax.plot([0.5, 0.59], [STOMATOCYTE_E] * 2, ":", color="0.4", lw=1.2, label="stomatocyte (~1.98, Seifert)")
     markers = {"prolate": "o", "oblate": "s", "discocyte": "s", "stomatocyte": "^"}
     _plot_points(ax, points, markers, {})
     ax.set(xlabel="reduced volume v", ylabel="e = W / (8 pi kappa_b)", title=title or "phase diagram, c0 = 0")
+    if notes:
+        ax.text(0.99, 0.99, "\n".join(notes), transform=ax.transAxes, ha="right", va="top", fontsize=7,
+                color="tab:red", wrap=True)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=9)
     return _save(fig, path)

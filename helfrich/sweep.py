@@ -461,23 +461,66 @@ def _running(pid: int) -> bool:
     return True
 
 
+def _grid_key(r: dict) -> tuple:
+    """The grid point of a record, whichever start reached it: (v, H0, kappa_b, Delta a, Delta a0)."""
+    return (r["v"], r["H0"], r["kappa_b"], r.get("da"), r.get("da0"))
+
+
 def ground_states(records) -> dict:
-    """{(v, Delta a): the record of lowest e} over the stable converged records of a
-    bilayer-coupling sweep (one per grid point, whichever start reached it): a saddle is never a
-    ground state."""
+    """{grid point (v, H0, kappa_b, Delta a, Delta a0): the record of lowest e} over the stable
+    converged records of a sweep (one per grid point, whichever start reached it): a saddle is
+    never a ground state."""
     best = {}
     for r in records:
         if _unstable(r):
             continue
-        key = (r["v"], r.get("da"))
+        key = _grid_key(r)
         if key not in best or r["e"] < best[key]["e"]:
             best[key] = r
     return best
 
 
+def unreached_branches(records) -> dict:
+    """{start shape: {branch found: [v, ...]}} for the starts named after a branch (prolate,
+    oblate, stomatocyte, pear) whose finished points ended on another branch; empty when every start
+    kept its branch."""
+    missed = {}
+    for r in records:
+        shape = r["shape"]
+        if shape in BRANCH_STARTS and r["status"] in DONE_STATUSES and r.get("branch") not in (None, shape):
+            missed.setdefault(shape, {}).setdefault(r["branch"], []).append(r["v"])
+    return {s: {b: sorted(v, reverse=True) for b, v in found.items()} for s, found in missed.items()}
+
+
+def _unreached_lines(records) -> list:
+    return [f"requested branch {shape} not reached at v = {', '.join(f'{v:g}' for v in vs)} (found {branch})"
+            for shape, found in sorted(unreached_branches(records).items()) for branch, vs in found.items()]
+
+
+def _ground_state_table(rows, axes, names) -> str:
+    """Markdown: per grid point, the lowest-energy stable branch found, the next branch and its gap
+    in e, and any unfinished run below it (a converged state can be a saddle)."""
+    done = [r for r in rows if r["status"] in DONE_STATUSES]
+    several_h0 = len({r["H0"] for r in rows}) > 1 or len({r["kappa_b"] for r in rows}) > 1
+    head = "| v | " + ("H0 | kappa_b | " if several_h0 else "") + "".join(f"{names[k]} | " for k in axes)
+    table = ("\n" + head + "lowest-energy branch | e | next branch, gap in e | lower, not converged |\n"
+             + "|---|" + ("---|---|" if several_h0 else "") + "---|" * len(axes) + "---|---|---|---|\n")
+    for key, best in sorted(ground_states(done).items(), key=lambda kv: (kv[0][1], kv[0][2], -kv[0][0], kv[0][3:])):
+        here = [r for r in rows if _grid_key(r) == key and "e" in r]
+        others = sorted((r for r in here if r["status"] in DONE_STATUSES and r["branch"] != best["branch"]),
+                        key=lambda r: r["e"])
+        gap = f"{others[0]['branch']}, {others[0]['e'] - best['e']:+.4f}" if others else "—"
+        lower = sorted((r for r in here if r["status"] not in DONE_STATUSES and r["e"] < best["e"]), key=lambda r: r["e"])
+        low = f"{lower[0]['branch']} {lower[0]['e']:.4f} ({lower[0]['status']})" if lower else "—"
+        table += (f"| {key[0]:g} | " + (f"{key[1]:g} | {key[2]:g} | " if several_h0 else "")
+                  + "".join(f"{best[k]:g} | " for k in axes) + f"{best['branch']} | {best['e']:.4f} | {gap} | {low} |\n")
+    return table
+
+
 def sweep_report(out_dir, chart: str | None = None) -> str:
-    """Markdown table of a sweep folder (and a phase-diagram PNG with Seifert's branches, which
-    needs the ``viz`` extra)."""
+    """Markdown table of a sweep folder, then per grid point the lowest-energy branch found and
+    its gap to the next, and the requested branches that were not reached (and a phase-diagram
+    PNG with Seifert's branches, which needs the ``viz`` extra)."""
     out = Path(out_dir)
     rows = [json.loads(f.read_text()) for f in sorted((out / "points").glob("*/summary.json"))]
     if not rows:
@@ -499,20 +542,10 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
                      + "".join(f"{r[k]:g} | " for k in axes)
                      + f"{r['status']} | {_stability_label(r)} | {r.get('branch', '—')} | {e} | {ec} | {da} | "
                      f"{r.get('iterations', '—')} |")
-    table = "\n".join(lines) + "\n"
-    if any(r.get("da") is not None for r in rows):
-        table += ("\n| v | Delta a | lowest-energy branch | e | next branch, gap in e | lower, not converged |\n"
-                  "|---|---|---|---|---|---|\n")
-        done = [r for r in rows if r["status"] in DONE_STATUSES]
-        for (v, da), best in sorted(ground_states(done).items(), key=lambda kv: (-kv[0][0], kv[0][1])):
-            here = [r for r in rows if (r["v"], r.get("da")) == (v, da) and "e" in r]
-            others = sorted((r for r in done if r in here and r["branch"] != best["branch"]), key=lambda r: r["e"])
-            gap = f"{others[0]['branch']}, {others[0]['e'] - best['e']:+.4f}" if others else "—"
-            # a converged state can be a saddle: an unfinished run below it says so
-            lower = sorted((r for r in here if r["status"] not in DONE_STATUSES and r["e"] < best["e"]),
-                           key=lambda r: r["e"])
-            low = f"{lower[0]['branch']} {lower[0]['e']:.4f} ({lower[0]['status']})" if lower else "—"
-            table += f"| {v:g} | {da:g} | {best['branch']} | {best['e']:.4f} | {gap} | {low} |\n"
+    table = "\n".join(lines) + "\n" + _ground_state_table(rows, axes, names)
+    unreached = _unreached_lines(rows)
+    if unreached:
+        table += "\n" + "\n".join(unreached) + "\n"
     if chart:
         # equilibria, stable or not: a saddle (unstable, drawn open) is a point of the diagram too
         done = [r for r in rows if r["status"] in DONE_STATUSES]
@@ -522,7 +555,7 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
         else:  # e against v over Seifert's branches (c0 = 0)
             pts = [(r["v"], r["e"], r["branch"], _unstable(r)) for r in done if r["H0"] == 0 and r.get("da0") is None]
             if pts:
-                phase_diagram_chart(pts, chart, title=f"sweep {out.name}")
+                phase_diagram_chart(pts, chart, title=f"sweep {out.name}", notes=unreached)
     return table
 
 
