@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import edge_lengths, face_normals_and_areas, vertex_areas
+from .geometry import edge_lengths, face_normals_and_areas, vertex_areas, vertex_normals
 
-__all__ = ["classify_shape", "BRANCHES", "Neck", "find_neck", "two_sphere_radii", "limit_energy", "PEAR_SKEW",
+__all__ = ["classify_shape", "BRANCHES", "Neck", "find_neck", "CupNeck", "cup_neck", "two_sphere_radii", "limit_energy", "PEAR_SKEW",
            "BUDDED_NECK"]
 
 BRANCHES = ("sphere", "prolate", "oblate", "stomatocyte", "pear", "budded", "other")
@@ -48,6 +48,54 @@ def _principal_axes(X: np.ndarray):
     c = X.mean(axis=0)
     evals, evecs = np.linalg.eigh((X - c).T @ (X - c))
     return c, evals, evecs
+
+
+@dataclass
+class CupNeck:
+    """The neck of a stomatocyte (cup): where the outer sheet turns into the invagination.
+
+    ``radius`` its distance from the symmetry axis (length units of the mesh); ``centre`` (3,)
+    the point of the axis in its plane; ``axis`` (3,) unit vector; ``segments`` the number of
+    triangles the plane cuts around the neck (the sides of the polygon that resolves it)."""
+
+    radius: float
+    centre: np.ndarray
+    axis: np.ndarray
+    segments: int
+
+    def to_dict(self) -> dict:
+        return {"radius": self.radius, "centre": [float(x) for x in self.centre],
+                "axis": [float(x) for x in self.axis], "segments": self.segments}
+
+
+def cup_neck(mesh) -> CupNeck | None:
+    """The neck of a cup-shaped (stomatocyte) mesh, or None if it has none.
+
+    The symmetry axis is the principal axis whose moment differs most from the other two. At
+    the neck the surface is a narrow waist around the axis: its normals are nearly perpendicular
+    to the axis (within 60 degrees of it at most), unlike the poles of the two sheets, which also
+    lie near the axis. The neck is the vertex of that kind nearest the axis (within half the
+    shape's radius); the triangles cut by the plane perpendicular to the axis a quarter edge past
+    it, within 1.5 local edges of the neck radius from the axis, are its segments."""
+    X, F = mesh.vertices, mesh.faces
+    c, evals, evecs = _principal_axes(X)
+    k = int(np.argmax([abs(evals[i] - np.delete(evals, i).mean()) for i in range(3)]))
+    axis = evecs[:, k]
+    z = (X - c) @ axis
+    rho = np.linalg.norm((X - c) - z[:, None] * axis, axis=1)
+    waist = (np.abs(vertex_normals(X, F) @ axis) < 0.5) & (rho < 0.5 * rho.max())
+    if not waist.any():
+        return None
+    i = int(np.flatnonzero(waist)[np.argmin(rho[waist])])
+    if z[i] < 0:  # the axis points from the centroid towards the neck (eigenvectors have no sign)
+        axis, z = -axis, -z
+    # the plane a quarter of the local edge length past the vertex: strictly between two rings of
+    # a surface of revolution, so that no vertex lies on it (rounding would decide its triangles)
+    around = F[(F == i).any(axis=1)]
+    h = float(np.linalg.norm(X[around] - X[i], axis=2).max(axis=1).mean())
+    side = z[F] - (z[i] + 0.25 * h)
+    cut = (side.min(axis=1) < 0) & (side.max(axis=1) > 0) & (rho[F].mean(axis=1) < rho[i] + 1.5 * h)
+    return CupNeck(float(rho[i]), c + z[i] * axis, axis, int(cut.sum()))
 
 
 def find_neck(mesh, min_ratio: float = 2.0) -> Neck | None:

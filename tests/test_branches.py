@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import helfrich
-from helfrich.branches import classify_shape, find_neck, limit_energy, two_sphere_radii
+from helfrich.branches import classify_shape, cup_neck, find_neck, limit_energy, two_sphere_radii
 from helfrich.generators import branch_start, budded_pear, stomatocyte
 
 
@@ -85,3 +85,20 @@ def test_budded_status_when_a_neck_is_below_the_resolution():
     assert r.neck["limit_e"] == pytest.approx(limit_energy(r.terms.area, r.terms.volume, 2.0))
     assert sum(c["volume"] for c in r.neck["compartments"]) == pytest.approx(r.terms.volume, rel=1e-9)
     assert np.isfinite(r.e) and np.degrees(helfrich.geometry.corner_angles(r.mesh.vertices, r.mesh.faces).min()) > 5
+
+
+@pytest.mark.parametrize("v, neck, edge", [(0.5, 0.15, 0.08), (0.6, 0.1, 0.04), (0.55, 0.2, 0.08)])
+def test_cup_neck_radius_and_its_triangles(v, neck, edge):
+    """On a generated cup the neck's radius is the profile's innermost point, within the
+    sagitta of half an edge on the lip of radius 0.08 (edge^2 / (8 lip)); the plane through it
+    cuts the two triangles per edge of the ring, about 2 x 2 pi r / edge (within 30 %); a
+    sphere has no neck, and a rotated cup has the same one."""
+    m = stomatocyte(v, edge=edge, neck=neck)
+    n = cup_neck(m)
+    assert abs(n.radius - neck) <= edge**2 / (8 * 0.08) + 1e-3
+    assert abs(n.segments / (4 * math.pi * n.radius / edge) - 1) < 0.3
+    assert abs(abs(n.axis[2]) - 1) < 1e-6  # the generator's axis is z
+    rot = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))[0]
+    r = cup_neck(m.with_vertices(m.vertices @ rot.T))
+    assert r.radius == pytest.approx(n.radius, rel=1e-9) and r.segments == n.segments
+    assert cup_neck(helfrich.icosphere(3)) is None
