@@ -166,10 +166,10 @@ def limit_energy(area: float, volume: float, H0: float = 0.0) -> float:
 
 
 def classify_shape(mesh, H) -> str:
-    """Branch of a relaxed shape from its principal axes (a0 <= a1 <= a2 = 1), its neck and H:
-    "budded" (a neck narrower than 0.1 R0 along the long axis), "stomatocyte" (a region of
-    negative H covering over 20 % of the area, asymmetric along one principal axis: skewness
-    above 0.15), "sphere", "pear" (prolate, asymmetric along its long axis: skewness above
+    """Branch of a relaxed shape from its principal axes (a0 <= a1 <= a2 = 1), its neck and H,
+    in this order: "stomatocyte" (a region of negative H covering over 20 % of the area,
+    asymmetric along one principal axis: skewness above 0.15), "budded" (a neck narrower than
+    0.1 R0 along the long axis), "sphere", "pear" (prolate, asymmetric along its long axis: skewness above
     0.15), "prolate" (two short axes alike) or "oblate" (two long axes alike).
 
     Parameters
@@ -187,12 +187,14 @@ def classify_shape(mesh, H) -> str:
         z = X @ evecs[:, axis]
         return abs(np.mean(z**3)) / max(np.mean(z**2) ** 1.5, 1e-300)
 
+    # a cup is nearly round outside: its symmetry axis need not be the shortest principal axis.
+    # First: a cup's own neck can look like a bud's to find_neck (measured on a relaxed v = 0.5
+    # stomatocyte at 2.6k vertices), while a bud's negative H covers the neck only
+    if A[H < 0].sum() > 0.2 * A.sum() and max(skew(k) for k in range(3)) > PEAR_SKEW:
+        return "stomatocyte"
     neck = find_neck(mesh)
     if neck is not None and neck.radius < BUDDED_NECK * math.sqrt(A.sum() / (4 * math.pi)):
         return "budded"
-    # a cup is nearly round outside: its symmetry axis need not be the shortest principal axis
-    if A[H < 0].sum() > 0.2 * A.sum() and max(skew(k) for k in range(3)) > PEAR_SKEW:
-        return "stomatocyte"
     if a[0] > 0.97:
         return "sphere"
     if a[1] - a[0] < a[2] - a[1]:

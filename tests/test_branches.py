@@ -102,3 +102,15 @@ def test_cup_neck_radius_and_its_triangles(v, neck, edge):
     r = cup_neck(m.with_vertices(m.vertices @ rot.T))
     assert r.radius == pytest.approx(n.radius, rel=1e-9) and r.segments == n.segments
     assert cup_neck(helfrich.icosphere(3)) is None
+
+
+def test_a_cup_stays_a_stomatocyte_when_its_neck_is_narrow(monkeypatch):
+    """A relaxed cup's neck can pass find_neck's test for a bud; its large negative-H area
+    decides first. A bud (two spheres, negative H at the neck only) stays budded."""
+    from helfrich import branches
+
+    cup = stomatocyte(0.5)
+    monkeypatch.setattr(branches, "find_neck", lambda m: branches.Neck(0.01, np.zeros(3), np.eye(3)[2], []))
+    assert classify_shape(cup, helfrich.mean_curvature(cup)) == "stomatocyte"
+    bud = budded_pear(0.75, neck=0.02, lip=0.05)
+    assert classify_shape(bud, helfrich.mean_curvature(bud)) == "budded"
