@@ -111,19 +111,24 @@ evecs *= np.sign(evecs[np.abs(evecs).argmax(axis=0), np.arange(3)])
 short, mid, long_ = evecs[:, 0], evecs[:, 1], evecs[:, 2]
 dirs = {"top": (short, mid), "side": (mid, short), "end": (long_, short),
         "iso": ((short + mid + 0.6 * long_) / np.linalg.norm(short + mid + 0.6 * long_), short)}
+centroids = V[F].mean(axis=1) - V.mean(axis=0)
 for k, view in enumerate(views):
     p.subplot(0, k)
     kw = dict(show_edges=job["show_edges"], edge_color="#404040", line_width=0.5, smooth_shading=True)
+    d, up = dirs[view]
+    shown = mesh
+    if job["cut_open"]:  # the half facing the camera removed: the inside shows through the cut
+        keep = F[centroids @ np.asarray(d) <= 0]
+        shown = pv.PolyData(V, np.hstack([np.full((keep.shape[0], 1), 3), keep]).ravel())
     if "scalars" in data.files:
-        mesh.point_data[job["label"]] = data["scalars"]
-        p.add_mesh(mesh, scalars=job["label"], cmap=job["cmap"], clim=job["clim"],
+        shown.point_data[job["label"]] = data["scalars"]
+        p.add_mesh(shown, scalars=job["label"], cmap=job["cmap"], clim=job["clim"],
                    scalar_bar_args={"title": job["label"] + "\n", "color": "black", "vertical": True,
                                     "position_x": 0.86, "position_y": 0.2, "height": 0.6, "width": 0.06,
                                     "title_font_size": 20, "label_font_size": 16, "n_labels": 5, "fmt": "%.2f"},
                    **kw)
     else:
-        p.add_mesh(mesh, color="#d8c8a8", **kw)
-    d, up = dirs[view]
+        p.add_mesh(shown, color="#d8c8a8", **kw)
     c = V.mean(axis=0)
     r = np.linalg.norm(X, axis=1).max()
     p.camera.focal_point = c
@@ -140,7 +145,7 @@ print("ok")
 
 def snapshot(mesh, path, scalars="mean_curvature", *, views=("iso",), window_size=(1280, 960), show_edges=False,
              cmap="coolwarm", clim=None, title=None, H0: float = 0.0, timeout: float = 120.0,
-             label: str | None = None) -> Path:
+             label: str | None = None, cut_open: bool = False) -> Path:
     """Render ``mesh`` off-screen to a PNG.
 
     Parameters
@@ -159,6 +164,10 @@ def snapshot(mesh, path, scalars="mean_curvature", *, views=("iso",), window_siz
         Rendering options; ``clim`` defaults to a symmetric range for signed fields.
     label : str, optional
         Colour-bar title (default "H", "H - H0" or "value" for an array).
+    cut_open : bool
+        Remove, in each view, the faces on the camera's side of the plane through the centroid
+        that faces it, so that the inside shows: a stomatocyte's invagination and neck, a bud's
+        neck.
 
     Raises
     ------
@@ -199,7 +208,8 @@ def snapshot(mesh, path, scalars="mean_curvature", *, views=("iso",), window_siz
         job = Path(tmpdir) / "job.json"
         job.write_text(json.dumps({"arrays": str(arrays), "path": tmp_png, "views": list(views),
                                    "window_size": list(window_size), "show_edges": bool(show_edges), "cmap": cmap,
-                                   "clim": clim, "title": title, "label": label or "H"}))
+                                   "clim": clim, "title": title, "label": label or "H",
+                                   "cut_open": bool(cut_open)}))
         try:
             out = subprocess.run([sys.executable, "-c", _RENDER, str(job)], env=_env_for(window),
                                  capture_output=True, text=True, timeout=timeout)

@@ -103,6 +103,22 @@ def test_positive_mean_curvature_is_warm(backend, tmp_path):
     assert np.median(red[inner]) < -0.07 and np.median(red[outer]) > 0.15
 
 
+def test_cut_open_shows_the_inside_of_a_cup(backend, tmp_path):
+    """A stomatocyte start seen from the side: closed, the outer sheet (H > 0, red) hides the
+    invagination (H < 0, blue; measured 2 % of the shape's pixels); cut open, the inner sheet
+    shows (measured 24 %)."""
+    from helfrich.generators import stomatocyte
+
+    m = stomatocyte(0.55)
+    blue = {}
+    for cut in (False, True):
+        img = read_png(viz.snapshot(m, tmp_path / f"cup{cut}.png", views=("side",), window_size=(600, 600),
+                                    cut_open=cut))
+        fg = np.any(img < 0.98, axis=2)
+        blue[cut] = ((img[..., 2] > img[..., 0] + 0.2) & fg).sum() / fg.sum()
+    assert blue[False] < 0.06 and blue[True] > 0.15
+
+
 def test_missing_pyvista_is_one_line(monkeypatch):
     import sys
 
@@ -149,6 +165,16 @@ def test_cli_snapshot_and_chart(backend, tmp_path):
                  "-o", str(out), "--snapshot", str(tmp_path / "p.png"), "--chart", str(tmp_path / "c.png"), "-q"]) == 0
     assert read_png(tmp_path / "p.png").shape[0] >= 768
     assert (tmp_path / "c.png").stat().st_size > 10_000
+
+
+def test_cli_cut_open_reaches_the_snapshot(tmp_path, monkeypatch):
+    from helfrich.cli import relax as cli
+
+    seen = {}
+    monkeypatch.setattr(cli, "snapshot", lambda mesh, path, **kw: seen.update(kw))
+    assert cli.main(["--generate", "icosphere", "--resolution", "1", "--max-iter", "0", "-o", str(tmp_path / "s.vtu"),
+                     "--snapshot", str(tmp_path / "s.png"), "--cut-open", "-q"]) == 0
+    assert seen["cut_open"] is True
 
 
 def test_cli_snapshot_colours_by_the_stored_H(tmp_path, monkeypatch):

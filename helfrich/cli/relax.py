@@ -166,6 +166,9 @@ def _output_arguments(p) -> None:
     out.add_argument("--snapshot", help="PNG picture of the result coloured by the H stored in the mesh (off-screen; "
                      "needs the viz extra and a GL library, see docs/getting-started.md)")
     out.add_argument("--views", default="iso,side", help="snapshot panels: comma-separated iso, top, side, end (default iso,side)")
+    out.add_argument("--cut-open", action="store_true",
+                     help="snapshot: remove the half of the surface facing the camera, so that the inside shows "
+                          "(a stomatocyte's cup, a bud's neck)")
     out.add_argument("--chart", help="PNG chart of the energy, reduced volume and gradient-norm history (viz extra)")
     out.add_argument("--history", help="per-iteration history as JSON lines (default: output path with .history.jsonl)")
     out.add_argument("--series", help="folder for a VTU time series with a .pvd index (off by default)")
@@ -446,7 +449,7 @@ def _pictures(args, mesh, H, method, history, title) -> None:
     if args.snapshot:
         try:
             snapshot(mesh, args.snapshot, scalars=H, label=f"H ({method})",
-                     views=tuple(v.strip() for v in args.views.split(",")), title=title)
+                     views=tuple(v.strip() for v in args.views.split(",")), title=title, cut_open=args.cut_open)
             logger.info("wrote %s", args.snapshot)
         except RenderError as exc:
             print(f"{PROG}: warning: no snapshot: {exc}", file=sys.stderr)
