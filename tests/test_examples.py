@@ -58,3 +58,12 @@ def test_saddle(tmp_path, capsys):
     assert "unstable_mode" in helfrich.read(tmp_path / "saddle.vtu").point_data
     text = capsys.readouterr().out
     assert "exact 24" in text and "without escaping: saddle" in text
+
+
+def test_necks(tmp_path, capsys):
+    """Coarse: a cup at edge_angle 0.3 stays a stomatocyte; a pear whose neck (0.02) is already
+    below the resolution ends budded at the first check, with the limit energy printed."""
+    cup, bud = load("necks").main(tmp_path, edge_angle=0.3, max_iter=40, neck=0.02)
+    assert cup.branch == "stomatocyte" and bud.status == "budded"
+    assert (tmp_path / "stomatocyte.vtu").exists() and (tmp_path / "budded.vtu").exists()
+    assert "two-sphere limit" in capsys.readouterr().out

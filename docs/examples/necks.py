@@ -1,0 +1,37 @@
+"""Shapes with necks on adaptive meshes: a stomatocyte (c0 = 0, v = 0.55) and a bud
+(H0 = 2, v = 0.75, A = 4 pi), each pictured cut open.  python docs/examples/necks.py [OUT_DIR]
+
+The stomatocyte relaxes from the cup start ``generators.stomatocyte`` with Newton steps; the
+bud from the pear start ``generators.budded_pear``, until its neck closes below the mesh's
+resolution (status ``budded``), where the summary compares e with the two-sphere limit."""
+
+import math
+import sys
+from pathlib import Path
+
+import helfrich
+from helfrich.generators import budded_pear, stomatocyte
+
+
+def main(out_dir="out", edge_angle=0.1, max_iter=400, neck=0.2):
+    out = Path(out_dir)
+    cup = helfrich.relax(stomatocyte(0.55), reduced_volume=0.55, adaptive=True, edge_angle=edge_angle,
+                         optimizer="newton", max_iter=max_iter, stability=False)
+    bud = helfrich.relax(budded_pear(0.75, neck=neck, lip=min(0.1, neck)), reduced_volume=0.75, H0=2.0,
+                         area=4 * math.pi, adaptive=True, edge_angle=edge_angle, max_iter=2 * max_iter,
+                         stability=False)
+    for name, res, H0 in (("stomatocyte", cup, 0.0), ("budded", bud, 2.0)):
+        helfrich.write(out / f"{name}.vtu", res.mesh, point_data={"H": res.H})
+        try:
+            helfrich.snapshot(res.mesh, out / f"{name}.png", views=("iso", "side"), cut_open=True,
+                              title=f"{name}: e = {res.e:.4f}, {res.mesh.n_vertices} vertices")
+        except helfrich.RenderError as exc:  # no GL here: the meshes are still written
+            print(f"no picture: {exc}")
+    print(f"stomatocyte: {cup.status}, branch {cup.branch}, e = {cup.e:.5f} (Seifert about 1.98)")
+    limit = bud.neck["limit_e"] if bud.neck else float("nan")
+    print(f"bud: {bud.status}, e = {bud.e:.5f}, two-sphere limit {limit:.5f}")
+    return cup, bud
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:2])
