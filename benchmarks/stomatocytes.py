@@ -1,6 +1,7 @@
 """Stomatocytes at c0 = 0 on adaptive meshes, refined: convergence and a Richardson reference.
 
     python benchmarks/stomatocytes.py [--volumes 0.6,0.55,0.5] [--angles 0.2,0.14,0.1] [--out benchmarks/results]
+    python benchmarks/stomatocytes.py --volumes 0.5 --uniform-edges 0.08,0.057,0.04   # and uniform meshes
 
 For each reduced volume v, relaxes ``generators.stomatocyte(v)`` with ``adaptive=True`` at each
 ``edge_angle`` (the size field's angle per edge; halving it about quadruples the vertex count),
@@ -8,7 +9,9 @@ Newton-Krylov, exact constraints, no stability check, one BLAS thread, at most 4
 Records status, iterations, time, vertices, e and the neck (radius, triangles the neck plane
 cuts). The reference e* per v is Richardson's extrapolation from the three finest levels
 (order fitted from them, assuming e(a) = e* + C a^p in the edge angle a); the table gives each
-level's deviation from it. Writes stomatocytes.json (rows appended as they finish).
+level's deviation from it, and that of the uniform meshes (the start's edge length kept, no
+remeshing), so that the vertex counts for one error can be compared. Writes
+stomatocytes_<volumes>.json (rows appended as they finish).
 """
 
 from __future__ import annotations
@@ -27,14 +30,18 @@ from helfrich.generators import stomatocyte
 from common import machine
 
 
-def run(v: float, angle: float) -> dict:
-    start = stomatocyte(v)
+def run(v: float, angle: float | None, edge: float | None = None, out: Path | None = None) -> dict:
+    """One relaxation: adaptive at ``angle``, or on the uniform start of edge length ``edge``;
+    the relaxed mesh is written to ``out`` (a folder) when given."""
+    start = stomatocyte(v) if edge is None else stomatocyte(v, edge=edge)
     t = time.perf_counter()
-    r = helfrich.relax(start, reduced_volume=v, adaptive=True, edge_angle=angle, optimizer="newton",
+    r = helfrich.relax(start, reduced_volume=v, adaptive=edge is None, edge_angle=angle or 0.1, optimizer="newton",
                        stability=False, max_iter=400)
     seconds = time.perf_counter() - t
+    if out is not None:
+        helfrich.write(out / (f"stomatocyte_v{v:g}_" + (f"uniform{edge:g}" if edge else f"angle{angle:g}") + ".vtu"), r.mesh)
     neck = cup_neck(r.mesh)
-    return {"v": v, "edge_angle": angle, "status": r.status, "iterations": r.iterations, "seconds": seconds,
+    return {"v": v, "mesh": "uniform" if edge else "adaptive", "edge_angle": angle, "edge": edge, "status": r.status, "iterations": r.iterations, "seconds": seconds,
             "vertices": r.mesh.n_vertices, "e": r.e, "branch": r.branch, "gradient_norm": r.gradient_norm,
             "min_angle_deg": r.quality["min_angle_deg"], "neck": neck.to_dict() if neck else None}
 
@@ -51,17 +58,19 @@ def richardson(levels: list) -> tuple:
 
 
 def table(rows: list) -> str:
-    out = ["| v | edge_angle | status | iterations | s | vertices | neck radius | neck triangles | e | vs e* |",
+    out = ["| v | mesh | status | iterations | s | vertices | neck radius | neck triangles | e | vs e* |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for v in dict.fromkeys(r["v"] for r in rows):
-        mine = sorted((r for r in rows if r["v"] == v), key=lambda r: -r["edge_angle"])
+        mine = sorted((r for r in rows if r["v"] == v and r["mesh"] == "adaptive"), key=lambda r: -r["edge_angle"])
         ref, p = richardson([(r["edge_angle"], r["e"]) for r in mine]) if len(mine) >= 3 else (math.nan, math.nan)
-        for r in mine:
+        uniform = sorted((r for r in rows if r["v"] == v and r["mesh"] == "uniform"), key=lambda r: -r["edge"])
+        for r in mine + uniform:
             n = r["neck"] or {}
             dev = f"{100 * (r['e'] / ref - 1):+.3f} %" if math.isfinite(ref) else "—"
-            out.append(f"| {v:g} | {r['edge_angle']:g} | {r['status']} | {r['iterations']} | {r['seconds']:.0f} | "
+            how = f"adaptive, edge_angle {r['edge_angle']:g}" if r["mesh"] == "adaptive" else f"uniform, edge {r['edge']:g}"
+            out.append(f"| {v:g} | {how} | {r['status']} | {r['iterations']} | {r['seconds']:.0f} | "
                        f"{r['vertices']} | {n.get('radius', math.nan):.4f} | {n.get('segments', '—')} | {r['e']:.5f} | {dev} |")
-        out.append(f"| {v:g} | Richardson e* (order {p:.2f}) | | | | | | | {ref:.5f} | |")
+        out.append(f"| {v:g} | Richardson e* of the adaptive levels (order {p:.2f}) | | | | | | | {ref:.5f} | |")
     return "\n".join(out)
 
 
@@ -69,6 +78,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--volumes", default="0.6,0.55,0.5")
     ap.add_argument("--angles", default="0.2,0.14,0.1")
+    ap.add_argument("--uniform-edges", default="", help="also relax uniform starts of these edge lengths (no remeshing)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -77,8 +87,10 @@ def main(argv=None):
     rows = []
     with threadpool_limits(1):
         for v in (float(x) for x in args.volumes.split(",")):
-            for a in (float(x) for x in args.angles.split(",")):
-                rows.append(run(v, a))
+            jobs = [(a, None) for a in (float(x) for x in args.angles.split(","))]
+            jobs += [(None, float(x)) for x in args.uniform_edges.split(",") if x]
+            for a, edge in jobs:
+                rows.append(run(v, a, edge, out))
                 print(rows[-1], flush=True)
                 path.write_text(json.dumps({"machine": machine(), "rows": rows}, indent=2))
     print(table(rows))
