@@ -1,6 +1,6 @@
 """Adaptive meshes on the shapes that need them: a cup, a bud and, for scale, a prolate.
 
-    python benchmarks/adaptive.py [--cases prolate,stomatocyte,budding] [--out benchmarks/results]
+    python benchmarks/adaptive.py [--cases prolate,stomatocyte,budding,budding-fine] [--out benchmarks/results]
 
 Cases (lumped estimator, exact constraints, no stability check, one BLAS thread):
 
@@ -8,7 +8,9 @@ Cases (lumped estimator, exact constraints, no stability check, one BLAS thread)
 - ``stomatocyte``: v = 0.55 from ``generators.stomatocyte(0.55)``, default size field, Newton
   (L-BFGS stalls on this graded mesh), at most 300 iterations;
 - ``budding``: H0 = 2, v = 0.75, A = 4 pi from ``generators.budded_pear(0.75)``, L-BFGS, until
-  the neck closes (status budded) or 800 iterations; compared with the two-sphere limit.
+  the neck closes (status budded) or 800 iterations; compared with the two-sphere limit;
+- ``budding-fine``: the same with h_min = 0.005 (the neck closes to 3 h_min = 0.015 before the
+  run stops) and Newton steps.
 
 Prints a Markdown table (status, iterations, remeshing events, time, final vertices, e, the
 iteration at which e came within 1e-5 of its final value) and writes adaptive.json.
@@ -32,6 +34,8 @@ CASES = {
     "prolate": (lambda: helfrich.icosphere(2), dict(reduced_volume=0.85, edge_angle=0.3, h_max=0.35, max_iter=1500)),
     "stomatocyte": (lambda: stomatocyte(0.55), dict(reduced_volume=0.55, optimizer="newton", max_iter=300)),
     "budding": (lambda: budded_pear(0.75), dict(reduced_volume=0.75, H0=2.0, area=4 * math.pi, max_iter=800)),
+    "budding-fine": (lambda: budded_pear(0.75), dict(reduced_volume=0.75, H0=2.0, area=4 * math.pi, h_min=0.005,
+                                                    optimizer="newton", max_iter=800)),
 }
 
 
@@ -51,7 +55,7 @@ def run(name):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--cases", default="prolate,stomatocyte,budding")
+    ap.add_argument("--cases", default="prolate,stomatocyte,budding,budding-fine")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     rows = []

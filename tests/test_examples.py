@@ -63,7 +63,7 @@ def test_saddle(tmp_path, capsys):
 def test_necks(tmp_path, capsys):
     """Coarse: a cup at edge_angle 0.3 stays a stomatocyte; a pear whose neck (0.02) is already
     below the resolution ends budded at the first check, with the limit energy printed."""
-    cup, bud = load("necks").main(tmp_path, edge_angle=0.3, max_iter=40, neck=0.02)
+    cup, bud = load("necks").main(tmp_path, edge_angle=0.3, max_iter=40, neck=0.02, h_min=0.01)
     assert cup.branch == "stomatocyte" and bud.status == "budded"
     assert (tmp_path / "stomatocyte.vtu").exists() and (tmp_path / "budded.vtu").exists()
     assert "two-sphere limit" in capsys.readouterr().out

@@ -1,9 +1,10 @@
 """Shapes with necks on adaptive meshes: a stomatocyte (c0 = 0, v = 0.55) and a bud
-(H0 = 2, v = 0.75, A = 4 pi), each pictured cut open.  python docs/examples/necks.py [OUT_DIR]
+(H0 = 2, v = 0.75, A = 4 pi), pictured (the cup cut open).  python docs/examples/necks.py [OUT_DIR]
 
 The stomatocyte relaxes from the cup start ``generators.stomatocyte`` with Newton steps; the
-bud from the pear start ``generators.budded_pear``, until its neck closes below the mesh's
-resolution (status ``budded``), where the summary compares e with the two-sphere limit."""
+bud from the pear start ``generators.budded_pear``, with edges down to h_min = 0.005 at the
+neck, until the neck closes below the mesh's resolution (status ``budded``, neck radius
+< 3 h_min), where the result compares e with the two-sphere limit."""
 
 import math
 import sys
@@ -13,17 +14,17 @@ import helfrich
 from helfrich.generators import budded_pear, stomatocyte
 
 
-def main(out_dir="out", edge_angle=0.1, max_iter=400, neck=0.2):
+def main(out_dir="out", edge_angle=0.1, max_iter=400, neck=0.2, h_min=0.005):
     out = Path(out_dir)
     cup = helfrich.relax(stomatocyte(0.55), reduced_volume=0.55, adaptive=True, edge_angle=edge_angle,
                          optimizer="newton", max_iter=max_iter, stability=False)
     bud = helfrich.relax(budded_pear(0.75, neck=neck, lip=min(0.1, neck)), reduced_volume=0.75, H0=2.0,
-                         area=4 * math.pi, adaptive=True, edge_angle=edge_angle, max_iter=2 * max_iter,
-                         stability=False)
-    for name, res, H0 in (("stomatocyte", cup, 0.0), ("budded", bud, 2.0)):
+                         area=4 * math.pi, adaptive=True, edge_angle=edge_angle, h_min=h_min, optimizer="newton",
+                         max_iter=2 * max_iter, stability=False)
+    for name, res, cut in (("stomatocyte", cup, True), ("budded", bud, False)):  # the cup's inside matters
         helfrich.write(out / f"{name}.vtu", res.mesh, point_data={"H": res.H})
         try:
-            helfrich.snapshot(res.mesh, out / f"{name}.png", views=("iso", "side"), cut_open=True,
+            helfrich.snapshot(res.mesh, out / f"{name}.png", views=("iso", "side"), cut_open=cut,
                               title=f"{name}: e = {res.e:.4f}, {res.mesh.n_vertices} vertices")
         except helfrich.RenderError as exc:  # no GL here: the meshes are still written
             print(f"no picture: {exc}")
