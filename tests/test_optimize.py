@@ -213,23 +213,29 @@ def test_spontaneous_curvature_prolate_branches(H0, v, axes, e_ref):
     assert abs(r.e_check / r.e - 1) < 0.02
 
 
-@pytest.mark.slow
-def test_stomatocyte_below_the_oblate_branch():
-    """From a sphere with its top cap mirrored inwards, v = 0.55 relaxes to a stomatocyte:
-    near-spherical outside, an invagination (a large region of negative H), up-down asymmetric,
-    with e ~ 1.98 (references.md; Bian et al. 1.97-1.99), well below the oblate branch (2.089)."""
-    from helfrich.stress import invaginated_start
+# Richardson extrapolation of e over adaptive meshes at edge_angle 0.2, 0.14, 0.1 (fitted order
+# 2.1; benchmarks/stomatocytes.py, RESULTS.md): the v = 0.6 stomatocyte's reference energy
+STOMATOCYTE_E_06 = 1.97749
 
-    r = helfrich.relax(invaginated_start(3), reduced_volume=0.55, max_iter=1500)
-    assert r.status in ("converged", "max_iterations")  # slow in the neck; see the relax notes
-    assert abs(r.e / 1.98 - 1) <= 0.015 and r.e < 2.089
-    assert abs(r.reduced_volume - 0.55) < 1e-8
-    a = principal_axis_ratios(r.mesh)
-    assert a[0] > 0.85  # outer shape close to a sphere
-    A_v = helfrich.geometry.vertex_areas(r.mesh.vertices, r.mesh.faces)
-    assert A_v[r.H < 0].sum() / A_v.sum() > 0.2  # the inner cavity
-    Z = r.mesh.vertices[:, 2] - r.mesh.vertices[:, 2].mean()
-    assert abs(np.mean(Z**3)) / np.mean(Z**2) ** 1.5 > 0.3
+
+@pytest.mark.slow
+def test_adaptive_stomatocyte_converges_to_the_extrapolated_energy():
+    """From the cup start at v = 0.6, adaptive with Newton steps at a coarse edge_angle of 0.3:
+    converged, still a cup (classified from the shape), at least 10 edges around the neck (its
+    plane cuts 2 triangles per edge), and e within 0.5 % of the Richardson reference: the
+    measured order-2.1 convergence from 0.163 % at edge_angle 0.2 predicts 0.38 % at 0.3
+    (measured 0.29 %), and Seifert's ~1.98 is the same level."""
+    from helfrich.branches import cup_neck
+    from helfrich.generators import stomatocyte
+
+    r = helfrich.relax(stomatocyte(0.6), reduced_volume=0.6, adaptive=True, edge_angle=0.3, optimizer="newton",
+                       max_iter=400, stability=False)
+    assert r.status == "converged" and r.branch == "stomatocyte", r.message
+    assert abs(r.reduced_volume - 0.6) < 1e-8
+    neck = cup_neck(r.mesh)
+    assert neck is not None and neck.segments >= 20
+    assert abs(r.e / STOMATOCYTE_E_06 - 1) < 0.005 and abs(r.e / 1.98 - 1) < 0.01
+    assert r.quality["min_angle_deg"] > 5
 
 
 def test_delaunay_flips_keep_vertices_and_surface():
