@@ -317,7 +317,7 @@ def test_points_record_stability_and_saddles_are_kept_and_drawn_open(tmp_path, m
     assert by["prolate"]["status"] == "converged" and by["prolate"]["stability"]["n_negative"] == 0
     assert by["oblate"]["status"] == "saddle" and by["oblate"]["stability"]["n_negative"] == 1
     drawn = []
-    monkeypatch.setattr(S, "phase_diagram_chart", lambda pts, path, title=None: drawn.extend(pts))
+    monkeypatch.setattr(S, "phase_diagram_chart", lambda pts, path, title=None, notes=(): drawn.extend(pts))
     table = S.sweep_report(tmp_path, chart=str(tmp_path / "phase.png"))
     assert "unstable (1)" in table and "| stable |" in table
     assert {(p[2], p[3]) for p in drawn} == {("prolate", False), ("oblate", True)}
