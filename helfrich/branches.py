@@ -132,14 +132,20 @@ def find_neck(mesh, min_ratio: float = 2.0) -> Neck | None:
 
 
 def _compartments(mesh, centre, axis) -> list:
-    """Area and volume of each side of the plane (centre, axis). Volumes are cones from the
-    neck centre: the disk that closes each side passes through it and adds nothing."""
+    """Area, volume and reduced volume 6 sqrt(pi) V / A^(3/2) (1 for a sphere) of each side of
+    the plane (centre, axis). Volumes are cones from the neck centre: the disk that closes each
+    side passes through it and adds nothing."""
     X, F = mesh.vertices, mesh.faces
     _, areas = face_normals_and_areas(X, F)
     side = ((X[F].mean(axis=1) - centre) @ axis) > 0
     P = X[F] - centre
     vol = np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2])) / 6.0
-    return [{"area": float(areas[s].sum()), "volume": float(vol[s].sum())} for s in (~side, side)]
+    out = []
+    for s in (~side, side):
+        a, v = float(areas[s].sum()), float(vol[s].sum())
+        # 1 for a sphere: how far the compartment is from the round one of the limit shape
+        out.append({"area": a, "volume": v, "reduced_volume": 6 * math.sqrt(math.pi) * v / a**1.5 if a > 0 else math.nan})
+    return out
 
 
 def two_sphere_radii(area: float, volume: float) -> tuple[float, float]:

@@ -82,6 +82,7 @@ FAIRED_DEG = 30.0  # ... from a smooth stand-in (fairing, for non-star-shaped in
 # field allows (or triangles degrade); below it, each split or collapse would cost a restart of
 # the optimizer's memory for a change the energy hardly sees
 ADAPT_FRACTION = 0.05
+ROUND_COMPARTMENT = 0.95  # reduced volume of a compartment close enough to a sphere for the limit
 NECK_RESOLUTION = 3  # a neck narrower than this many h_min is closed: the run ends "budded"
 QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribution on demand)
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
@@ -628,9 +629,14 @@ class Relaxation:
             d["limit_e"] = d["e_over_limit"] = math.nan
         self.neck = d
         parts = ", ".join(f"area {c['area']:.4g}, volume {c['volume']:.4g}" for c in neck.compartments)
+        lumpy = [c["reduced_volume"] for c in neck.compartments if not c["reduced_volume"] >= ROUND_COMPARTMENT]
+        # a neck can close before the compartments are round (measured: H0 = 1.5, v = 0.72,
+        # e 2.2x the limit); the limit energy then does not describe the shape
+        caveat = ("" if not lumpy else "; the compartments are not yet round (reduced volume "
+                  + ", ".join(f"{x:.3f}" for x in lumpy) + "), so the shape is not at its two-sphere limit")
         return "budded", (f"the neck closed to radius {neck.radius:.3g} (below {NECK_RESOLUTION} x h_min = "
                           f"{NECK_RESOLUTION * self.size_field.h_min:.3g}); compartments: {parts}; e {terms.e:.5f} "
-                          f"against the two-sphere limit {d['limit_e']:.5f}")
+                          f"against the two-sphere limit {d['limit_e']:.5f}{caveat}")
 
     def _note_budget(self, rep: AdaptReport) -> None:
         """Say once when the vertex budget, not the curvature, set the finest edges."""

@@ -84,6 +84,8 @@ def test_budded_status_when_a_neck_is_below_the_resolution():
     assert r.neck["radius"] < 3 * 0.01 * R0
     assert r.neck["limit_e"] == pytest.approx(limit_energy(r.terms.area, r.terms.volume, 2.0))
     assert sum(c["volume"] for c in r.neck["compartments"]) == pytest.approx(r.terms.volume, rel=1e-9)
+    assert all(0.95 < c["reduced_volume"] <= 1.0 + 1e-3 for c in r.neck["compartments"])  # two near-spheres
+    assert "not yet round" not in r.message
     assert np.isfinite(r.e) and np.degrees(helfrich.geometry.corner_angles(r.mesh.vertices, r.mesh.faces).min()) > 5
 
 
@@ -114,3 +116,22 @@ def test_a_cup_stays_a_stomatocyte_when_its_neck_is_narrow(monkeypatch):
     assert classify_shape(cup, helfrich.mean_curvature(cup)) == "stomatocyte"
     bud = budded_pear(0.75, neck=0.02, lip=0.05)
     assert classify_shape(bud, helfrich.mean_curvature(bud)) == "budded"
+
+
+@pytest.mark.slow
+def test_budded_says_when_the_compartments_are_not_round():
+    """A neck can close before the compartments are spheres (measured at H0 = 1.5, v = 0.72:
+    e 2.2x the limit). Here the bud of a closed-neck start is stretched 1.8x sideways: the run
+    still ends budded, and its message says the shape is not at its limit, with the
+    compartment's reduced volume 6 sqrt(pi) V / A^1.5 (1 for a sphere), recomputed here."""
+    m = budded_pear(0.75, neck=0.02, lip=0.05)
+    X = m.vertices.copy()
+    top = X[:, 2] > np.median(X[:, 2]) + 0.5  # the small sphere, above the neck
+    X[top, 0] *= 1.8
+    r = helfrich.relax(m.with_vertices(X), H0=2.0, adaptive=True, max_iter=50, stability=False)  # its own A, V
+    assert r.status == "budded", r.message
+    assert "not yet round" in r.message
+    lumpy = [c for c in r.neck["compartments"] if c["reduced_volume"] < 0.95]
+    assert lumpy and f"{lumpy[0]['reduced_volume']:.3f}" in r.message
+    c = lumpy[0]
+    assert c["reduced_volume"] == pytest.approx(6 * math.sqrt(math.pi) * c["volume"] / c["area"] ** 1.5)
