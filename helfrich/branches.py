@@ -17,8 +17,8 @@ import numpy as np
 
 from .geometry import edge_lengths, face_normals_and_areas, vertex_areas, vertex_normals
 
-__all__ = ["classify_shape", "BRANCHES", "Neck", "find_neck", "CupNeck", "cup_neck", "two_sphere_radii", "limit_energy", "PEAR_SKEW",
-           "BUDDED_NECK"]
+__all__ = ["classify_shape", "BRANCHES", "Neck", "find_neck", "CupNeck", "cup_neck", "two_sphere_radii",
+           "limit_energy", "PEAR_SKEW", "BUDDED_NECK"]
 
 BRANCHES = ("sphere", "prolate", "oblate", "stomatocyte", "pear", "budded", "other")
 PEAR_SKEW = 0.15  # |skewness| of the vertices along the long axis above which a prolate is a pear
@@ -72,9 +72,8 @@ def cup_neck(mesh) -> CupNeck | None:
     """The neck of a cup-shaped (stomatocyte) mesh, or None if it has none.
 
     The symmetry axis is the principal axis whose moment differs most from the other two. At
-    the neck the surface is a narrow waist around the axis: its normals are nearly perpendicular
-    to the axis (within 60 degrees of it at most), unlike the poles of the two sheets, which also
-    lie near the axis. The neck is the vertex of that kind nearest the axis (within half the
+    the neck the surface is a narrow waist around the axis: its normals make more than 60 degrees
+    with the axis, unlike those at the poles of the two sheets, which also lie near the axis. The neck is the vertex of that kind nearest the axis (within half the
     shape's radius); the triangles cut by the plane perpendicular to the axis a quarter edge past
     it, within 1.5 local edges of the neck radius from the axis, are its segments."""
     X, F = mesh.vertices, mesh.faces
