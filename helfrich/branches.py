@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import edge_lengths, face_normals_and_areas, vertex_areas, vertex_normals
+from .geometry import edge_lengths, face_normals_and_areas, reduced_volume, vertex_areas, vertex_normals
 
 __all__ = ["classify_shape", "BRANCHES", "Neck", "find_neck", "CupNeck", "cup_neck", "two_sphere_radii",
            "limit_energy", "PEAR_SKEW", "BUDDED_NECK"]
@@ -73,9 +73,10 @@ def cup_neck(mesh) -> CupNeck | None:
 
     The symmetry axis is the principal axis whose moment differs most from the other two. At
     the neck the surface is a narrow waist around the axis: its normals make more than 60 degrees
-    with the axis, unlike those at the poles of the two sheets, which also lie near the axis. The neck is the vertex of that kind nearest the axis (within half the
-    shape's radius); the triangles cut by the plane perpendicular to the axis a quarter edge past
-    it, within 1.5 local edges of the neck radius from the axis, are its segments."""
+    with the axis, unlike those at the poles of the two sheets, which also lie near the axis.
+    The neck is the vertex of that kind nearest the axis (within half the shape's radius); the
+    triangles cut by the plane perpendicular to the axis a quarter edge past it, within 1.5
+    local edges of the neck radius from the axis, are its segments."""
     X, F = mesh.vertices, mesh.faces
     c, evals, evecs = _principal_axes(X)
     k = int(np.argmax([abs(evals[i] - np.delete(evals, i).mean()) for i in range(3)]))
@@ -143,7 +144,7 @@ def _compartments(mesh, centre, axis) -> list:
     for s in (~side, side):
         a, v = float(areas[s].sum()), float(vol[s].sum())
         # 1 for a sphere: how far the compartment is from the round one of the limit shape
-        out.append({"area": a, "volume": v, "reduced_volume": 6 * math.sqrt(math.pi) * v / a**1.5 if a > 0 else math.nan})
+        out.append({"area": a, "volume": v, "reduced_volume": reduced_volume(a, v) if a > 0 else math.nan})
     return out
 
 
@@ -151,7 +152,7 @@ def two_sphere_radii(area: float, volume: float) -> tuple[float, float]:
     """Radii R1 >= R2 of two spheres with total area ``area`` and volume ``volume``: with
     x = R2 / R1, (1 + x^3) / (1 + x^2)^(3/2) is the reduced volume v, which must lie in
     [1/sqrt(2), 1] (two equal spheres to one). Solved by bisection on x in [0, 1]."""
-    v = 6 * math.sqrt(math.pi) * volume / area**1.5
+    v = reduced_volume(area, volume)
     if not (1 / math.sqrt(2) - 1e-12 <= v <= 1 + 1e-12):
         raise ValueError(f"two spheres cannot have reduced volume {v:.4f}: it must lie in [0.7071, 1]")
     lo, hi = 0.0, 1.0  # f decreases from 1 (x = 0) to 1/sqrt(2) (x = 1)

@@ -151,8 +151,8 @@ class RelaxResult:
     escapes: list = field(default_factory=list)
     """One record per step taken along an unstable mode (energy before and after, eigenvalue)."""
     neck: dict | None = None
-    """Of a ``budded`` run: ``radius``, ``centre``, ``axis``, ``compartments`` (area and volume of
-    each side), ``limit_e`` (two spheres with the same area and volume, e = sum of (1 - H0 R)^2)
+    """Of a ``budded`` run: ``radius``, ``centre``, ``axis``, ``compartments`` (area, volume and
+    reduced volume of each side; 1 for a sphere), ``limit_e`` (two spheres with the same area and volume, e = sum of (1 - H0 R)^2)
     and ``e_over_limit`` (e / limit_e - 1). None otherwise."""
 
     @property
