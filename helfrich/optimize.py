@@ -45,7 +45,7 @@ from .constraints import Targets, retract
 from .directions import make_direction
 from .energy import EnergyTerms, ade_energy, energy
 from .errors import CheckpointError, MeshError, SolverError
-from .geometry import corner_angles, face_normals_and_areas, reduced_area_difference, vertex_normals
+from .geometry import corner_angles, edge_lengths, face_normals_and_areas, reduced_area_difference, vertex_normals
 from .gradient import energy_and_gradient
 from .interrupts import deferred_interrupts
 from .intersections import self_intersections
@@ -84,6 +84,12 @@ FAIRED_DEG = 30.0  # ... from a smooth stand-in (fairing, for non-star-shaped in
 ADAPT_FRACTION = 0.05
 ROUND_COMPARTMENT = 0.95  # reduced volume of a compartment close enough to a sphere for the limit
 NECK_RESOLUTION = 3  # a neck narrower than this many h_min is closed: the run ends "budded"
+# on a fixed mesh: a neck whose radius is below half the mean edge has a circumference of about
+# three edges, one ring of triangles pinched to a point (measured: the 642-vertex dumbbell at H0 = 2,
+# v = 0.75 after its escape goes from 0.5 to 0.1 mean edges in 10 iterations, then its triangles
+# collapse and the line search fails)
+FIXED_NECK_EDGES = 0.5
+FIXED_NECK_EVERY = 5  # iterations between neck checks on a fixed mesh
 QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribution on demand)
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
@@ -105,8 +111,9 @@ class RelaxResult:
     gradient is still large: a degenerate mesh or a crease), ``line_search_failed``,
     ``non_finite``, ``mesh_degenerate``, ``self_intersecting`` (it would have converged, but the
     surface passes through itself), ``solver_failed`` (a linear solve failed; the message says
-    which), ``budded`` (an adaptive run's neck closed below what the mesh resolves: ``neck``
-    holds its radius, position, compartments and limit-shape energy), ``interrupted``.
+    which), ``budded`` (a neck closed below what the mesh resolves: 3 ``h_min`` in an
+    adaptive run, half the mean edge on a fixed mesh; ``neck`` holds its radius, position,
+    compartments and limit-shape energy), ``interrupted``.
     ``history`` has one dict per iteration. ``branch`` names the shape reached, classified from
     the shape (:func:`helfrich.branches.classify_shape`).
     """
@@ -614,11 +621,22 @@ class Relaxation:
         return before
 
     def check_neck(self):
-        """("budded", message) when the neck along the long axis is narrower than NECK_RESOLUTION
-        shortest target edges: the mesh cannot follow it further, and the shape is at its limit
-        of two compartments joined at a point. Records the neck and the limit energy."""
+        """("budded", message) when the neck along the long axis is narrower than the mesh can
+        follow: NECK_RESOLUTION shortest target edges of an adaptive run, FIXED_NECK_EDGES mean
+        edges of a fixed mesh. The shape is then at its limit of two compartments joined at a
+        point. Records the neck and the limit energy."""
         neck = find_neck(self.mesh)
-        if neck is None or neck.radius >= NECK_RESOLUTION * self.size_field.h_min:
+        if neck is None:
+            return None
+        if self.size_field is not None:
+            limit = NECK_RESOLUTION * self.size_field.h_min
+            below = f"below {NECK_RESOLUTION} x h_min = {limit:.3g}"
+        else:
+            X = self.mesh
+            limit = FIXED_NECK_EDGES * float(edge_lengths(X.vertices, X.topology.edges).mean())
+            below = (f"below {FIXED_NECK_EDGES:g} mean edge = {limit:.3g}: this fixed mesh cannot resolve it, "
+                     "adaptive=True (--adaptive) follows the neck further")
+        if neck.radius >= limit:
             return None
         o, terms = self.options, self.current.terms
         d = neck.to_dict()
@@ -634,8 +652,7 @@ class Relaxation:
         # e 2.2x the limit); the limit energy then does not describe the shape
         caveat = ("" if not lumpy else "; the compartments are not yet round (reduced volume "
                   + ", ".join(f"{x:.3f}" for x in lumpy) + "), so the shape is not at its two-sphere limit")
-        return "budded", (f"the neck closed to radius {neck.radius:.3g} (below {NECK_RESOLUTION} x h_min = "
-                          f"{NECK_RESOLUTION * self.size_field.h_min:.3g}); compartments: {parts}; e {terms.e:.5f} "
+        return "budded", (f"the neck closed to radius {neck.radius:.3g} ({below}); compartments: {parts}; e {terms.e:.5f} "
                           f"against the two-sphere limit {d['limit_e']:.5f}{caveat}")
 
     def _note_budget(self, rep: AdaptReport) -> None:
@@ -755,18 +772,19 @@ class Relaxation:
         stop = self.stop_reason(cg)
         if stop and stop[0] == "converged":
             return self.second_order(it, stop[1])
-        if stop:
-            return stop
+        if stop:  # stalled: a closing neck is the likelier reason
+            return self.check_neck() or stop
         p, slope = self.direction(cg)
         trial = self.line_search(cg, p, slope)
         if trial is None:
             if not self.at_target():  # the homotopy's next, smaller constraint step may go through
                 return None
-            return "line_search_failed", "no step decreased the energy (30 halvings)"
+            return self.check_neck() or ("line_search_failed", "no step decreased the energy (30 halvings)")
         self.accept(trial, cg)
         rec = self.record(it, trial.t, self.remesh(it))
         o = self.options
-        if self.size_field is not None and it % max(o.redistribute_every, 1) == 0:
+        every = max(o.redistribute_every, 1) if self.size_field is not None else FIXED_NECK_EVERY
+        if it % every == 0:
             stop = self.check_neck()
             if stop:
                 return stop

@@ -8,6 +8,7 @@ import pytest
 
 import helfrich
 from helfrich.errors import CheckpointError
+from helfrich.geometry import edge_lengths
 from helfrich.optimize import STATUSES
 
 
@@ -348,16 +349,26 @@ def test_a_saddle_is_not_reported_converged(dumbbell_saddle):
     assert "saddle" in STATUSES
 
 
-def test_escaping_a_saddle_lowers_the_energy(dumbbell_saddle):
+def test_escaping_a_saddle_lowers_the_energy_and_ends_budded(dumbbell_saddle):
     """By default the run steps along the unstable mode and minimizes on: the step lowers the
-    energy, and the run ends below the saddle's energy (at 642 vertices it goes on towards a
-    neck the mesh cannot resolve; see docs/stability.md)."""
+    energy, and the run goes on into a bud whose neck this 642-vertex mesh cannot resolve. It
+    ends ``budded`` once the neck is below half a mean edge, before its triangles collapse
+    (without that check it ended ``line_search_failed`` at a smallest angle of 4.6 degrees)."""
     r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=3), reduced_volume=0.75, H0=2.0, max_iter=3000)
     assert r.escapes, r.message
     first = r.escapes[0]
     assert first["energy_after"] < first["energy_before"] and first["eigenvalue"] < 0
     assert r.energy < dumbbell_saddle.energy - 0.05 * abs(dumbbell_saddle.energy)
     assert any(rec.get("escape") for rec in r.history)
+    assert r.status == "budded" and r.branch == "budded", r.message
+    assert "fixed mesh cannot resolve it" in r.message and "adaptive=True" in r.message
+    mean_edge = edge_lengths(r.mesh.vertices, r.mesh.topology.edges).mean()
+    assert 0 < r.neck["radius"] < 0.5 * mean_edge
+    # the neck check, not a collapse, ended it; the energy is above the two-sphere limit
+    assert r.quality["min_angle_deg"] > 5 and np.all(np.isfinite(r.mesh.vertices))
+    assert r.e > r.neck["limit_e"]
+    areas = [c["area"] for c in r.neck["compartments"]]
+    assert sum(areas) == pytest.approx(r.mesh.area, rel=0.02)
 
 
 def test_converged_runs_carry_their_stability():
