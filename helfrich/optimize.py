@@ -1086,10 +1086,11 @@ def relax_coarse_to_fine(mesh, options: RelaxOptions | dict | None = None, *, le
     for 1 %) refinement stops as soon as that estimate is below it: a user asking for 1 %
     gets the coarsest mesh that delivers it. Targets are resolved once on the input so every
     level solves the same problem. ``options``, ``changes``, ``callback`` and ``checkpoint``
-    as in :func:`relax` (every level rewrites the checkpoint).
+    as in :func:`relax` (every level rewrites the checkpoint). A level that starts from a
+    converged coarser one uses ``refine_optimizer`` (default Newton), the others ``optimizer``.
 
     Returns the last level's :class:`RelaxResult`, with ``levels`` (list of per-level dicts:
-    vertices, e, iterations, seconds, error_estimate) attached.
+    vertices, e, status, iterations, seconds, error_estimate, optimizer) attached.
     """
     integer("levels", levels)
     if accuracy is not None:
@@ -1100,10 +1101,15 @@ def relax_coarse_to_fine(mesh, options: RelaxOptions | dict | None = None, *, le
     res = None
     current = mesh
     for level in range(levels + 1):
-        res = relax(current, opts, callback=callback, checkpoint=checkpoint)
+        # from a subdivided equilibrium Newton's quadratic convergence pays at once (measured:
+        # 2 iterations against 94-170 of L-BFGS at 2562 and 10242 vertices, benchmarks/refine.py)
+        level_opts = (RelaxOptions.coerce(opts, optimizer=opts.refine_optimizer)
+                      if per_level and per_level[-1]["status"] == "converged" else opts)
+        res = relax(current, level_opts, callback=callback, checkpoint=checkpoint)
         est = abs(res.e - per_level[-1]["e"]) / 3.0 / res.e if per_level else math.nan
         per_level.append({"level": level, "vertices": res.mesh.n_vertices, "e": res.e, "status": res.status,
-                          "iterations": res.iterations, "seconds": res.wall_time_s, "error_estimate": est})
+                          "iterations": res.iterations, "seconds": res.wall_time_s, "error_estimate": est,
+                          "optimizer": level_opts.optimizer})
         logger.info("level %d: %d vertices, e = %.6f, %s, %d iterations, %.1f s%s", level, res.mesh.n_vertices,
                     res.e, res.status, res.iterations, res.wall_time_s, f", error ~ {est:.1e}" if per_level[1:] else "")
         if res.status not in ("converged", "max_iterations") or level == levels:

@@ -55,7 +55,10 @@ class RelaxOptions:
     Optimizer
         ``optimizer``: ``"lbfgs"`` (L-BFGS in the H1 metric, default), ``"newton"``
         (truncated Newton-Krylov on the Hessian of the Lagrangian, :mod:`helfrich.directions`) or ``"gradient"``
-        (plain H1 descent with an adaptive step); ``memory``: L-BFGS pairs kept;
+        (plain H1 descent with an adaptive step); ``refine_optimizer``: the optimizer of the
+        refinement levels of :func:`helfrich.relax_coarse_to_fine` that start from a
+        converged coarser level (default ``"newton"``: from the subdivided equilibrium it
+        converges in about two steps); ``memory``: L-BFGS pairs kept;
         ``max_iter``; ``gtol`` (dual norm of the constrained gradient, dimensionless) and
         ``ftol`` (relative energy change over 10 iterations) stop the run; ``max_step`` and
         ``initial_step`` in mean edge lengths; ``volume_rate``: largest relative change of the
@@ -108,6 +111,7 @@ class RelaxOptions:
     method: str = "lumped"
     smoothing: float = DEFAULT_SMOOTHING
     optimizer: str = "lbfgs"
+    refine_optimizer: str = "newton"
     memory: int = 10
     max_iter: int = 2000
     gtol: float = 1e-4
@@ -158,6 +162,7 @@ class RelaxOptions:
             raise ValueError(f"method must be the name of an estimator ({', '.join(METHODS)}), got {self.method!r}")
         get_estimator(self.method, self.smoothing)  # known name; validates the regularized smoothing
         _choice("optimizer", self.optimizer, OPTIMIZERS)
+        _choice("refine_optimizer", self.refine_optimizer, OPTIMIZERS)
         _choice("constraints", self.constraints, CONSTRAINTS)
         if self.area is not None and self.area_fraction is not None:
             raise ValueError("give area or area_fraction, not both")

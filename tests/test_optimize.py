@@ -200,6 +200,31 @@ def test_coarse_to_fine_meets_the_accuracy_target_at_lowest_cost():
     assert abs(r.e / 1.387 - 1) < 0.01 and abs(r.reduced_volume - 0.8) < 1e-9
 
 
+def test_refinement_levels_take_newton_steps_to_the_same_equilibrium():
+    """A level that starts from a converged coarser one uses refine_optimizer (Newton by default):
+    from the subdivided equilibrium it converges in a few steps (measured 2 at 642, 2562 and
+    10242 vertices) to the e that L-BFGS reaches from the same subdivided mesh, within 1e-4
+    relative (their paths differ by tangential redistributions only; measured 4e-5 apart on the
+    10242-vertex prolate). The first level keeps ``optimizer``."""
+    from helfrich.remesh import loop_subdivide
+
+    start = helfrich.ellipsoid(1, 1, 2.0, resolution=2)
+    r = helfrich.relax_coarse_to_fine(start, levels=1, reduced_volume=0.8, stability=False, gtol=1e-6)
+    first, second = r.levels
+    assert first["optimizer"] == "lbfgs" and first["status"] == "converged"
+    assert second["optimizer"] == "newton" and second["status"] == "converged" and second["iterations"] <= 5
+    coarse = helfrich.relax(start, reduced_volume=0.8, stability=False, gtol=1e-6)
+    assert coarse.e == first["e"]  # the same first level, run alone
+    lbfgs = helfrich.relax(loop_subdivide(coarse.mesh), stability=False, gtol=1e-6, volume=coarse.mesh.volume,
+                           area=coarse.mesh.area)
+    assert lbfgs.converged and lbfgs.iterations > 5 * second["iterations"]
+    assert r.e == pytest.approx(lbfgs.e, rel=1e-4)
+    # asked for, the levels keep the optimizer
+    same = helfrich.relax_coarse_to_fine(start, levels=1, reduced_volume=0.8, stability=False, gtol=1e-6,
+                                         refine_optimizer="lbfgs")
+    assert [x["optimizer"] for x in same.levels] == ["lbfgs", "lbfgs"] and same.e == pytest.approx(lbfgs.e, rel=1e-12)
+
+
 @pytest.mark.parametrize("H0, v, axes, e_ref", [(1.2, 0.9, (1, 1, 1.6), 0.109), (1.2, 0.8, (1, 1, 2.0), 0.123),
                                                (1.5, 0.85, (1, 1, 1.8), 0.283)])
 def test_spontaneous_curvature_prolate_branches(H0, v, axes, e_ref):

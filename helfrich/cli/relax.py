@@ -122,6 +122,9 @@ def _numerics_arguments(p) -> None:
     num.add_argument("--optimizer", choices=OPTIMIZERS,
                      help="L-BFGS in the H1 metric (default), Newton-Krylov (truncated CG on the Hessian, H1-preconditioned: "
                           "quadratic near a minimum) or plain H1 gradient descent with an adaptive step")
+    num.add_argument("--refine-optimizer", choices=OPTIMIZERS,
+                     help=f"with --refine: the optimizer of every level after a converged one (default "
+                          f"{d.refine_optimizer}: from the subdivided equilibrium it converges in about two steps)")
     num.add_argument("--memory", type=int, help=f"L-BFGS pairs kept (default {d.memory})")
     num.add_argument("--max-step", type=finite,
                      help=f"largest vertex move per iteration, in mean edge lengths (default {d.max_step:g}; larger "
