@@ -1110,8 +1110,9 @@ def relax_coarse_to_fine(mesh, options: RelaxOptions | dict | None = None, *, le
         per_level.append({"level": level, "vertices": res.mesh.n_vertices, "e": res.e, "status": res.status,
                           "iterations": res.iterations, "seconds": res.wall_time_s, "error_estimate": est,
                           "optimizer": level_opts.optimizer})
-        logger.info("level %d: %d vertices, e = %.6f, %s, %d iterations, %.1f s%s", level, res.mesh.n_vertices,
-                    res.e, res.status, res.iterations, res.wall_time_s, f", error ~ {est:.1e}" if per_level[1:] else "")
+        logger.info("level %d: %d vertices, e = %.6f, %s, %d iterations (%s), %.1f s%s", level, res.mesh.n_vertices,
+                    res.e, res.status, res.iterations, level_opts.optimizer, res.wall_time_s,
+                    f", error ~ {est:.1e}" if per_level[1:] else "")
         if res.status not in ("converged", "max_iterations") or level == levels:
             break
         if accuracy is not None and est < accuracy:

@@ -153,7 +153,9 @@ def test_refine_with_accuracy(tmp_path, capsys):
     assert code == 0
     s = json.loads(out.with_suffix(".json").read_text())
     assert s["levels"][-1]["error_estimate"] < 1e-3 and s["n_vertices"] == s["levels"][-1]["vertices"]
-    assert "level 1:" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "level 1:" in printed and "(lbfgs)" in printed and "(newton)" in printed  # the levels' optimizers
+    assert [x["optimizer"] for x in s["levels"]] == ["lbfgs"] + ["newton"] * (len(s["levels"]) - 1)
     assert helfrich.read(out).n_vertices == s["n_vertices"]
 
 
