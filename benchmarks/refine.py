@@ -7,7 +7,7 @@ Each case relaxes its ellipsoid start at the given resolution (L-BFGS), then Loo
 relaxes every finer level once with each optimizer (targets resolved once on the start, as in
 ``relax_coarse_to_fine``; stability check off unless ``--stability``). Prints a Markdown table
 (vertices, status, iterations, time, e, final dual norm, and the L-BFGS / Newton time ratio per
-level) and writes refine.json. One run, one process: the ratios are what counts.
+level) and writes refine_<cases>[_stability].json. One run, one process: the ratios are what counts.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def main(argv=None):
               f"{r['iterations']} | {r['seconds']:.1f} | {r['e']:.6f} | {r['gradient_norm']:.1e} | |")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    name = "refine_stability.json" if args.stability else "refine.json"
+    name = f"refine_{args.cases.replace(',', '_')}{'_stability' if args.stability else ''}.json"
     (out / name).write_text(json.dumps({"machine": machine(), "args": vars(args), "rows": rows}, indent=2))
 
 
