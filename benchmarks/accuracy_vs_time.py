@@ -13,6 +13,8 @@ BLAS on one thread. Writes accuracy_vs_time.{json,md} and one Pareto chart per s
 accuracy_vs_time_{sphere,ellipsoid,torus}.png (energy error and L2(H) error against time,
 structured and irregular).
 
+``fit`` and ``fit_deg3`` are helfrich.fit_curvature (local polynomial fits of degree 4 and 3 over
+2 rings: pointwise recovery for analysis, with the same energy sum as the peers).
 Peers ``libigl_cotan``, ``libigl_quadric`` (2-ring fit) and ``trimesh_ball`` (ball of radius
 max(2h, sqrt(h R0)/2), which converges; a fixed 2h does not), converted to H = (k1 + k2)/2 with outward normals by helfrich.peers.peer_mean_curvature;
 their energies use W = 2 sum_i A_i H_i^2 with barycentric vertex areas A_i. trimesh queries an
@@ -25,6 +27,7 @@ import argparse
 import json
 import math
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -38,6 +41,7 @@ from helfrich.reference_data import EXACT_INT_H2, exact_mean_curvature
 from common import machine
 
 OURS = ("regularized", "consistent", "lumped", "cotan")
+FITS = {"fit": 4, "fit_deg3": 3}  # helfrich.fit_curvature: pointwise recovery, no energy gradient
 PEERS = ("libigl_cotan", "libigl_quadric", "trimesh_ball")
 TARGET_VERTICES = (642, 2562, 10242, 40962, 163842, 655362)
 
@@ -47,6 +51,13 @@ def helfrich_job(mesh, method):
         st = helfrich.curvature_state(mesh, method, cache=False)  # a timing: solve afresh every repeat
         W = helfrich.energy(mesh, state=st).bending
         return st.kappa, W
+    return run
+
+
+def fit_job(mesh, degree):
+    def run():
+        H = helfrich.fit_curvature(mesh, degree).mean
+        return H, float(2.0 * np.sum(vertex_areas(mesh.vertices, mesh.faces) * H * H))
     return run
 
 
@@ -98,22 +109,38 @@ def main(argv=None):
     ap.add_argument("--trimesh-repeat-faces", type=int, default=100_000,
                     help="above this many faces trimesh_ball is timed once")
     ap.add_argument("--families", default="sphere,ellipsoid,torus")
+    ap.add_argument("--kinds", default="structured,irregular")
+    ap.add_argument("--methods", default=None, help="comma-separated subset of the methods (default: all)")
+    ap.add_argument("--min-faces", type=int, default=0)
+    ap.add_argument("--name", default="accuracy_vs_time",
+                    help="stem of the output files (a subset run should not overwrite the full one)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     peers = available_peers()
+    methods = OURS + tuple(FITS) + tuple(peers)
+    if args.methods:
+        wanted = args.methods.split(",")
+        unknown = set(wanted) - set(methods)
+        if unknown:
+            ap.error(f"unknown or unavailable method(s) {', '.join(sorted(unknown))}; choose from {', '.join(methods)}")
+        methods = tuple(m for m in methods if m in wanted)
+    kinds = args.kinds.split(",")
     rows = []
     with threadpool_limits(1):
         for family in args.families.split(","):
             for irregular in (False, True):
+                if ("irregular" if irregular else "structured") not in kinds:
+                    continue
                 for nv in TARGET_VERTICES:
-                    if 2 * nv > args.max_faces:
+                    if not args.min_faces <= 2 * nv <= args.max_faces:
                         continue
                     mesh = helfrich.generators.reference_surface(family, nv, irregular=irregular, seed=11)
                     mesh.topology.pattern  # built once per mesh, as in a relaxation; not timed
-                    for method in OURS + tuple(peers):
-                        job = helfrich_job(mesh, method) if method in OURS else peer_job(mesh, method)
+                    for method in methods:
+                        job = (helfrich_job(mesh, method) if method in OURS else fit_job(mesh, FITS[method])
+                               if method in FITS else peer_job(mesh, method))
                         once = method == "trimesh_ball" and mesh.n_faces > args.trimesh_repeat_faces
                         rep, blocks = (1, 1) if once else (args.repeat, args.blocks)
                         (H, W), t, times = measure(job, rep, blocks)
@@ -123,13 +150,14 @@ def main(argv=None):
                         rows.append(row)
                         print(f"{family:9s} {row['kind']:10s} {mesh.n_faces:8d} {method:15s} {t:8.3f} s  "
                               f"E {row['energy']:+.2e}  L2(H) {row['l2_H']:.2e}  max(H) {row['max_H']:.2e}", flush=True)
-    meta = machine(repeat=args.repeat, blocks=args.blocks, peers=peers)
-    (out / "accuracy_vs_time.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    meta = machine(repeat=args.repeat, blocks=args.blocks, peers=peers, methods=list(methods),
+                   command="python benchmarks/accuracy_vs_time.py " + " ".join(argv if argv is not None else sys.argv[1:]))
+    (out / f"{args.name}.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     table = markdown(rows)
-    (out / "accuracy_vs_time.md").write_text(table)
+    (out / f"{args.name}.md").write_text(table)
     print("\n" + table)
     for family in dict.fromkeys(r["family"] for r in rows):
-        chart([r for r in rows if r["family"] == family], family, out / f"accuracy_vs_time_{family}.png")
+        chart([r for r in rows if r["family"] == family], family, out / f"{args.name}_{family}.png")
 
 
 def markdown(rows):
@@ -143,7 +171,7 @@ def markdown(rows):
 
 STYLE = {"regularized": ("C0", "o", 2.6), "consistent": ("C1", "s", 1.2), "lumped": ("C2", "^", 1.2),
          "cotan": ("C3", "v", 1.2), "libigl_cotan": ("C4", "D", 1.2), "libigl_quadric": ("C5", "P", 1.2),
-         "trimesh_ball": ("C6", "X", 1.2)}
+         "trimesh_ball": ("C6", "X", 1.2), "fit": ("C8", "*", 2.0), "fit_deg3": ("C9", "h", 1.2)}
 
 
 def chart(rows, family, path):
@@ -161,7 +189,9 @@ def chart(rows, family, path):
                 if pts:
                     color, marker, lw = STYLE[method]
                     ax.loglog(*zip(*pts), marker=marker, color=color, lw=lw, ms=5,
-                              label=("helfrich " if method in OURS else "") + method + (" (default)" if method == "regularized" else ""))
+                              label=("helfrich " if method in OURS or method in FITS else "") + method
+                              + {"regularized": " (default)", "fit": " (pointwise, degree 4)",
+                                 "fit_deg3": " (pointwise)"}.get(method, ""))
             ax.set_title(f"{kind} {family}: {label}")
             ax.grid(True, which="both", alpha=0.3)
             ax.set_ylabel(label)

@@ -11,7 +11,8 @@ from ._version import __version__
 from .curvature import METHODS, curvature_state, mean_curvature
 from .energy import EnergyTerms, bending_energy, energy
 from .estimators import ESTIMATORS, Estimator, get_estimator
-from .errors import HelfrichError, MeshError, MeshOrientationWarning
+from .errors import HelfrichError, MeshError, MeshOrientationWarning, UnresolvedPatchWarning
+from .fitting import FittedCurvature, fit_curvature
 from .generators import (
     ellipsoid,
     icosphere,
@@ -35,7 +36,7 @@ __all__ = [
     "Mesh", "MeshError", "MeshOrientationWarning", "HelfrichError",
     "read", "write",
     "icosphere", "ellipsoid", "torus", "irregular_icosphere", "irregular_ellipsoid", "irregular_torus",
-    "mean_curvature", "curvature_state", "METHODS", "ESTIMATORS", "Estimator", "get_estimator",
+    "mean_curvature", "curvature_state", "fit_curvature", "FittedCurvature", "UnresolvedPatchWarning", "METHODS", "ESTIMATORS", "Estimator", "get_estimator",
     "bending_energy", "energy", "EnergyTerms",
     "energy_and_gradient", "shape_gradient", "area_gradient", "volume_gradient", "EnergyGradient",
     "relax", "relax_coarse_to_fine", "RelaxOptions", "stability", "StabilityResult", "Relaxation", "RelaxResult", "snapshot", "RenderError",

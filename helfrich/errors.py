@@ -25,3 +25,9 @@ class SolverError(HelfrichError, RuntimeError):
 class MeshOrientationWarning(UserWarning):
     """A closed mesh was oriented inwards (negative enclosed volume) and its faces
     were flipped so that normals point outwards."""
+
+
+class UnresolvedPatchWarning(UserWarning):
+    """Some vertices' fitting patches are not height functions over their tangent planes
+    (a neighbour lies more than 45 degrees off the plane): the mesh is too coarse there for
+    :func:`helfrich.fit_curvature`, and those vertices' values are unreliable."""
