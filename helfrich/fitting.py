@@ -57,6 +57,9 @@ class FittedCurvature:
         Principal curvatures, k1 >= k2.
     normal : (n, 3) float64
         Unit outward normal of the fitted surface at the vertex.
+    direction1, direction2 : (n, 3) float64
+        Unit principal directions of k1 and k2, tangent to the fitted surface and orthogonal
+        to each other (at umbilic points, where k1 = k2, any tangent pair).
     degree : (n,) int8
         Degree of the fit used at each vertex: the requested one, or lower where the patch
         has too few or too degenerate points for it.
@@ -73,6 +76,8 @@ class FittedCurvature:
     k1: np.ndarray
     k2: np.ndarray
     normal: np.ndarray
+    direction1: np.ndarray
+    direction2: np.ndarray
     degree: np.ndarray
     resolved: np.ndarray
     rings: int
@@ -199,7 +204,7 @@ def _fit_block(ids, R, Vc, frame, degree):
 
 
 def fit_curvature(mesh, degree: int = 4, rings: int = 2) -> FittedCurvature:
-    """Pointwise mean, Gaussian and principal curvatures by local polynomial fits.
+    """Pointwise mean, Gaussian and principal curvatures and directions by local polynomial fits.
 
     For analysis: the most accurate pointwise H on fine, smooth meshes, structured or not
     (measured relative L2 error of H on the irregular (1, 1.5, 0.8) ellipsoid at 328k faces:
@@ -224,7 +229,8 @@ def fit_curvature(mesh, degree: int = 4, rings: int = 2) -> FittedCurvature:
     Returns
     -------
     FittedCurvature
-        ``mean``, ``gaussian``, ``k1``, ``k2`` (n,), ``normal`` (n, 3), ``degree`` (n,).
+        ``mean``, ``gaussian``, ``k1``, ``k2`` (n,); ``normal``, ``direction1``, ``direction2``
+        (n, 3); ``degree``, ``resolved`` (n,).
 
     Warns
     -----
@@ -300,7 +306,27 @@ def _curvatures(coef, h, frame, used, resolved, rings) -> FittedCurvature:
     H = -((1.0 + fy * fy) * fxx - 2.0 * fx * fy * fxy + (1.0 + fx * fx) * fyy) / (2.0 * w**1.5)
     K = (fxx * fyy - fxy * fxy) / (w * w)
     root = np.sqrt(np.maximum(H * H - K, 0.0))
+    k1, k2 = H + root, H - root
     t1, t2, N = frame
     normal = (N - fx[:, None] * t1 - fy[:, None] * t2) / np.sqrt(w)[:, None]
-    return FittedCurvature(mean=H, gaussian=K, k1=H + root, k2=H - root, normal=normal, degree=used,
-                           resolved=resolved, rings=rings)
+    # principal directions: eigenvectors of the shape operator -I^-1 II in the graph's (x, y)
+    # parameters, mapped to space by the tangents X_x = t1 + fx N, X_y = t2 + fy N
+    s = np.sqrt(w)
+    E, Fm, G = 1.0 + fx * fx, fx * fy, 1.0 + fy * fy
+    L, M, Nn = -fxx / s, -fxy / s, -fyy / s
+    det = E * G - Fm * Fm
+    s11, s12 = (G * L - Fm * M) / det, (G * M - Fm * Nn) / det
+    s21, s22 = (E * M - Fm * L) / det, (E * Nn - Fm * M) / det
+    # (S - k1) v = 0: of the two forms of the null vector take the better conditioned one
+    a = np.stack([s12, k1 - s11], axis=1)
+    b = np.stack([k1 - s22, s21], axis=1)
+    v = np.where((np.einsum("ij,ij->i", a, a) >= np.einsum("ij,ij->i", b, b))[:, None], a, b)
+    Xx, Xy = t1 + fx[:, None] * N, t2 + fy[:, None] * N
+    d1 = v[:, :1] * Xx + v[:, 1:] * Xy
+    size = np.linalg.norm(d1, axis=1)
+    umbilic = ~(size > 1e-12 * (1.0 + np.abs(k1)))
+    d1[umbilic] = Xx[umbilic]  # any tangent direction will do
+    d1 /= np.linalg.norm(d1, axis=1)[:, None]
+    d2 = np.cross(normal, d1)
+    return FittedCurvature(mean=H, gaussian=K, k1=k1, k2=k2, normal=normal, direction1=d1, direction2=d2,
+                           degree=used, resolved=resolved, rings=rings)
