@@ -28,6 +28,36 @@ def test_evaluate_file(tmp_path, capsys):
     assert "e = " in capsys.readouterr().out
 
 
+def test_fit_curvature_point_data(tmp_path, capsys):
+    """--fit-curvature writes the fitted fields beside H; they equal helfrich.fit_curvature on the
+    file's mesh, and the summary says which degree was used and where it fell back. The
+    icosahedron's patches are not height functions: the warning reaches the summary and stderr."""
+    src = helfrich.write(tmp_path / "ell.ply", helfrich.irregular_ellipsoid(1, 1.5, 0.8, 3, seed=4))
+    out = tmp_path / "ell.vtu"
+    assert main([str(src), "--max-iter", "0", "-o", str(out), "--fit-curvature", "-q"]) == 0
+    s = json.loads(out.with_suffix(".json").read_text())
+    back = helfrich.read(out)
+    fit = helfrich.fit_curvature(back)
+    for name, ref in (("H_fit", fit.mean), ("K_fit", fit.gaussian), ("k1_fit", fit.k1), ("direction2_fit", fit.direction2)):
+        np.testing.assert_allclose(back.point_data[name], ref, rtol=1e-12, atol=1e-14)
+    assert s["fitted_curvature"]["degree"] == 4 and s["fitted_curvature"]["unresolved_vertices"] == 0
+    assert s["fitted_curvature"]["H_fit"]["max"] == pytest.approx(fit.mean.max(), rel=1e-12)
+    coarse = tmp_path / "ico.vtu"
+    assert main(["--generate", "icosphere", "--resolution", "0", "--max-iter", "0", "-o", str(coarse),
+                 "--fit-curvature", "2", "-q"]) == 0
+    s = json.loads(coarse.with_suffix(".json").read_text())
+    assert s["fitted_curvature"]["degree"] == 2 and s["fitted_curvature"]["unresolved_vertices"] == 12
+    assert any("too coarse there for a local fit" in w for w in s["warnings"])
+    assert "too coarse there for a local fit" in capsys.readouterr().err
+    assert "fitted_curvature" in s and json.loads(out.with_suffix(".json").read_text())["warnings"] == []
+    relaxed = tmp_path / "relaxed.vtu"  # after a relaxation: fitted on the relaxed mesh
+    assert main(["--generate", "icosphere", "--resolution", "3", "--reduced-volume", "0.95", "--max-iter", "3",
+                 "--no-stability", "-o", str(relaxed), "--fit-curvature", "3", "-q"]) in (0, 1)
+    s, back = json.loads(relaxed.with_suffix(".json").read_text()), helfrich.read(relaxed)
+    assert s["fitted_curvature"]["degree"] == 3
+    np.testing.assert_allclose(back.point_data["H_fit"], helfrich.fit_curvature(back, 3).mean, rtol=1e-12)
+
+
 def test_generate(tmp_path):
     out = tmp_path / "t.vtu"
     assert main(["--generate", "torus", "--radii", "3,1", "--resolution", "24", "--max-iter", "0", "-o", str(out), "-q"]) == 0

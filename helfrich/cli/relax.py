@@ -11,6 +11,7 @@ import os
 import signal
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ from .._version import __version__
 from ..curvature import curvature_state
 from ..energy import energy
 from ..errors import MeshError
+from ..fitting import FIT_DEGREES, fit_curvature
 from ..estimators import DEFAULT_SMOOTHING, METHODS
 from ..geometry import vertex_areas
 from ..interrupts import Terminated, deferred_interrupts
@@ -166,6 +168,10 @@ def _output_arguments(p) -> None:
     out.add_argument("-o", "--output", help="mesh with point data H, H_minus_H0, displacement, vertex_area (VTU "
                      "recommended; default <input stem>-helfrich.vtu in the current folder)")
     out.add_argument("--summary", help="JSON summary (default: output path with .json)")
+    out.add_argument("--fit-curvature", nargs="?", type=int, const=4, choices=FIT_DEGREES, metavar="DEGREE",
+                     help="also write pointwise curvature from local polynomial fits of DEGREE 2, 3 or 4 (default 4) "
+                          "over two edge rings: point data H_fit, K_fit, k1_fit, k2_fit, direction1_fit, "
+                          "direction2_fit, for analysis (the energy keeps --method)"),
     out.add_argument("--snapshot", help="PNG picture of the result coloured by the H stored in the mesh (off-screen; "
                      "needs the viz extra and a GL library, see docs/getting-started.md)")
     out.add_argument("--views", default="iso,side", help="snapshot panels: comma-separated iso, top, side, end (default iso,side)")
@@ -362,14 +368,16 @@ class _Run:
         t = self.targets if (o.c_A > 0 or o.c_V > 0) else None
         terms = energy(mesh, o.kappa_b, o.H0, t.area if t else None, t.volume if t else None, o.c_A, o.c_V, state=st,
                        ade_modulus=o.ade_modulus, reduced_area_difference0=o.reduced_area_difference0)
-        write(self.out, mesh, point_data={"H": st.kappa, "H_minus_H0": st.kappa - o.H0, "vertex_area": st.vertex_areas})
+        point_data = {"H": st.kappa, "H_minus_H0": st.kappa - o.H0, "vertex_area": st.vertex_areas}
+        fitted, fit_summary, fit_warnings = _fitted_curvature(mesh, args.fit_curvature)
+        write(self.out, mesh, point_data={**point_data, **fitted})
         crossings = self_intersections(mesh).shape[0]
-        warnings = ([f"the surface intersects itself ({crossings} pairs of crossing faces): its energy is that of a "
-                     "surface that is not an embedded membrane"] if crossings else [])
+        warns = ([f"the surface intersects itself ({crossings} pairs of crossing faces): its energy is that of a "
+                  "surface that is not an embedded membrane"] if crossings else []) + fit_warnings
         summary = self.summary(mesh, terms, "evaluated", "curvature and energy evaluated", 0, st.kappa)
-        summary.update({"self_intersections": crossings, "warnings": warnings})
+        summary.update({"self_intersections": crossings, "warnings": warns, "fitted_curvature": fit_summary})
         write_json(self.summary_path, summary)
-        for w in warnings:
+        for w in warns:
             print(f"{PROG}: warning: {w}", file=sys.stderr)
         _pictures(args, mesh, st.kappa, o.method, None, f"e = {terms.e:.4f}, v = {terms.reduced_volume:.4f}")
         logger.info("%d vertices, %d faces: W = %.10g, e = %.8f, A = %.8g, V = %.8g, v = %.6f", mesh.n_vertices,
@@ -425,6 +433,9 @@ class _Run:
                       "vertex_area": vertex_areas(m.vertices, m.faces)}
         if res.stability is not None and res.stability.modes.shape[0]:
             point_data["lowest_mode"] = res.stability.modes[0]  # normal displacement field, int |u|^2 dA = 1
+        fitted, fit_summary, fit_warnings = _fitted_curvature(m, self.args.fit_curvature)
+        point_data.update(fitted)
+        res.warnings.extend(fit_warnings)
         write(self.out, m, point_data=point_data)
         write_jsonl(history_path, res.history)
         summary = self.summary(m, res.terms, res.status, res.message, res.iterations, res.H)
@@ -442,6 +453,7 @@ class _Run:
             "optimizer": self.options.optimizer, "constraints": self.options.constraints,
             "levels": res.levels, "warnings": res.warnings,
             "stability": res.stability_summary(), "escapes": res.escapes, "neck": res.neck,
+            "fitted_curvature": fit_summary,
         })
         write_json(self.summary_path, summary)
 
@@ -466,6 +478,21 @@ def _pictures(args, mesh, H, method, history, title) -> None:
 
 def _raise_interrupt(signum, frame):
     raise Terminated
+
+
+def _fitted_curvature(mesh, degree):
+    """Point data, summary entry and warnings of ``--fit-curvature DEGREE`` (({}, None, []) without it)."""
+    if degree is None:
+        return {}, None, []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fit = fit_curvature(mesh, degree)
+    data = {"H_fit": fit.mean, "K_fit": fit.gaussian, "k1_fit": fit.k1, "k2_fit": fit.k2,
+            "direction1_fit": fit.direction1, "direction2_fit": fit.direction2}
+    summary = {"degree": degree, "rings": fit.rings, "lower_degree_vertices": int(np.sum(fit.degree < degree)),
+               "unresolved_vertices": int(np.sum(~fit.resolved)),
+               "H_fit": {"min": float(fit.mean.min()), "max": float(fit.mean.max()), "mean": float(fit.mean.mean())}}
+    return data, summary, [str(w.message) for w in caught]
 
 
 def _check_generator_arguments(args) -> None:
