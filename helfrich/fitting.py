@@ -64,11 +64,12 @@ class FittedCurvature:
         Degree of the fit used at each vertex: the requested one, or lower where the patch
         has too few or too degenerate points for it.
     resolved : (n,) bool
-        False where the patch is not a height function over the tangent plane (a neighbour
-        lies more than 45 degrees off it): the mesh is too coarse there and the value is
-        unreliable. :func:`fit_curvature` warns when any vertex is unresolved.
-    rings : int
-        Neighbourhood size of the fits, in edge rings.
+        False where even the 1-ring is not a height function over the tangent plane (a
+        neighbour lies more than 45 degrees off it): the mesh is too coarse there and the
+        value is unreliable. :func:`fit_curvature` warns when any vertex is unresolved.
+    rings : (n,) int8
+        Patch size used at each vertex, in edge rings: the requested one, or 1 (with a quadric)
+        where the requested patch is not a height function but the 1-ring is.
     """
 
     mean: np.ndarray
@@ -80,7 +81,7 @@ class FittedCurvature:
     direction2: np.ndarray
     degree: np.ndarray
     resolved: np.ndarray
-    rings: int
+    rings: np.ndarray
 
 
 @lru_cache(maxsize=None)
@@ -224,7 +225,10 @@ def fit_curvature(mesh, degree: int = 4, rings: int = 2) -> FittedCurvature:
         ``result.degree`` says so.
     rings : int
         Patch size in edge rings, >= 1. Two rings hold about 18 vertices on a regular mesh,
-        enough for every degree; more rings average noise at the price of resolution.
+        enough for every degree; more rings average noise at the price of resolution. Where
+        the patch is not a height function (a neighbour more than 45 degrees off the tangent
+        plane: the surface turns within the patch), the vertex is fitted by a quadric over
+        its 1-ring, and ``result.rings`` says so.
 
     Returns
     -------
@@ -286,14 +290,23 @@ def fit_curvature(mesh, degree: int = 4, rings: int = 2) -> FittedCurvature:
             f"{todo.size} vertex/vertices cannot be fitted even by a quadric: the first, {todo[0]}, has "
             f"{count[0]} neighbour(s) within {rings} ring(s), and a quadric needs 5 points in general "
             f"position. Use more rings (rings={rings + 1}), a finer mesh, or helfrich.mean_curvature.")
+    rings_used = np.full(n, rings, dtype=np.int8)
+    unresolved = np.flatnonzero(~resolved)
+    if unresolved.size and rings > 1:
+        # where the patch is not a height function, the 1-ring may still be: a quadric over it
+        # is the best fit the mesh supports there (measured: a stomatocyte start's lip)
+        c, h, bad, graph = _fit_block(unresolved, _ring_matrix(mesh, 1), Vc, frame, 2)
+        ok = ~bad & graph
+        ids = unresolved[ok]
+        coef[:, ids], scale[ids], used[ids], rings_used[ids], resolved[ids] = c[:, ok], h[ok], 2, 1, True
     if not resolved.all():
         bad = np.flatnonzero(~resolved)
         warnings.warn(
-            f"{bad.size} of {n} vertices (first: {bad[0]}) have a neighbour within {rings} ring(s) more than 45 "
-            "degrees off their tangent plane: the mesh is too coarse there for a local fit, and their values are "
-            "unreliable (FittedCurvature.resolved marks them). Refine the mesh or use fewer rings.",
+            f"{bad.size} of {n} vertices (first: {bad[0]}) have a neighbour within {1 if rings > 1 else rings} "
+            f"ring(s) more than 45 degrees off their tangent plane: the mesh is too coarse there for a local fit, "
+            "and their values are unreliable (FittedCurvature.resolved marks them). Refine the mesh there.",
             UnresolvedPatchWarning, stacklevel=2)
-    return _curvatures(coef, scale, frame, used, resolved, int(rings))
+    return _curvatures(coef, scale, frame, used, resolved, rings_used)
 
 
 def _curvatures(coef, h, frame, used, resolved, rings) -> FittedCurvature:

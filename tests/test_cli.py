@@ -30,8 +30,8 @@ def test_evaluate_file(tmp_path, capsys):
 
 def test_fit_curvature_point_data(tmp_path, capsys):
     """--fit-curvature writes the fitted fields beside H; they equal helfrich.fit_curvature on the
-    file's mesh, and the summary says which degree was used and where it fell back. The
-    icosahedron's patches are not height functions: the warning reaches the summary and stderr."""
+    file's mesh, and the summary says which degree was used and where it fell back. A spike's
+    patches are not height functions: the warning reaches the summary and stderr."""
     src = helfrich.write(tmp_path / "ell.ply", helfrich.irregular_ellipsoid(1, 1.5, 0.8, 3, seed=4))
     out = tmp_path / "ell.vtu"
     assert main([str(src), "--max-iter", "0", "-o", str(out), "--fit-curvature", "-q"]) == 0
@@ -42,11 +42,13 @@ def test_fit_curvature_point_data(tmp_path, capsys):
         np.testing.assert_allclose(back.point_data[name], ref, rtol=1e-12, atol=1e-14)
     assert s["fitted_curvature"]["degree"] == 4 and s["fitted_curvature"]["unresolved_vertices"] == 0
     assert s["fitted_curvature"]["H_fit"]["max"] == pytest.approx(fit.mean.max(), rel=1e-12)
-    coarse = tmp_path / "ico.vtu"
-    assert main(["--generate", "icosphere", "--resolution", "0", "--max-iter", "0", "-o", str(coarse),
-                 "--fit-curvature", "2", "-q"]) == 0
-    s = json.loads(coarse.with_suffix(".json").read_text())
-    assert s["fitted_curvature"]["degree"] == 2 and s["fitted_curvature"]["unresolved_vertices"] == 12
+    ico = helfrich.icosphere(2)
+    V = ico.vertices.copy()
+    V[0] *= 3.0  # a spike: its 1-ring and its neighbours' are not height functions
+    coarse = helfrich.write(tmp_path / "spike.ply", helfrich.Mesh(V, ico.faces))
+    assert main([str(coarse), "--max-iter", "0", "-o", str(tmp_path / "spike.vtu"), "--fit-curvature", "2", "-q"]) == 0
+    s = json.loads((tmp_path / "spike.json").read_text())
+    assert s["fitted_curvature"]["degree"] == 2 and s["fitted_curvature"]["unresolved_vertices"] == 6
     assert any("too coarse there for a local fit" in w for w in s["warnings"])
     assert "too coarse there for a local fit" in capsys.readouterr().err
     assert "fitted_curvature" in s and json.loads(out.with_suffix(".json").read_text())["warnings"] == []

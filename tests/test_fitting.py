@@ -74,7 +74,7 @@ def test_gaussian_and_principal_curvatures_and_normals_on_an_ellipsoid():
     m = helfrich.irregular_ellipsoid(*AXES, 5, seed=5)
     X = m.vertices
     fit = fit_curvature(m)
-    assert (fit.degree == 4).all() and fit.resolved.all() and fit.rings == 2
+    assert (fit.degree == 4).all() and fit.resolved.all() and (fit.rings == 2).all()
     assert rel_l2(m, fit.gaussian, ellipsoid_gaussian(X)) < 5e-4
     exact_n = ellipsoid_normal(X)
     angle = np.arccos(np.clip(np.einsum("ij,ij->i", fit.normal, exact_n), -1, 1))
@@ -163,14 +163,27 @@ def test_small_patches_fall_back_to_lower_degrees():
     assert np.all(np.isfinite(fit.mean)) and np.abs(fit.mean - 1).max() < 0.12
 
 
-def test_a_mesh_too_coarse_for_a_fit_warns_or_raises():
-    # the icosahedron: every 2-ring is the whole mesh, antipode included: not a height function
-    with pytest.warns(UnresolvedPatchWarning, match="12 of 12 vertices .* too coarse"):
-        fit = fit_curvature(helfrich.icosphere(0))
-    assert not fit.resolved.any()
+def spike():
+    """A 162-vertex sphere with vertex 0 pulled out to radius 3: the spike's 1-ring lies ~70
+    degrees below its tangent plane, and the spike lies far off its neighbours' planes."""
+    m = helfrich.icosphere(2)
+    V = m.vertices.copy()
+    V[0] *= 3.0
+    return helfrich.Mesh(V, m.faces)
+
+
+def test_patches_that_are_not_height_functions_fall_back_to_the_1_ring_or_warn():
+    # the icosahedron: every 2-ring is the whole mesh, antipode included, but the 1-ring (five
+    # neighbours 63 degrees of arc away) is a height function: a quadric over it, no warning
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert fit_curvature(helfrich.icosphere(0), rings=1).resolved.all()  # the 1-ring is a graph
+        fit = fit_curvature(helfrich.icosphere(0))
+    assert fit.resolved.all() and (fit.rings == 1).all() and (fit.degree == 2).all()
+    # the spike and its five neighbours: not even their 1-rings are
+    with pytest.warns(UnresolvedPatchWarning, match="6 of 162 vertices .first: 0. .* within 1 ring.* too coarse"):
+        fit = fit_curvature(spike())
+    np.testing.assert_array_equal(np.flatnonzero(~fit.resolved), [0, 42, 43, 44, 45, 46])
+    assert np.all(np.isfinite(fit.mean))
     tet = helfrich.Mesh(np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float),
                         np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]]))
     with pytest.raises(MeshError, match="4 vertex/vertices cannot be fitted even by a quadric.*3 neighbour"):

@@ -489,7 +489,8 @@ def _fitted_curvature(mesh, degree):
         fit = fit_curvature(mesh, degree)
     data = {"H_fit": fit.mean, "K_fit": fit.gaussian, "k1_fit": fit.k1, "k2_fit": fit.k2,
             "direction1_fit": fit.direction1, "direction2_fit": fit.direction2}
-    summary = {"degree": degree, "rings": fit.rings, "lower_degree_vertices": int(np.sum(fit.degree < degree)),
+    summary = {"degree": degree, "rings": 2, "one_ring_vertices": int(np.sum(fit.rings < 2)),
+               "lower_degree_vertices": int(np.sum(fit.degree < degree)),
                "unresolved_vertices": int(np.sum(~fit.resolved)),
                "H_fit": {"min": float(fit.mean.min()), "max": float(fit.mean.max()), "mean": float(fit.mean.mean())}}
     return data, summary, [str(w.message) for w in caught]
