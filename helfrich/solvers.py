@@ -117,6 +117,9 @@ def _pcg(A, b, dinv, rtol, x0, log, maxiter=5000):
     bnorm = np.linalg.norm(b)
     if bnorm == 0.0:
         return np.zeros_like(b)
+    if np.linalg.norm(r) <= rtol * bnorm:  # an exact warm start (a regular tetrahedron's uniform H): p would be 0
+        log.append(0)
+        return x
     z = dinv * r
     p = z.copy()
     rz = r @ z

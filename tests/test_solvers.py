@@ -42,6 +42,20 @@ def test_warm_start_and_zero_rhs():
     assert np.all(s.solve(np.zeros(n)) == 0)
 
 
+def test_an_exact_warm_start_returns_at_once():
+    """A residual of exactly zero at the start used to give 0/0 in the first step (NaN): a
+    regular tetrahedron's uniform H is the lumped warm start's exact solution."""
+    A, n = lifting_matrix(2)
+    x0 = np.random.default_rng(1).standard_normal(n)
+    s = SPDSolver(A, "cg")
+    np.testing.assert_array_equal(s.solve(A @ x0, x0=x0), x0)
+    assert s.iterations == [0]
+    tet = helfrich.Mesh(np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float),
+                        np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]]))
+    H = helfrich.mean_curvature(tet)
+    assert np.all(np.isfinite(H)) and np.ptp(H) < 1e-12 * H[0]
+
+
 def test_cg_non_convergence_is_an_error():
     """A system CG cannot solve within its iteration cap (a 1-D Laplacian of 20 000 unknowns,
     condition ~1e8, asked for rtol 1e-14) must raise, not return an unconverged vector."""
