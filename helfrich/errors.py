@@ -1,6 +1,7 @@
 """Exceptions and warnings raised by helfrich."""
 
-__all__ = ["MeshError", "MeshOrientationWarning", "HelfrichError", "CheckpointError", "SolverError"]
+__all__ = ["MeshError", "MeshOrientationWarning", "HelfrichError", "CheckpointError", "SolverError",
+           "UnresolvedPatchWarning"]
 
 
 class HelfrichError(Exception):

@@ -52,6 +52,13 @@ def test_fit_curvature_point_data(tmp_path, capsys):
     assert any("too coarse there for a local fit" in w for w in s["warnings"])
     assert "too coarse there for a local fit" in capsys.readouterr().err
     assert "fitted_curvature" in s and json.loads(out.with_suffix(".json").read_text())["warnings"] == []
+    tet = helfrich.write(tmp_path / "tet.ply", helfrich.Mesh(
+        np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float),
+        np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])))
+    assert main([str(tet), "--max-iter", "0", "-o", str(tmp_path / "tet.vtu"), "--fit-curvature", "-q"]) == 0
+    s = json.loads((tmp_path / "tet.json").read_text())  # too coarse to fit: said, and the rest is written
+    assert "cannot be fitted even by a quadric" in s["fitted_curvature"]["error"]
+    assert any(w.startswith("no fitted curvature") for w in s["warnings"]) and "H" in helfrich.read(tmp_path / "tet.vtu").point_data
     relaxed = tmp_path / "relaxed.vtu"  # after a relaxation: fitted on the relaxed mesh
     assert main(["--generate", "icosphere", "--resolution", "3", "--reduced-volume", "0.95", "--max-iter", "3",
                  "--no-stability", "-o", str(relaxed), "--fit-curvature", "3", "-q"]) in (0, 1)

@@ -481,12 +481,16 @@ def _raise_interrupt(signum, frame):
 
 
 def _fitted_curvature(mesh, degree):
-    """Point data, summary entry and warnings of ``--fit-curvature DEGREE`` (({}, None, []) without it)."""
+    """Point data, summary entry and warnings of ``--fit-curvature DEGREE`` (({}, None, []) without it).
+    A mesh too coarse for any fit is a warning, not an error: the run's own outputs come first."""
     if degree is None:
         return {}, None, []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        fit = fit_curvature(mesh, degree)
+        try:
+            fit = fit_curvature(mesh, degree)
+        except MeshError as exc:
+            return {}, {"degree": degree, "error": str(exc)}, [f"no fitted curvature: {exc}"]
     data = {"H_fit": fit.mean, "K_fit": fit.gaussian, "k1_fit": fit.k1, "k2_fit": fit.k2,
             "direction1_fit": fit.direction1, "direction2_fit": fit.direction2}
     summary = {"degree": degree, "rings": 2, "one_ring_vertices": int(np.sum(fit.rings < 2)),
