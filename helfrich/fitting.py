@@ -138,11 +138,8 @@ def _moments(ids, R, Vc, frame, degree):
     width = int(count.max())
     # pad each patch with the vertex itself: a zero offset adds nothing to any moment. Layout
     # (width, b): the sums over a patch then run along contiguous rows (measured 1.8x faster)
-    cols = np.broadcast_to(ids, (width, b)).copy()
-    offset = np.cumsum(count) - count
-    total = int(count.sum())
-    cols[np.arange(total) - np.repeat(offset, count), np.repeat(np.arange(b), count)] = \
-        R.indices[np.repeat(start - offset, count) + np.arange(total)]
+    slot = np.arange(width)[:, None]
+    cols = np.where(slot < count, R.indices[np.minimum(start + slot, R.indices.size - 1)], ids)
     d = [np.take(Vc[k], cols) - Vc[k][ids] for k in range(3)]
     h = np.sqrt((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sum(axis=0) / np.maximum(count - 1, 1))
     inv_h = 1.0 / h
