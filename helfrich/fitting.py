@@ -19,7 +19,7 @@ Sign convention: H = (k1 + k2)/2 > 0 on an outward sphere (H = 1/R), the convent
 
 The fits assume smooth data. Noise normal to the surface is amplified like sigma / h^2, the more
 the higher the degree: measured on the irregular ellipsoid at 41k vertices with normal noise of
-sigma = 0.001 h, L2 error of H 8.4e-2 (degree 4), 2.3e-2 (degree 2), 6.9e-3 (degree 2 over 4
+sigma = 0.001 h, L2 error of H 8.4e-2 (degree 4), 2.3e-2 (degree 2), 6.8e-3 (degree 2 over 4
 rings), against 7.8e-3 for the regularized lifting of :func:`helfrich.mean_curvature`. On
 noisy meshes (scans, segmentations) use ``degree=2`` with more rings, or the lifted H.
 This estimator has no shape gradient; the energy and relaxation use the lifted curvature of
