@@ -54,18 +54,17 @@ def helfrich_job(mesh, method):
     return run
 
 
+def nodal_energy(mesh, H):
+    """(H, W = 2 sum_i A_i H_i^2) with barycentric vertex areas: the energy of a pointwise H."""
+    return H, float(2.0 * np.sum(vertex_areas(mesh.vertices, mesh.faces) * H * H))
+
+
 def fit_job(mesh, degree):
-    def run():
-        H = helfrich.fit_curvature(mesh, degree).mean
-        return H, float(2.0 * np.sum(vertex_areas(mesh.vertices, mesh.faces) * H * H))
-    return run
+    return lambda: nodal_energy(mesh, helfrich.fit_curvature(mesh, degree).mean)
 
 
 def peer_job(mesh, name):
-    def run():
-        H = peer_mean_curvature(mesh, name)
-        return H, float(2.0 * np.sum(vertex_areas(mesh.vertices, mesh.faces) * H * H))
-    return run
+    return lambda: nodal_energy(mesh, peer_mean_curvature(mesh, name))
 
 
 def available_peers():

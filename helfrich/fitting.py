@@ -36,7 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import MeshError, UnresolvedPatchWarning
-from .geometry import vertex_normal_sums
+from .geometry import cross, vertex_normals
 
 __all__ = ["FittedCurvature", "fit_curvature", "FIT_DEGREES"]
 
@@ -114,9 +114,9 @@ def _frames(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n = normal.shape[0]
     axis = np.zeros_like(normal)
     axis[np.arange(n), np.argmin(np.abs(normal), axis=1)] = 1.0  # the least aligned axis: never parallel
-    t1 = np.cross(normal, axis)
+    t1 = cross(normal, axis)
     t1 /= np.linalg.norm(t1, axis=1)[:, None]
-    return t1, np.cross(normal, t1)
+    return t1, cross(normal, t1)
 
 
 def _ring_matrix(mesh, rings: int) -> sp.csr_matrix:
@@ -192,8 +192,9 @@ def _fit_block(ids, R, Vc, frame, degree):
     """Fit the vertices ``ids`` (b,); returns (a20, a11, a02, fx, fy) (5, b) in the scaled frame,
     the scale h (b,), the mask (b,) of patches too small or degenerate for ``degree`` and the
     mask (b,) of patches that are height functions."""
-    p = _layout(degree)[2].shape[0]
-    S = np.empty((_layout(degree)[1] + p, ids.size))
+    _, n_mono, G_index, _ = _layout(degree)
+    p = G_index.shape[0]
+    S = np.empty((n_mono + p, ids.size))
     h = np.empty(ids.size)
     neighbours = np.empty(ids.size, dtype=np.int64)
     graph = np.empty(ids.size, dtype=bool)
@@ -262,8 +263,7 @@ def fit_curvature(mesh, degree: int = 4, rings: int = 2) -> FittedCurvature:
         raise ValueError(f"rings must be an integer >= 1, got {rings!r}")
     V, F = mesh.vertices, mesh.faces
     n = V.shape[0]
-    N = vertex_normal_sums(V, F)
-    N /= np.linalg.norm(N, axis=1)[:, None]
+    N = vertex_normals(V, F)
     frame = (*_frames(N), N)
     R = _ring_matrix(mesh, int(rings))
     Vc = [np.ascontiguousarray(V[:, k]) for k in range(3)]
@@ -302,8 +302,8 @@ def fit_curvature(mesh, degree: int = 4, rings: int = 2) -> FittedCurvature:
     if not resolved.all():
         bad = np.flatnonzero(~resolved)
         warnings.warn(
-            f"{bad.size} of {n} vertices (first: {bad[0]}) have a neighbour within {1 if rings > 1 else rings} "
-            f"ring(s) more than 45 degrees off their tangent plane: the mesh is too coarse there for a local fit, "
+            f"{bad.size} of {n} vertices (first: {bad[0]}) have a neighbour within 1 ring more than 45 "
+            "degrees off their tangent plane: the mesh is too coarse there for a local fit, "
             "and their values are unreliable (FittedCurvature.resolved marks them). Refine the mesh there.",
             UnresolvedPatchWarning, stacklevel=2)
     return _curvatures(coef, scale, frame, used, resolved, rings_used)
@@ -314,17 +314,17 @@ def _curvatures(coef, h, frame, used, resolved, rings) -> FittedCurvature:
     a20, a11, a02, fx, fy = coef
     fxx, fxy, fyy = 2.0 * a20 / h, a11 / h, 2.0 * a02 / h
     w = 1.0 + fx * fx + fy * fy
+    s = np.sqrt(w)
     # the frame's z is the outward normal, and an outward sphere bends away from it (fxx < 0):
     # H = -div(grad f / sqrt(w)) / 2 at the origin, so that H = 1/R > 0
-    H = -((1.0 + fy * fy) * fxx - 2.0 * fx * fy * fxy + (1.0 + fx * fx) * fyy) / (2.0 * w**1.5)
+    H = -((1.0 + fy * fy) * fxx - 2.0 * fx * fy * fxy + (1.0 + fx * fx) * fyy) / (2.0 * w * s)
     K = (fxx * fyy - fxy * fxy) / (w * w)
     root = np.sqrt(np.maximum(H * H - K, 0.0))
     k1, k2 = H + root, H - root
     t1, t2, N = frame
-    normal = (N - fx[:, None] * t1 - fy[:, None] * t2) / np.sqrt(w)[:, None]
+    normal = (N - fx[:, None] * t1 - fy[:, None] * t2) / s[:, None]
     # principal directions: eigenvectors of the shape operator -I^-1 II in the graph's (x, y)
     # parameters, mapped to space by the tangents X_x = t1 + fx N, X_y = t2 + fy N
-    s = np.sqrt(w)
     E, Fm, G = 1.0 + fx * fx, fx * fy, 1.0 + fy * fy
     L, M, Nn = -fxx / s, -fxy / s, -fyy / s
     det = E * G - Fm * Fm

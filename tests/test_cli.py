@@ -7,6 +7,8 @@ import pytest
 import helfrich
 from helfrich.cli import main
 
+from conftest import regular_tetrahedron, spike
+
 
 def test_evaluate_file(tmp_path, capsys):
     src = helfrich.write(tmp_path / "ell.ply", helfrich.ellipsoid(1, 1.5, 0.8, resolution=5))
@@ -42,19 +44,14 @@ def test_fit_curvature_point_data(tmp_path, capsys):
         np.testing.assert_allclose(back.point_data[name], ref, rtol=1e-12, atol=1e-14)
     assert s["fitted_curvature"]["degree"] == 4 and s["fitted_curvature"]["unresolved_vertices"] == 0
     assert s["fitted_curvature"]["H_fit"]["max"] == pytest.approx(fit.mean.max(), rel=1e-12)
-    ico = helfrich.icosphere(2)
-    V = ico.vertices.copy()
-    V[0] *= 3.0  # a spike: its 1-ring and its neighbours' are not height functions
-    coarse = helfrich.write(tmp_path / "spike.ply", helfrich.Mesh(V, ico.faces))
+    coarse = helfrich.write(tmp_path / "spike.ply", spike())  # its 1-ring and its neighbours' are not height functions
     assert main([str(coarse), "--max-iter", "0", "-o", str(tmp_path / "spike.vtu"), "--fit-curvature", "2", "-q"]) == 0
     s = json.loads((tmp_path / "spike.json").read_text())
     assert s["fitted_curvature"]["degree"] == 2 and s["fitted_curvature"]["unresolved_vertices"] == 6
     assert any("too coarse there for a local fit" in w for w in s["warnings"])
     assert "too coarse there for a local fit" in capsys.readouterr().err
     assert "fitted_curvature" in s and json.loads(out.with_suffix(".json").read_text())["warnings"] == []
-    tet = helfrich.write(tmp_path / "tet.ply", helfrich.Mesh(
-        np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float),
-        np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]])))
+    tet = helfrich.write(tmp_path / "tet.ply", regular_tetrahedron())
     assert main([str(tet), "--max-iter", "0", "-o", str(tmp_path / "tet.vtu"), "--fit-curvature", "-q"]) == 0
     s = json.loads((tmp_path / "tet.json").read_text())  # too coarse to fit: said, and the rest is written
     assert "cannot be fitted even by a quadric" in s["fitted_curvature"]["error"]

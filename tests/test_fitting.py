@@ -12,7 +12,7 @@ from helfrich import MeshError, UnresolvedPatchWarning, fit_curvature
 from helfrich.geometry import vertex_areas, vertex_normals
 from helfrich.reference_data import exact_mean_curvature
 
-from conftest import need
+from conftest import need, regular_tetrahedron, spike
 
 AXES = np.array([1.0, 1.5, 0.8])  # the reference ellipsoid of helfrich.reference_data
 
@@ -163,15 +163,6 @@ def test_small_patches_fall_back_to_lower_degrees():
     assert np.all(np.isfinite(fit.mean)) and np.abs(fit.mean - 1).max() < 0.12
 
 
-def spike():
-    """A 162-vertex sphere with vertex 0 pulled out to radius 3: the spike's 1-ring lies ~70
-    degrees below its tangent plane, and the spike lies far off its neighbours' planes."""
-    m = helfrich.icosphere(2)
-    V = m.vertices.copy()
-    V[0] *= 3.0
-    return helfrich.Mesh(V, m.faces)
-
-
 def test_patches_that_are_not_height_functions_fall_back_to_the_1_ring_or_warn():
     # the icosahedron: every 2-ring is the whole mesh, antipode included, but the 1-ring (five
     # neighbours 63 degrees of arc away) is a height function: a quadric over it, no warning
@@ -184,10 +175,8 @@ def test_patches_that_are_not_height_functions_fall_back_to_the_1_ring_or_warn()
         fit = fit_curvature(spike())
     np.testing.assert_array_equal(np.flatnonzero(~fit.resolved), [0, 42, 43, 44, 45, 46])
     assert np.all(np.isfinite(fit.mean))
-    tet = helfrich.Mesh(np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float),
-                        np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]]))
     with pytest.raises(MeshError, match="4 vertex/vertices cannot be fitted even by a quadric.*3 neighbour"):
-        fit_curvature(tet)
+        fit_curvature(regular_tetrahedron())
 
 
 @pytest.mark.parametrize("kwargs, match", [

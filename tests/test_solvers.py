@@ -8,6 +8,8 @@ import helfrich
 from helfrich.assembly import mass_matrix, stiffness_matrix
 from helfrich.solvers import DIRECT_MAX_UNKNOWNS, SPDSolver, stiffness_solver_method
 
+from conftest import regular_tetrahedron
+
 
 def lifting_matrix(level=3):
     m = helfrich.irregular_icosphere(level, seed=4)
@@ -50,9 +52,7 @@ def test_an_exact_warm_start_returns_at_once():
     s = SPDSolver(A, "cg")
     np.testing.assert_array_equal(s.solve(A @ x0, x0=x0), x0)
     assert s.iterations == [0]
-    tet = helfrich.Mesh(np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], float),
-                        np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2]]))
-    H = helfrich.mean_curvature(tet)
+    H = helfrich.mean_curvature(regular_tetrahedron())
     assert np.all(np.isfinite(H)) and np.ptp(H) < 1e-12 * H[0]
 
 

@@ -485,15 +485,16 @@ def _fitted_curvature(mesh, degree):
     A mesh too coarse for any fit is a warning, not an error: the run's own outputs come first."""
     if degree is None:
         return {}, None, []
+    rings = 2
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            fit = fit_curvature(mesh, degree)
+            fit = fit_curvature(mesh, degree, rings)
         except MeshError as exc:
             return {}, {"degree": degree, "error": str(exc)}, [f"no fitted curvature: {exc}"]
     data = {"H_fit": fit.mean, "K_fit": fit.gaussian, "k1_fit": fit.k1, "k2_fit": fit.k2,
             "direction1_fit": fit.direction1, "direction2_fit": fit.direction2}
-    summary = {"degree": degree, "rings": 2, "one_ring_vertices": int(np.sum(fit.rings < 2)),
+    summary = {"degree": degree, "rings": rings, "one_ring_vertices": int(np.sum(fit.rings < rings)),
                "lower_degree_vertices": int(np.sum(fit.degree < degree)),
                "unresolved_vertices": int(np.sum(~fit.resolved)),
                "H_fit": {"min": float(fit.mean.min()), "max": float(fit.mean.max()), "mean": float(fit.mean.mean())}}
