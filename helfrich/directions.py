@@ -7,7 +7,7 @@ registering it in :data:`DIRECTIONS`; the option ``optimizer`` and ``--optimizer
 
 :class:`LBFGS` (``"lbfgs"``)
     L-BFGS two-loop recursion in the H1 metric B (B^-1 as the scaled initial inverse Hessian),
-    pairs of constrained gradients.
+    pairs of constrained gradients; the metric of the pairs from stored Riesz maps, not new solves.
 :class:`Gradient` (``"gradient"``)
     The plain H1 descent of the method paper with an adaptive step: accept and grow it by 1.5,
     or halve it.
@@ -54,15 +54,60 @@ class Direction(Protocol):
 
 
 class LBFGS:
+    """L-BFGS in the H1 metric G, with G (scaled) as the initial inverse Hessian.
+
+    G is the relaxation's Riesz map, B^-1 or, with ``normal_motion``, P B^-1 P (P the
+    projection on the vertex normals, renewed every iteration). The two-loop recursion needs
+    G y of the newest pair (its scale) and G q for the recursion's q = g - sum_i a_i y_i.
+    y is a difference of constrained gradients whose Riesz maps the relaxation computes anyway,
+    so G y is the same difference of those maps, and G q = G g - sum_i a_i G y_i: no solve.
+    This takes the solves of an iteration from 5 vectors to 3 (the gradient and the two
+    constraint gradients); on a refactored metric the stored G y are solved again in one batch.
+    With ``normal_motion`` G changes with the normals between the two maps of a difference, so
+    G q is solved; the difference still gives the scale (any positive scale is valid, and it is
+    a few per cent off) where solves are expensive (the multigrid metric above 250k vertices,
+    4.1 s per component at 655k), and G y is solved where they are cheap (the direct factor),
+    so that the default runs keep their exact iterates.
+    """
+
     name = "lbfgs"
 
     def __init__(self, memory: int):
         self.memory = memory
         self.s_list: list = []
         self.y_list: list = []
+        self.zy_list: list = []  # G y of each pair (None: not known yet)
+        self._metric = None  # the metric the stored G y belong to
+        self._pending = None  # (point, multipliers, G gc, metric) of the step behind the newest pair
 
     def direction(self, run, cg) -> np.ndarray:
-        return -_two_loop(cg.gc, cg.zc, self.s_list, self.y_list, run.metric)
+        exact = run.metric.normals is None  # G the same linear map for every stored G y
+        if exact or run.metric.solver.method != "direct":
+            self._update_riesz_maps(run, cg, exact)
+        else:
+            self.zy_list = [None] * len(self.y_list)
+        return -_two_loop(cg.gc, cg.zc, self.s_list, self.y_list, self.zy_list, run.metric, exact)
+
+    def _update_riesz_maps(self, run, cg, exact: bool) -> None:
+        pending, self._pending = self._pending, None
+        if exact and self._metric is not run.metric:  # refactored: every stored G y is stale
+            if self.y_list:
+                Z = run.metric.solve(np.concatenate(self.y_list, axis=1))
+                self.zy_list = [Z[:, 3 * i:3 * i + 3] for i in range(len(self.y_list))]
+            self._metric = run.metric
+            return
+        if pending is not None and self.zy_list and self.zy_list[-1] is None:
+            point, lam_old, zc_old, metric_old = pending
+            if point is run.current and run.directions is not None and (metric_old is run.metric or not exact):
+                # G of gc_new (taken with the old multipliers) from this point's Riesz maps
+                z = cg.zc
+                for l_new, l_old, zc_i in zip(run.lam, lam_old, run.directions):
+                    z = z + (l_new - l_old) * zc_i
+                self.zy_list[-1] = z - zc_old
+        if exact:
+            for i, zy in enumerate(self.zy_list):  # a pair whose step the run did not follow
+                if zy is None:
+                    self.zy_list[i] = run.metric.solve(self.y_list[i])
 
     def first_step(self, h, pmax, initial_step):
         return 1.0 if self.s_list else (initial_step or 0.2) * h / pmax
@@ -77,12 +122,14 @@ class LBFGS:
             gc_new = gc_new - li * a
         s, y = trial.mesh.vertices - run.mesh.vertices, gc_new - cg.gc
         if np.sum(s * y) > 1e-12 * math.sqrt(np.sum(s * s) * np.sum(y * y)):
-            self.s_list.append(s), self.y_list.append(y)
+            self.s_list.append(s), self.y_list.append(y), self.zy_list.append(None)
+            self._pending = (new, tuple(run.lam), cg.zc, run.metric)
             if len(self.s_list) > self.memory:
-                self.s_list.pop(0), self.y_list.pop(0)
+                self.s_list.pop(0), self.y_list.pop(0), self.zy_list.pop(0)
 
     def forget(self):
-        self.s_list.clear(), self.y_list.clear()
+        self.s_list.clear(), self.y_list.clear(), self.zy_list.clear()
+        self._pending = None
 
 
 class Gradient:
@@ -196,8 +243,13 @@ def make_direction(options) -> Direction:
     return cls(options.memory) if cls is LBFGS else cls()
 
 
-def _two_loop(g, z, s_list, y_list, metric) -> np.ndarray:
-    """L-BFGS two-loop recursion with B^-1 (scaled) as the initial inverse Hessian; z = B^-1 g."""
+def _two_loop(g, z, s_list, y_list, zy_list, metric, exact: bool) -> np.ndarray:
+    """L-BFGS two-loop recursion with G = ``metric.solve`` (scaled) as the initial inverse
+    Hessian; z = G g.
+
+    ``zy_list`` holds G y of every pair (None where unknown). If ``exact`` (the stored maps are
+    G's), G q comes from them with no solve; otherwise G q is solved and only the newest G y
+    is used, for the scale (solved where unknown or not positive)."""
     if not s_list:
         return z
     q = g.copy()
@@ -208,10 +260,18 @@ def _two_loop(g, z, s_list, y_list, metric) -> np.ndarray:
         alphas.append(a)
         q -= a * y
     s, y = s_list[-1], y_list[-1]
-    # s^T y / y^T B^-1 y costs a solve, but the cheaper s^T y / s^T B s overshoots: measured
+    # the scale s^T y / y^T G y, not the cheaper s^T y / s^T B s, which overshoots: measured
     # 9 line-search trials per iteration instead of ~1.5
-    gamma = np.sum(s * y) / np.sum(y * metric.solve(y))
-    r = gamma * metric.solve(q)
+    yzy = np.sum(y * zy_list[-1]) if zy_list[-1] is not None else 0.0
+    if not (yzy > 0 and math.isfinite(yzy)):
+        yzy = np.sum(y * metric.solve(y))
+    if exact:  # q = g - sum_i a_i y_i (alphas run newest first)
+        zq = z.copy()
+        for a, zyi in zip(alphas, reversed(zy_list)):
+            zq -= a * zyi
+    else:
+        zq = metric.solve(q)
+    r = (np.sum(s * y) / yzy) * zq
     for (s, y, rho), a in zip(zip(s_list, y_list, rhos), reversed(alphas)):
         b = rho * np.sum(y * r)
         r += (a - b) * s
