@@ -1,6 +1,7 @@
 """Time per relaxation iteration against mesh size (log-log, fitted exponent) and peak memory.
 
-    python benchmarks/scaling.py [--max-level 7] [--iterations 40] [--repeat 3]
+    python benchmarks/scaling.py [--min-level 3] [--max-level 7] [--iterations 40] [--repeat 3]
+                                 [--traced-iterations 5] [--name scaling]
     python benchmarks/scaling.py --chart-only      (redraw scaling.png from scaling.json)
 
 Prolate v = 0.9 from the (1, 1, 1.6) ellipsoid at icosphere levels 3 .. max-level; each run does
@@ -25,7 +26,7 @@ import numpy as np
 from common import machine
 
 
-def one_size(level, iterations, queue):
+def one_size(level, iterations, traced_iterations, queue):
     import resource
     import tracemalloc
 
@@ -36,7 +37,7 @@ def one_size(level, iterations, queue):
     with threadpool_limits(1):
         start = helfrich.ellipsoid(1, 1, 1.6, resolution=level)
         tracemalloc.start()  # the peak is reached within the first refactorization period
-        helfrich.relax(start, max_iter=5, gtol=0, ftol=0, redistribute_every=0)
+        helfrich.relax(start, max_iter=traced_iterations, gtol=0, ftol=0, redistribute_every=0)
         traced = tracemalloc.get_traced_memory()[1] / 2**20
         tracemalloc.stop()
         r = helfrich.relax(start, max_iter=iterations, gtol=0, ftol=0, redistribute_every=0)  # untraced timing
@@ -49,10 +50,10 @@ def one_size(level, iterations, queue):
                "rss_peak_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024})
 
 
-def run_in_child(level, iterations):
+def run_in_child(level, iterations, traced_iterations):
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    p = ctx.Process(target=one_size, args=(level, iterations, q))
+    p = ctx.Process(target=one_size, args=(level, iterations, traced_iterations, q))
     p.start()
     out = q.get()
     p.join()
@@ -61,19 +62,23 @@ def run_in_child(level, iterations):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--min-level", type=int, default=3)
     ap.add_argument("--max-level", type=int, default=7)
     ap.add_argument("--iterations", type=int, default=40)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--traced-iterations", type=int, default=5,
+                    help="iterations of the run under tracemalloc (the arrays' peak is reached in the first)")
+    ap.add_argument("--name", default="scaling", help="output stem: NAME.json, NAME.md, NAME.png")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     ap.add_argument("--chart-only", action="store_true", help="redraw the chart from the recorded scaling.json")
     args = ap.parse_args(argv)
     if args.chart_only:
-        rec = json.loads((Path(args.out) / "scaling.json").read_text())
-        chart(rec["rows"], rec["exponent"], Path(args.out) / "scaling.png")
+        rec = json.loads((Path(args.out) / f"{args.name}.json").read_text())
+        chart(rec["rows"], rec["exponent"], Path(args.out) / f"{args.name}.png")
         return
     rows = []
-    for level in range(3, args.max_level + 1):
-        runs = [run_in_child(level, args.iterations) for _ in range(args.repeat)]
+    for level in range(args.min_level, args.max_level + 1):
+        runs = [run_in_child(level, args.iterations, args.traced_iterations) for _ in range(args.repeat)]
         row = dict(runs[0])
         row["s_per_iteration"] = statistics.median(r["s_per_iteration"] for r in runs)
         row["s_per_iteration_runs"] = [r["s_per_iteration"] for r in runs]
@@ -85,7 +90,8 @@ def main(argv=None):
     fit = float(np.polyfit(np.log(f[1:]), np.log(t[1:]), 1)[0]) if len(rows) > 2 else float("nan")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "scaling.json").write_text(json.dumps({"meta": machine(repeat=args.repeat, iterations=args.iterations),
+    meta = machine(repeat=args.repeat, iterations=args.iterations, traced_iterations=args.traced_iterations)
+    (out / f"{args.name}.json").write_text(json.dumps({"meta": meta,
                                                   "rows": rows, "exponent": fit}, indent=1))
     lines = ["| faces | s per iteration (median) | per 1M faces | peak RSS MiB | traced arrays MiB |", "|---|---|---|---|---|"]
     for r in rows:
@@ -93,9 +99,9 @@ def main(argv=None):
                      f"{r['rss_peak_MiB']:.0f} | {r['traced_peak_MiB']:.0f} |")
     lines.append(f"\nfitted exponent (time per iteration ~ faces^p, sizes above the smallest): p = {fit:.2f}")
     table = "\n".join(lines) + "\n"
-    (out / "scaling.md").write_text(table)
+    (out / f"{args.name}.md").write_text(table)
     print("\n" + table)
-    chart(rows, fit, out / "scaling.png")
+    chart(rows, fit, out / f"{args.name}.png")
 
 
 def chart(rows, fit, path):
