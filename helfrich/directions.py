@@ -65,9 +65,9 @@ class LBFGS:
     constraint gradients); on a refactored metric the stored G y are solved again in one batch.
     With ``normal_motion`` G changes with the normals between the two maps of a difference, so
     G q is solved; the difference still gives the scale (any positive scale is valid, and it is
-    a few per cent off) where solves are expensive (the multigrid metric above 250k vertices,
-    4.1 s per component at 655k), and G y is solved where they are cheap (the direct factor),
-    so that the default runs keep their exact iterates.
+    a few per cent off) where solves are expensive (the multigrid metric above 700k vertices,
+    3.3 s per component at 655k), and G y is solved where they are cheap (the direct factor),
+    so that those runs keep their exact iterates.
     """
 
     name = "lbfgs"

@@ -212,7 +212,7 @@ class _Metric:
         # iteration at 41k vertices against 0.1 s at 10k). COLAMD: on these matrices it factors
         # 1.15-1.7x and solves 1.1-1.4x faster than MMD on A^T A, with less fill (measured
         # 10k-164k vertices; 164k: 8.0 s against 9.2 s, 37.8M against 45.6M nonzeros)
-        self.solver = SPDSolver(B, stiffness_solver_method(mesh.n_vertices), rtol=1e-8, ordering="COLAMD")
+        self.solver = SPDSolver(B, stiffness_solver_method(mesh.n_vertices, reused=True), rtol=1e-8, ordering="COLAMD")
         self.normals = vertex_normals(V, mesh.faces) if normal_motion else None
 
     def project(self, G: np.ndarray) -> np.ndarray:

@@ -13,11 +13,19 @@ from threadpoolctl import ThreadpoolController
 
 from .errors import SolverError
 
-__all__ = ["SPDSolver", "DIRECT_MAX_UNKNOWNS", "stiffness_solver_method"]
+__all__ = ["SPDSolver", "DIRECT_MAX_UNKNOWNS", "REUSED_DIRECT_MAX_UNKNOWNS", "stiffness_solver_method"]
 
 DIRECT_MAX_UNKNOWNS = 250_000
-"""Largest stiffness-dominated system (H1 metric, fairing) factored directly; above it the
-sparse factor's fill outgrows a laptop's memory and algebraic multigrid is used instead."""
+"""Largest stiffness-dominated system factored directly for a few solves (the fairing of a
+remeshing step); above it algebraic multigrid's cheap setup wins."""
+
+REUSED_DIRECT_MAX_UNKNOWNS = 700_000
+"""Largest stiffness-dominated system factored directly when the factor serves tens of solves
+(the relaxation's H1 metric, 12 components per iteration for 10-40 iterations). Measured at
+655k vertices (COLAMD): factor 153 s and 200M nonzeros (2.4 GB), then 0.57 s per solved
+component, against 4.5 s of multigrid setup and 3.3 s per component: 430 s against 1590 s over
+one refactorization period of 40 iterations. Above, the factor's fill (~n^1.2) outgrows a
+laptop's memory before its time (~n^1.8) stops paying."""
 
 _CONTROLLER = None
 
@@ -32,11 +40,12 @@ def _one_blas_thread():
     return _CONTROLLER.limit(limits=1, user_api="blas")
 
 
-def stiffness_solver_method(n: int) -> str:
-    """"direct" up to :data:`DIRECT_MAX_UNKNOWNS` unknowns, "amg" above: for K-dominated
-    matrices, on which Jacobi-CG needs thousands of iterations (3695 for one H1-metric solve at
-    655k vertices) and smoothed-aggregation AMG a few tens (benchmarks/RESULTS.md)."""
-    return "direct" if n <= DIRECT_MAX_UNKNOWNS else "amg"
+def stiffness_solver_method(n: int, reused: bool = False) -> str:
+    """"direct" up to :data:`DIRECT_MAX_UNKNOWNS` unknowns (:data:`REUSED_DIRECT_MAX_UNKNOWNS`
+    if the factor is ``reused`` for many solves), "amg" above: for K-dominated matrices, on
+    which Jacobi-CG needs thousands of iterations (3695 for one H1-metric solve at 655k
+    vertices) and smoothed-aggregation AMG a few tens (benchmarks/RESULTS.md)."""
+    return "direct" if n <= (REUSED_DIRECT_MAX_UNKNOWNS if reused else DIRECT_MAX_UNKNOWNS) else "amg"
 
 
 class SPDSolver:
@@ -76,7 +85,7 @@ class SPDSolver:
             except RuntimeError as exc:  # SuperLU: "Factor is exactly singular"
                 raise SolverError(f"sparse factorization failed ({exc}): the geometry is degenerate") from None
         elif method == "amg":
-            import pyamg  # half a second to import, and needed only above DIRECT_MAX_UNKNOWNS
+            import pyamg  # half a second to import, and needed only on large meshes
 
             self._ml = pyamg.smoothed_aggregation_solver(self.A, symmetry="hermitian")
         else:

@@ -77,7 +77,7 @@ def test_lbfgs_with_normal_motion_and_multigrid_takes_the_scale_from_stored_maps
     # iteration, so the stored difference gives only the scale (a few per cent off) and G q
     # is solved: 4 vectors per iteration, not 5; the directions differ from the solving
     # recursion's by the scale's error, more than the CG tolerance (1e-8) and below 10 %
-    monkeypatch.setattr(solvers, "DIRECT_MAX_UNKNOWNS", 0)
+    monkeypatch.setattr(solvers, "REUSED_DIRECT_MAX_UNKNOWNS", 0)
     rows, _ = instrumented_run(monkeypatch, True, 30)
     with_memory = rows[rows[:, 1] > 0]
     assert len(with_memory) >= 20

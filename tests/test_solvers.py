@@ -6,7 +6,7 @@ import scipy.sparse as sp
 
 import helfrich
 from helfrich.assembly import mass_matrix, stiffness_matrix
-from helfrich.solvers import DIRECT_MAX_UNKNOWNS, SPDSolver, stiffness_solver_method
+from helfrich.solvers import DIRECT_MAX_UNKNOWNS, REUSED_DIRECT_MAX_UNKNOWNS, SPDSolver, stiffness_solver_method
 
 from conftest import regular_tetrahedron
 
@@ -72,6 +72,10 @@ def test_method_names():
     assert SPDSolver(A, "auto").method == "cg"
     assert stiffness_solver_method(DIRECT_MAX_UNKNOWNS) == "direct"
     assert stiffness_solver_method(DIRECT_MAX_UNKNOWNS + 1) == "amg"
+    # a factor reused for many solves (the relaxation's metric) pays off on larger systems
+    assert stiffness_solver_method(DIRECT_MAX_UNKNOWNS + 1, reused=True) == "direct"
+    assert stiffness_solver_method(REUSED_DIRECT_MAX_UNKNOWNS, reused=True) == "direct"
+    assert stiffness_solver_method(REUSED_DIRECT_MAX_UNKNOWNS + 1, reused=True) == "amg"
 
 
 def h1_metric(level=5):
