@@ -2,6 +2,7 @@
 
     python benchmarks/scaling.py [--min-level 3] [--max-level 7] [--iterations 40] [--repeat 3]
                                  [--traced-iterations 5] [--name scaling]
+                                 [--reused-direct-max N,N,...]
     python benchmarks/scaling.py --chart-only      (redraw scaling.png from scaling.json)
 
 Prolate v = 0.9 from the (1, 1, 1.6) ellipsoid at icosphere levels 3 .. max-level; each run does
@@ -26,14 +27,17 @@ import numpy as np
 from common import machine
 
 
-def one_size(level, iterations, traced_iterations, queue):
+def one_size(level, iterations, traced_iterations, direct_max, queue):
     import resource
     import tracemalloc
 
     from threadpoolctl import threadpool_limits
 
     import helfrich
+    from helfrich import solvers
 
+    if direct_max is not None:  # where the relaxation's metric switches from its LU factor to multigrid
+        solvers.REUSED_DIRECT_MAX_UNKNOWNS = direct_max
     with threadpool_limits(1):
         start = helfrich.ellipsoid(1, 1, 1.6, resolution=level)
         tracemalloc.start()  # the peak is reached within the first refactorization period
@@ -44,16 +48,17 @@ def one_size(level, iterations, traced_iterations, queue):
     # the iterations' own time (the last record's clock), without the final report (the
     # cross-check energy, quality figures and the self-intersection test)
     per_it = r.history[-1]["time_s"] / len(r.history)
-    queue.put({"faces": start.n_faces, "vertices": start.n_vertices, "s_per_iteration": per_it,
+    metric = "direct" if start.n_vertices <= solvers.REUSED_DIRECT_MAX_UNKNOWNS else "amg"
+    queue.put({"faces": start.n_faces, "vertices": start.n_vertices, "metric": metric, "s_per_iteration": per_it,
                "s_per_iteration_with_report": r.wall_time_s / r.iterations,
                "iterations": r.iterations, "traced_peak_MiB": traced,
                "rss_peak_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024})
 
 
-def run_in_child(level, iterations, traced_iterations):
+def run_in_child(level, iterations, traced_iterations, direct_max=None):
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    p = ctx.Process(target=one_size, args=(level, iterations, traced_iterations, q))
+    p = ctx.Process(target=one_size, args=(level, iterations, traced_iterations, direct_max, q))
     p.start()
     out = q.get()
     p.join()
@@ -69,6 +74,9 @@ def main(argv=None):
     ap.add_argument("--traced-iterations", type=int, default=5,
                     help="iterations of the run under tracemalloc (the arrays' peak is reached in the first)")
     ap.add_argument("--name", default="scaling", help="output stem: NAME.json, NAME.md, NAME.png")
+    ap.add_argument("--reused-direct-max", default=None,
+                    help="comma-separated values of helfrich.solvers.REUSED_DIRECT_MAX_UNKNOWNS: every size "
+                         "runs once per value (0: the multigrid metric at every size)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     ap.add_argument("--chart-only", action="store_true", help="redraw the chart from the recorded scaling.json")
     args = ap.parse_args(argv)
@@ -77,8 +85,9 @@ def main(argv=None):
         chart(rec["rows"], rec["exponent"], Path(args.out) / f"{args.name}.png")
         return
     rows = []
-    for level in range(args.min_level, args.max_level + 1):
-        runs = [run_in_child(level, args.iterations, args.traced_iterations) for _ in range(args.repeat)]
+    limits = [None] if args.reused_direct_max is None else [int(x) for x in args.reused_direct_max.split(",")]
+    for level, limit in ((lv, lim) for lv in range(args.min_level, args.max_level + 1) for lim in limits):
+        runs = [run_in_child(level, args.iterations, args.traced_iterations, limit) for _ in range(args.repeat)]
         row = dict(runs[0])
         row["s_per_iteration"] = statistics.median(r["s_per_iteration"] for r in runs)
         row["s_per_iteration_runs"] = [r["s_per_iteration"] for r in runs]
@@ -87,21 +96,25 @@ def main(argv=None):
         print(row, flush=True)
     f = np.array([r["faces"] for r in rows], float)
     t = np.array([r["s_per_iteration"] for r in rows])
-    fit = float(np.polyfit(np.log(f[1:]), np.log(t[1:]), 1)[0]) if len(rows) > 2 else float("nan")
+    one_path = len(limits) == 1  # several metric paths per size: a table, no fit or chart
+    fit = float(np.polyfit(np.log(f[1:]), np.log(t[1:]), 1)[0]) if len(rows) > 2 and one_path else float("nan")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     meta = machine(repeat=args.repeat, iterations=args.iterations, traced_iterations=args.traced_iterations)
     (out / f"{args.name}.json").write_text(json.dumps({"meta": meta,
                                                   "rows": rows, "exponent": fit}, indent=1))
-    lines = ["| faces | s per iteration (median) | per 1M faces | peak RSS MiB | traced arrays MiB |", "|---|---|---|---|---|"]
+    lines = ["| faces | metric | s per iteration (median) | per 1M faces | peak RSS MiB | traced arrays MiB |",
+             "|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['faces']} | {r['s_per_iteration']:.4f} | {r['s_per_iteration'] / r['faces'] * 1e6:.2f} | "
+        lines.append(f"| {r['faces']} | {r.get('metric', '')} | {r['s_per_iteration']:.4f} | "
+                     f"{r['s_per_iteration'] / r['faces'] * 1e6:.2f} | "
                      f"{r['rss_peak_MiB']:.0f} | {r['traced_peak_MiB']:.0f} |")
     lines.append(f"\nfitted exponent (time per iteration ~ faces^p, sizes above the smallest): p = {fit:.2f}")
     table = "\n".join(lines) + "\n"
     (out / f"{args.name}.md").write_text(table)
     print("\n" + table)
-    chart(rows, fit, out / f"{args.name}.png")
+    if one_path:
+        chart(rows, fit, out / f"{args.name}.png")
 
 
 def chart(rows, fit, path):
