@@ -44,7 +44,10 @@ def run(job) -> dict:
                                max_iter=3000)
     return {"H0": H0, "v": v, "start": start, "status": r.status, "branch": r.branch, "iterations": r.iterations,
             "seconds": time.perf_counter() - t, "vertices": r.mesh.n_vertices, "e": r.e,
-            "min_angle_deg": r.quality["min_angle_deg"], "neck": r.neck}
+            "min_angle_deg": r.quality["min_angle_deg"], "neck": r.neck,
+            "lowest_reduced_eigenvalues": None if r.stability is None else [float(x) for x in r.stability.reduced[:3]],
+            "n_negative": None if r.stability is None else int(r.stability.n_negative),
+            "escapes": len(r.escapes)}
 
 
 def main(argv=None):

@@ -226,7 +226,8 @@ def test_refinement_levels_take_newton_steps_to_the_same_equilibrium():
 
 
 @pytest.mark.parametrize("H0, v, axes, e_ref", [(1.2, 0.9, (1, 1, 1.6), 0.109), (1.2, 0.8, (1, 1, 2.0), 0.123),
-                                               (1.5, 0.85, (1, 1, 1.8), 0.283)])
+                                               (1.2, 0.75, (1, 1, 2.0), 0.109), (1.5, 0.85, (1, 1, 1.8), 0.283),
+                                               (1.5, 0.8, (1, 1, 2.0), 0.259), (1.5, 0.75, (1, 1, 2.0), 0.211)])
 def test_spontaneous_curvature_prolate_branches(H0, v, axes, e_ref):
     """The method paper's H0 = 1.2 / 1.5 with A0 = 4 pi are Seifert's c0 = 2.4 / 3.0; the references are
     read off a figure to about +-0.01 in e, which is the tolerance."""
