@@ -1,11 +1,13 @@
 """One solve with the relaxation's H1 metric B = K + M / R0^2 (3 right-hand sides: a gradient's
-components) where relax() no longer factors it (above 250k vertices): Jacobi-CG against
-smoothed-aggregation AMG-preconditioned CG (pyamg), both to the metric's rtol 1e-8, in one run.
+components) on large meshes: Jacobi-CG ("cg"), smoothed-aggregation AMG-preconditioned CG
+("amg", pyamg), both to the metric's rtol 1e-8, and the sparse LU factor with the relaxation's
+COLAMD ordering ("direct"), in one run.
 
-    python benchmarks/metric_solve.py [--levels 7,8] [--out benchmarks/results]
+    python benchmarks/metric_solve.py [--levels 7,8] [--methods cg,amg] [--name metric_solve]
+                                      [--out benchmarks/results]
 
-Level 7: 164k vertices (the direct factor is still used there; listed for the trend), level 8:
-655k vertices. Prints a Markdown table and writes metric_solve.json.
+Level 7: 164k vertices, level 8: 655k vertices. Prints a Markdown table (setup once, then the
+solve of the 3 components) and writes NAME.json.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from common import machine
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--levels", default="7,8")
+    ap.add_argument("--methods", default="cg,amg", help="comma-separated, of cg, amg, direct")
+    ap.add_argument("--name", default="metric_solve", help="output stem: NAME.json")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     rows = []
@@ -37,26 +41,28 @@ def main(argv=None):
             B = (stiffness_matrix(m.vertices, m.topology) + mass_matrix(m.vertices, m.topology) / R0**2).tocsr()
             G = helfrich.energy_and_gradient(m, method="lumped").gradient  # a real right-hand side
             row = {"vertices": m.n_vertices}
-            for method in ("cg", "amg"):
+            for method in args.methods.split(","):
                 t = time.perf_counter()
-                S = SPDSolver(B, method, rtol=1e-8)
+                S = SPDSolver(B, method, rtol=1e-8, ordering="COLAMD")
                 setup = time.perf_counter() - t
                 t = time.perf_counter()
                 S.solve(G)
                 row[method] = {"setup_s": setup, "solve_s": time.perf_counter() - t, "iterations": S.iterations}
+                if method == "direct":
+                    row[method]["factor_nonzeros"] = int(S._lu.L.nnz + S._lu.U.nnz)
             rows.append(row)
             print(row, flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "metric_solve.json").write_text(json.dumps({"meta": machine(), "rows": rows}, indent=1))
+    (out / f"{args.name}.json").write_text(json.dumps({"meta": machine(), "rows": rows}, indent=1))
     print()
-    print("| vertices | Jacobi-CG s (iterations per rhs) | AMG setup s | AMG solve s (iterations) | CG / (AMG setup + solve) |")
+    print("| vertices | method | setup s | solve s (3 components) | iterations per component |")
     print("|---|---|---|---|---|")
     for r in rows:
-        cg, amg = r["cg"], r["amg"]
-        print(f"| {r['vertices']} | {cg['solve_s']:.1f} ({', '.join(map(str, cg['iterations']))}) | "
-              f"{amg['setup_s']:.1f} | {amg['solve_s']:.1f} ({', '.join(map(str, amg['iterations']))}) | "
-              f"{cg['solve_s'] / (amg['setup_s'] + amg['solve_s']):.1f} |")
+        for method in args.methods.split(","):
+            x = r[method]
+            its = ", ".join(map(str, x["iterations"])) if x["iterations"] else "—"
+            print(f"| {r['vertices']} | {method} | {x['setup_s']:.1f} | {x['solve_s']:.2f} | {its} |")
 
 
 if __name__ == "__main__":

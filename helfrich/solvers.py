@@ -22,9 +22,10 @@ remeshing step); above it algebraic multigrid's cheap setup wins."""
 REUSED_DIRECT_MAX_UNKNOWNS = 700_000
 """Largest stiffness-dominated system factored directly when the factor serves tens of solves
 (the relaxation's H1 metric: 9-15 components per iteration for 10-40 iterations). Measured at
-655k vertices (COLAMD): factor 153 s and 200M nonzeros (2.4 GB), then 0.57 s per solved
-component, against 4.5 s of multigrid setup and 3.3 s per component: about 500 s (15
-components per iteration) against 1590 s (12) over one refactorization period of 40 iterations. Above, the factor's fill (~n^1.2) outgrows a
+655k vertices (COLAMD, benchmarks/metric_solve.py): factor 140 s and 200M nonzeros (2.4 GB),
+then 0.64 s per solved component, against 2.5 s of multigrid setup and 3.3 s per component:
+about 520 s (15 components per iteration) against 1580 s (12) over one refactorization period
+of 40 iterations. Above, the factor's fill (~n^1.2) outgrows a
 laptop's memory before its time (~n^1.8) stops paying."""
 
 _CONTROLLER = None
