@@ -172,8 +172,9 @@ def test_adaptive_relax_converges_on_a_new_mesh(adaptive_prolate):
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="known (issue 11): the finer adaptive run (edge_angle 0.2, ~1500 vertices) "
-                   "reaches max_iter = 1500 unconverged (e 1.28518, dual gradient ~1e-3): L-BFGS in the H1 metric "
-                   "converges slowly on graded meshes, so there is no converged discretisation reference yet")
+                   "reaches max_iter = 1500 unconverged (e 1.28518, dual gradient ~1e-3): on coarse graded meshes the "
+                   "discrete energy keeps falling along a mesh-degrading path that each redistribution partly undoes "
+                   "(Newton does not converge either; RESULTS.md), so there is no converged discretisation reference yet")
 def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_error(adaptive_prolate):
     """Remesh the converged prolate to another size field and relax again (fixed mesh): e moves
     by less than the discretisation error, measured as the distance to the same adaptive run at
