@@ -17,7 +17,9 @@ __all__ = ["SPDSolver", "DIRECT_MAX_UNKNOWNS", "REUSED_DIRECT_MAX_UNKNOWNS", "st
 
 DIRECT_MAX_UNKNOWNS = 250_000
 """Largest stiffness-dominated system factored directly for a few solves (the fairing of a
-remeshing step); above it algebraic multigrid's cheap setup wins."""
+remeshing step). On the H1 metric one-off solves are already cheaper with multigrid at 164k
+vertices (setup and one solve 3.7 s against 12.8 s, benchmarks/metric_solve.py); the limit
+stays where it was because the fairing's own matrix has not been measured."""
 
 REUSED_DIRECT_MAX_UNKNOWNS = 700_000
 """Largest stiffness-dominated system factored directly when the factor serves tens of solves
@@ -25,8 +27,8 @@ REUSED_DIRECT_MAX_UNKNOWNS = 700_000
 655k vertices (COLAMD, benchmarks/metric_solve.py): factor 140 s and 200M nonzeros (2.4 GB),
 then 0.64 s per solved component, against 2.5 s of multigrid setup and 3.3 s per component:
 about 520 s (15 components per iteration) against 1580 s (12) over one refactorization period
-of 40 iterations. Above, the factor's fill (~n^1.2) outgrows a
-laptop's memory before its time (~n^1.8) stops paying."""
+of 40 iterations. Above, the factor's fill (~n^1.2) outgrows a laptop's memory before its
+time (~n^1.8) stops paying."""
 
 _CONTROLLER = None
 
