@@ -4,7 +4,9 @@ reuses it). Against libigl doing its part of the same job from the same arrays, 
 
     python benchmarks/end_to_end.py [--levels 7,8] [--repeat 3] [--out benchmarks/results]
 
-Rows: structured and irregular icospheres (level 8: 1.3M faces). Columns: Mesh construction
+Rows: structured and irregular icospheres (level 8: 1.3M faces), and the irregular one with its
+vertices renumbered at random ("scrambled": what a mesh from another tool often looks like, with
+no locality in its numbering; ``--kinds`` picks rows). Columns: Mesh construction
 alone; end to end for the regularized (default) and lumped estimators; libigl's cotangent H and
 its energy (cotmatrix + Voronoi massmatrix, no validation of the mesh); ratios to libigl; the
 peak Python heap of the regularized job (tracemalloc). Medians of --repeat; BLAS one thread.
@@ -36,16 +38,20 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--levels", default="7,8")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--kinds", default="icosphere,irregular,scrambled")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     igl_here = have_igl()
     rows = []
     with threadpool_limits(1):
         for s in (int(x) for x in args.levels.split(",")):
-            for kind in ("icosphere", "irregular"):
+            for kind in args.kinds.split(","):
                 m = helfrich.icosphere(s) if kind == "icosphere" else helfrich.irregular_icosphere(s, seed=1)
                 V, F = np.array(m.vertices), np.array(m.faces)
                 del m
+                if kind == "scrambled":
+                    perm = np.random.default_rng(0).permutation(V.shape[0])
+                    V, F = V[perm], np.argsort(perm)[F]
                 row = {"mesh": kind, "faces": int(F.shape[0]),
                        "mesh_s": median_time(lambda: helfrich.Mesh(V, F), args.repeat)}
                 for method in ("regularized", "lumped"):

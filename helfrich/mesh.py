@@ -138,8 +138,15 @@ class Topology:
         # through the edges between vertices: three times faster than the face adjacency graph, and
         # the same components once every vertex is manifold (no two fans meet at a vertex)
         n, E = self.n_vertices, self.edges
-        graph = sp.csr_matrix((np.ones(E.shape[0], dtype=np.int8), (E[:, 0], E[:, 1])), shape=(n, n))
-        ncomp, labels = connected_components(graph, directed=True, connection="weak")
+        lo, hi = np.minimum(E[:, 0], E[:, 1]), np.maximum(E[:, 0], E[:, 1])
+        ones = np.ones(E.shape[0], dtype=np.int8)
+        if np.all(lo[1:] >= lo[:-1]):  # edges in key order, as build() makes them: CSR without a sort
+            indptr = np.zeros(n + 1, dtype=np.int64)
+            np.cumsum(np.bincount(lo, minlength=n), out=indptr[1:])
+            graph = sp.csr_matrix((ones, hi, indptr), shape=(n, n))
+        else:
+            graph = sp.csr_matrix((ones, (lo, hi)), shape=(n, n))
+        ncomp, labels = connected_components(graph, directed=False)
         labels = labels[self.faces[:, 0]]
         if np.bincount(self.faces.ravel(), minlength=n).min() == 0:  # a vertex of no face is no component
             _, labels = np.unique(labels, return_inverse=True)
@@ -157,8 +164,7 @@ class Topology:
         lo, hi = np.minimum(src, dst), np.maximum(src, dst)
         key = lo * np.int64(n) + hi
         # one stable sort pairs the two half-edges of every edge, lower face first (h = 3 f + k)
-        order = np.argsort(key, kind="stable")
-        sk = key[order]
+        order, sk = stable_argsort(key, n * n - 1)
         paired = sk.size % 2 == 0 and np.array_equal(sk[0::2], sk[1::2]) and bool(np.all(sk[2::2] != sk[1:-1:2]))
         if paired:  # the common case, a closed edge-manifold: every key exactly twice
             he_edge = np.empty(src.size, dtype=np.int64)
@@ -167,7 +173,10 @@ class Topology:
             keys, counts = np.unique(sk, return_counts=True)
             _raise_edge_errors(keys, counts, n)
         h_l, h_r = order[0::2], order[1::2]
-        same_dir = src[h_l] == src[h_r]
+        # the direction bit, not the int64 indices, is gathered: 1 byte per half-edge stays in cache
+        up = src < dst
+        up_l = up[h_l]
+        same_dir = up_l == up[h_r]
         if np.any(same_dir):
             bad = np.flatnonzero(same_dir)
             faces_bad = np.stack([h_l[bad] // 3, h_r[bad] // 3], axis=1)
@@ -176,7 +185,12 @@ class Topology:
                 f"both of their faces, first face pairs: {_first_pairs(faces_bad)}. Reorient the faces "
                 "consistently (e.g. trimesh.repair.fix_winding)."
             )
-        edges = np.stack([src[h_l], dst[h_l]], axis=1)
+        # (lo, hi) from the sorted keys (contiguous), oriented as in the left face
+        lo_e = sk[0::2] // n
+        hi_e = sk[0::2] - lo_e * n
+        edges = np.empty((lo_e.size, 2), dtype=np.int64)
+        edges[:, 0] = np.where(up_l, lo_e, hi_e)
+        edges[:, 1] = np.where(up_l, hi_e, lo_e)
         edge_faces = np.stack([h_l // 3, h_r // 3], axis=1)
         # corner opposite local edge k is corner k itself
         edge_opposite = np.stack([faces.ravel()[h_l], faces.ravel()[h_r]], axis=1)
@@ -185,6 +199,23 @@ class Topology:
         topo = cls(faces, n, edges, edge_faces, edge_opposite, face_edges)
         _check_vertex_manifold(topo, h_l, h_r)
         return topo
+
+
+def stable_argsort(key: np.ndarray, key_max: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.argsort(key, kind="stable")`` and ``key`` sorted, for non-negative int64 keys
+    (k,) not above ``key_max``.
+
+    When the key and its index fit in 63 bits together, the index is packed into the key's
+    low bits and the packed values get NumPy's plain (SIMD) sort: ties come out in index
+    order, so the result is the stable argsort's. At 3.9M half-edge keys of a scrambled
+    1.3M-face mesh this took 0.08 s against 0.47-0.54 s for the stable argsort (timsort on
+    int64), and 0.13 s against 0.16-0.21 s on an icosphere's ordered numbering."""
+    bits = max(int(key.size - 1).bit_length(), 1)
+    if int(key_max).bit_length() + bits > 63:
+        order = np.argsort(key, kind="stable")
+        return order, key[order]
+    packed = np.sort((key << bits) | np.arange(key.size, dtype=np.int64))
+    return packed & ((1 << bits) - 1), packed >> bits
 
 
 def _raise_edge_errors(keys: np.ndarray, counts: np.ndarray, n: int) -> None:
@@ -496,8 +527,7 @@ def _check_duplicate_faces(f: np.ndarray, n: int) -> None:
     two-face component appeared: a duplicate pair breaks the edge structure, or is such a
     component (two triangles sharing all their edges)."""
     key = _face_keys(np.sort(f, axis=1), n)
-    order = np.argsort(key, kind="stable")
-    sk = key[order]
+    order, sk = stable_argsort(key, int(key.max()))
     if np.any(sk[1:] == sk[:-1]):
         _, first, counts = np.unique(sk, return_index=True, return_counts=True)
         dup = np.sort(order[first[counts > 1]])

@@ -141,8 +141,18 @@ def test_only_inward_component_is_flipped():
     assert m.volume == pytest.approx(2 / 6)
 
 
-def test_topology_conventions_statement_by_statement():
+def scrambled(mesh, seed=0):
+    """The same surface with its vertices renumbered at random (as from another mesher)."""
+    perm = np.random.default_rng(seed).permutation(mesh.n_vertices)
+    inverse = np.argsort(perm)
+    return Mesh(mesh.vertices[perm], inverse[mesh.faces])
+
+
+@pytest.mark.parametrize("numbering", ["generated", "scrambled"])
+def test_topology_conventions_statement_by_statement(numbering):
     m = helfrich.irregular_icosphere(2, seed=3)
+    if numbering == "scrambled":
+        m = scrambled(m)
     t = m.topology
     F = t.faces
     # local edge k of face f joins corners k+1 and k+2
@@ -179,6 +189,37 @@ def test_with_vertices_shares_topology_and_checks():
         m.with_vertices(m.vertices[:-1])
 
 
+def test_stable_argsort_is_numpys_stable_argsort():
+    """The packed-key sort must give exactly the stable order (ties by index), on keys with many
+    ties, and so must its fallback when key and index do not fit in 63 bits together."""
+    from helfrich.mesh import stable_argsort
+
+    rng = np.random.default_rng(5)
+    for key_max in (7, 1000, 2**40, 2**62):
+        key = rng.integers(0, key_max + 1, size=20_000, dtype=np.int64)
+        key[::3] = key[0]  # many ties
+        order, sk = stable_argsort(key, key_max)
+        np.testing.assert_array_equal(order, np.argsort(key, kind="stable"))
+        np.testing.assert_array_equal(sk, np.sort(key))
+
+
+def test_components_do_not_depend_on_edge_order():
+    """Two spheres: the component labels from build()'s key-ordered edges (CSR without a sort)
+    and from the same edges shuffled (the general path) agree."""
+    a, b = helfrich.icosphere(1), helfrich.icosphere(2)
+    m = Mesh(np.vstack([a.vertices, b.vertices + 3.0]), np.vstack([a.faces, b.faces + a.n_vertices]))
+    t = m.topology
+    assert t.components[0] == 2
+    labels = t.components[1]
+    assert (labels[: a.n_faces] == labels[0]).all() and (labels[a.n_faces:] != labels[0]).all()
+    perm = np.random.default_rng(1).permutation(t.n_edges)
+    shuffled = helfrich.mesh.Topology(t.faces, t.n_vertices, t.edges[perm], t.edge_faces[perm],
+                                 t.edge_opposite[perm], np.argsort(perm)[t.face_edges])
+    ncomp, labels2 = shuffled.components
+    assert ncomp == 2
+    np.testing.assert_array_equal(labels2 == labels2[0], labels == labels[0])
+
+
 def test_mesh_error_is_value_error():
     assert issubclass(MeshError, ValueError)
 
@@ -193,9 +234,9 @@ def bipyramid(k, apex_shift=(0.0, 0.0, 0.0)):
 
 
 def test_fans_of_high_valence_vertices():
-    """The fan test labels each cycle of corners around a vertex by pointer doubling; a vertex of
-    valence 64 needs six doublings. One fan is manifold; two bipyramids glued at an apex make that
-    vertex carry two fans of 64 faces each."""
+    """The fan test walks each vertex's cycle of corners; a vertex of valence 64 takes 64 steps.
+    One fan is manifold; two bipyramids glued at an apex make that vertex carry two fans of 64
+    faces each."""
     V, F = bipyramid(64)
     assert helfrich.Mesh(V, F).n_faces == 128
     V2, F2 = bipyramid(64, apex_shift=(0.0, 0.0, 2.0))
