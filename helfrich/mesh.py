@@ -286,6 +286,8 @@ def _as_vertices(vertices) -> np.ndarray:
         raise MeshError(f"vertices must be a numeric (n, 3) array: {exc}") from None
     if v.ndim != 2 or v.shape[1] != 3:
         raise MeshError(f"vertices must have shape (n, 3), got {v.shape}")
+    if np.isfinite(v).all():  # the common case, without the slow per-row reduction (13 ms at 655k)
+        return v
     bad = np.flatnonzero(~np.isfinite(v).all(axis=1))
     if bad.size:
         raise MeshError(
@@ -307,6 +309,8 @@ def _as_faces(faces, n: int) -> np.ndarray:
             raise MeshError(f"faces must hold integer vertex indices, got dtype {f.dtype}")
     f = np.array(f, dtype=np.int64, order="C")  # a copy: later edits of the caller's array cannot reach the mesh
     f.flags.writeable = False
+    if f.min() >= 0 and f.max() < n:  # the common case: 3 ms against 29 ms for the per-face test
+        return f
     bad = np.flatnonzero(((f < 0) | (f >= n)).any(axis=1))
     if bad.size:
         raise MeshError(
