@@ -2,13 +2,17 @@
 (Seifert's c0 = 2.4 and 3.0), where Seifert, Berndl and Lipowsky (1991) have pears and buds.
 
     python benchmarks/pears.py [--H0 1.2,1.5] [--volumes 0.8,0.75,0.72] [--start pear]
-                               [--workers 1] [--name pears] [--out benchmarks/results]
+                               [--via 0.72] [--workers 1] [--name pears] [--out benchmarks/results]
 
 ``--start pear``: each point relaxes the pear start ``generators.budded_pear(v)`` (two spheres
 joined by a neck) with A = 4 pi, adaptive meshes (h_min = 0.005), Newton steps, at most 600
 iterations, no stability check. ``--start prolate``: from the (1, 1, 2) ellipsoid at 2562
 vertices, fixed mesh, L-BFGS, at most 3000 iterations, with the stability check and its escape
-from saddles (so that a prolate unstable to a pear leaves it). One BLAS thread per worker.
+from saddles (so that a prolate unstable to a pear leaves it). ``--start prolate-adaptive``:
+the prolate from that ellipsoid (fixed mesh, L-BFGS) relaxed at v = ``--via`` (where it is still
+stable), then relaxed to each target v on an adaptive mesh (h_min = 0.005) with Newton steps,
+at most 400 iterations, no stability check: the continuation that follows the branch past the
+end of the fixed mesh's reach, into the neck it forms. One BLAS thread per worker.
 Records status, branch found, e, the neck and, for budded ends, the two-sphere limit energy.
 References (read off Seifert's figures, about +-0.01 in e): c0 = 2.4: prolates e ~ 0.109
 (v 0.90), 0.123 (0.80), 0.109 (0.75), pears for 0.706 < v < 0.80, a second prolate branch with
@@ -28,23 +32,40 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 import helfrich
+from helfrich.branches import find_neck
 from helfrich.generators import budded_pear
 from common import machine
 
 
+def _waist(mesh) -> dict | None:
+    """The open neck of a converged pear or dumbbell (``find_neck``): radius and each side's
+    reduced volume, or None."""
+    neck = find_neck(mesh)
+    if neck is None:
+        return None
+    return {"radius": neck.radius, "reduced_volumes": [c["reduced_volume"] for c in neck.compartments]}
+
+
 def run(job) -> dict:
-    H0, v, start = job
+    H0, v, start, via = job
     t = time.perf_counter()
     with threadpool_limits(1):
         if start == "pear":
             r = helfrich.relax(budded_pear(v), reduced_volume=v, H0=H0, area=4 * math.pi, adaptive=True, h_min=0.005,
                                optimizer="newton", max_iter=600, stability=False)
+        elif start == "prolate-adaptive":
+            r0 = helfrich.relax(helfrich.ellipsoid(1, 1, 2, resolution=4), reduced_volume=via, H0=H0,
+                                area=4 * math.pi, max_iter=3000, stability=False)
+            if r0.status != "converged":
+                raise RuntimeError(f"the prolate at v = {via} did not converge ({r0.status}): choose another --via")
+            r = helfrich.relax(r0.mesh, reduced_volume=v, H0=H0, area=4 * math.pi, adaptive=True, h_min=0.005,
+                               optimizer="newton", max_iter=400, stability=False)
         else:
             r = helfrich.relax(helfrich.ellipsoid(1, 1, 2, resolution=4), reduced_volume=v, H0=H0, area=4 * math.pi,
                                max_iter=3000)
     return {"H0": H0, "v": v, "start": start, "status": r.status, "branch": r.branch, "iterations": r.iterations,
             "seconds": time.perf_counter() - t, "vertices": r.mesh.n_vertices, "e": r.e,
-            "min_angle_deg": r.quality["min_angle_deg"], "neck": r.neck,
+            "min_angle_deg": r.quality["min_angle_deg"], "neck": r.neck, "waist": _waist(r.mesh),
             "lowest_reduced_eigenvalues": None if r.stability is None else [float(x) for x in r.stability.reduced[:3]],
             "n_negative": None if r.stability is None else int(r.stability.n_negative),
             "escapes": len(r.escapes)}
@@ -54,14 +75,15 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--H0", default="1.2,1.5")
     ap.add_argument("--volumes", default="0.8,0.75,0.72")
-    ap.add_argument("--start", default="pear", choices=["pear", "prolate"])
+    ap.add_argument("--start", default="pear", choices=["pear", "prolate", "prolate-adaptive"])
+    ap.add_argument("--via", type=float, default=0.72, help="--start prolate-adaptive: v of the fixed-mesh prolate")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--name", default="pears", help="output stem: NAME.json")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(float(H0), float(v), args.start) for H0 in args.H0.split(",") for v in args.volumes.split(",")]
+    jobs = [(float(H0), float(v), args.start, args.via) for H0 in args.H0.split(",") for v in args.volumes.split(",")]
     rows = []
     with mp.get_context("spawn").Pool(args.workers) as pool:
         for row in pool.imap(run, jobs):
@@ -69,12 +91,13 @@ def main(argv=None):
             print(row, flush=True)
             (out / f"{args.name}.json").write_text(json.dumps({"machine": machine(workers=args.workers), "rows": rows},
                                                               indent=2))
-    print("| H0 | c0 | v | start | status | branch | iterations | s | vertices | e | two-sphere limit |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| H0 | c0 | v | start | status | branch | iterations | s | vertices | e | open neck radius | two-sphere limit |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         lim = f"{r['neck']['limit_e']:.4f} ({100 * r['neck']['e_over_limit']:+.1f} %)" if r["neck"] else "—"
+        waist = f"{r['waist']['radius']:.3f}" if r.get("waist") else "—"
         print(f"| {r['H0']:g} | {2 * r['H0']:g} | {r['v']:g} | {r['start']} | {r['status']} | {r['branch']} | {r['iterations']} | "
-              f"{r['seconds']:.0f} | {r['vertices']} | {r['e']:.4f} | {lim} |")
+              f"{r['seconds']:.0f} | {r['vertices']} | {r['e']:.4f} | {waist} | {lim} |")
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from helfrich.adapt import (
     target_edge_lengths,
     vertex_curvature,
 )
+from helfrich.branches import find_neck
 from helfrich.generators import budded_pear, stomatocyte, surface_of_revolution
 from helfrich.geometry import corner_angles, edge_lengths, face_normals_and_areas
 from helfrich.intersections import self_intersections
@@ -209,3 +210,26 @@ def test_budget_too_small_is_reported():
     assert any("max_vertices = 1500" in w and "--max-vertices" in w for w in r.warnings)
     assert r.mesh.n_vertices < 1.3 * 1500
     assert np.degrees(corner_angles(r.mesh.vertices, r.mesh.faces).min()) > 5
+
+
+@pytest.mark.slow
+def test_second_spontaneous_curvature_branch_by_continuation_onto_an_adaptive_mesh():
+    """c0 = 2.4 (H0 = 1.2 on a unit vesicle): Seifert, Berndl and Lipowsky (1991) have a second
+    branch, a symmetric dumbbell, with e ~ 0.037 near v = 0.70 (read off their figure, +-0.01),
+    where the fixed mesh's prolate collapses its neck (0.2 degrees, e 0.061 unconverged). The
+    stable prolate at v = 0.72, continued to v = 0.70 on an adaptive mesh, reaches it (~30 s;
+    at h_min 0.005 and edge_angle 0.1, 10.8k vertices: e = 0.0369, so the coarse mesh's
+    discretisation error is about 0.001)."""
+    prolate = helfrich.relax(helfrich.ellipsoid(1, 1, 2, resolution=3), reduced_volume=0.72, H0=1.2,
+                             area=4 * math.pi, max_iter=3000, stability=False)
+    assert prolate.status == "converged" and prolate.branch == "prolate", prolate.message
+    r = helfrich.relax(prolate.mesh, reduced_volume=0.70, H0=1.2, area=4 * math.pi, adaptive=True, edge_angle=0.3,
+                       h_min=0.01, optimizer="newton", max_iter=400, stability=False)
+    assert r.status == "converged", r.message
+    assert abs(r.e - 0.037) < 0.01 and r.e < prolate.e - 0.03
+    neck = find_neck(r.mesh)
+    # an open neck between two nearly round, nearly equal halves: the dumbbell, not a closed bud
+    assert neck is not None and 3 * 0.01 < neck.radius < 0.15
+    areas = [c["area"] for c in neck.compartments]
+    assert all(c["reduced_volume"] > 0.97 for c in neck.compartments) and abs(areas[0] / areas[1] - 1) < 0.1
+    assert np.degrees(corner_angles(r.mesh.vertices, r.mesh.faces).min()) > 15
