@@ -62,8 +62,13 @@ def test_saddle(tmp_path, capsys):
 
 def test_necks(tmp_path, capsys):
     """Coarse: a cup at edge_angle 0.3 stays a stomatocyte; a pear whose neck (0.02) is already
-    below the resolution ends budded at the first check, with the limit energy printed."""
-    cup, bud = load("necks").main(tmp_path, edge_angle=0.3, max_iter=40, neck=0.02, h_min=0.01)
+    below the resolution ends budded at the first check, with the limit energy printed; the
+    prolate continued from v = 0.72 to 0.70 forms a dumbbell's neck within 40 Newton steps (its
+    convergence is tested in test_adapt.py)."""
+    cup, bud, dumbbell = load("necks").main(tmp_path, edge_angle=0.3, max_iter=40, neck=0.02, h_min=0.01,
+                                            prolate_resolution=3)
     assert cup.branch == "stomatocyte" and bud.status == "budded"
-    assert (tmp_path / "stomatocyte.vtu").exists() and (tmp_path / "budded.vtu").exists()
-    assert "two-sphere limit" in capsys.readouterr().out
+    assert dumbbell.branch in ("pear", "budded") and dumbbell.e < 0.06
+    assert all((tmp_path / f"{name}.vtu").exists() for name in ("stomatocyte", "budded", "dumbbell"))
+    text = capsys.readouterr().out
+    assert "two-sphere limit" in text and "dumbbell: " in text

@@ -1,10 +1,13 @@
-"""Shapes with necks on adaptive meshes: a stomatocyte (c0 = 0, v = 0.55) and a bud
-(H0 = 2, v = 0.75, A = 4 pi), pictured (the cup cut open).  python docs/examples/necks.py [OUT_DIR]
+"""Shapes with necks on adaptive meshes: a stomatocyte (c0 = 0, v = 0.55), a bud (H0 = 2,
+v = 0.75, A = 4 pi) and a dumbbell (H0 = 1.2, v = 0.70, A = 4 pi), pictured (the cup cut open).
+python docs/examples/necks.py [OUT_DIR]
 
 The stomatocyte relaxes from the cup start ``generators.stomatocyte`` with Newton steps; the
 bud from the pear start ``generators.budded_pear``, with edges down to h_min = 0.005 at the
 neck, until the neck closes below the mesh's resolution (status ``budded``, neck radius
-< 3 h_min), where the result compares e with the two-sphere limit."""
+< 3 h_min), where the result compares e with the two-sphere limit. The dumbbell is reached by
+continuation: the prolate relaxed on a fixed mesh at v = 0.72, where it is stable, then relaxed
+to v = 0.70 on an adaptive mesh, which resolves the neck the fixed mesh collapses."""
 
 import math
 import sys
@@ -14,14 +17,19 @@ import helfrich
 from helfrich.generators import budded_pear, stomatocyte
 
 
-def main(out_dir="out", edge_angle=0.1, max_iter=400, neck=0.2, h_min=0.005):
+def main(out_dir="out", edge_angle=0.1, max_iter=400, neck=0.2, h_min=0.005, prolate_resolution=4):
     out = Path(out_dir)
     cup = helfrich.relax(stomatocyte(0.55), reduced_volume=0.55, adaptive=True, edge_angle=edge_angle,
                          optimizer="newton", max_iter=max_iter, stability=False)
     bud = helfrich.relax(budded_pear(0.75, neck=neck, lip=min(0.1, neck)), reduced_volume=0.75, H0=2.0,
                          area=4 * math.pi, adaptive=True, edge_angle=edge_angle, h_min=h_min, optimizer="newton",
                          max_iter=2 * max_iter, stability=False)
-    for name, res, cut in (("stomatocyte", cup, True), ("budded", bud, False)):  # the cup's inside matters
+    prolate = helfrich.relax(helfrich.ellipsoid(1, 1, 2, resolution=prolate_resolution), reduced_volume=0.72, H0=1.2,
+                             area=4 * math.pi, max_iter=3000, stability=False)
+    dumbbell = helfrich.relax(prolate.mesh, reduced_volume=0.70, H0=1.2, area=4 * math.pi, adaptive=True,
+                              edge_angle=edge_angle, h_min=h_min, optimizer="newton", max_iter=max_iter, stability=False)
+    shapes = (("stomatocyte", cup, True), ("budded", bud, False), ("dumbbell", dumbbell, False))  # the cup's inside matters
+    for name, res, cut in shapes:
         helfrich.write(out / f"{name}.vtu", res.mesh, point_data={"H": res.H})
         try:
             helfrich.snapshot(res.mesh, out / f"{name}.png", views=("iso", "side"), cut_open=cut,
@@ -31,7 +39,8 @@ def main(out_dir="out", edge_angle=0.1, max_iter=400, neck=0.2, h_min=0.005):
     print(f"stomatocyte: {cup.status}, branch {cup.branch}, e = {cup.e:.5f} (Seifert about 1.98)")
     limit = bud.neck["limit_e"] if bud.neck else float("nan")
     print(f"bud: {bud.status}, e = {bud.e:.5f}, two-sphere limit {limit:.5f}")
-    return cup, bud
+    print(f"dumbbell: {dumbbell.status}, e = {dumbbell.e:.5f} (Seifert about 0.037)")
+    return cup, bud, dumbbell
 
 
 if __name__ == "__main__":
