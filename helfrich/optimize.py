@@ -851,7 +851,7 @@ class Relaxation:
             stability=self.stability, escapes=list(self.escapes), neck=self.neck,
             # an interrupted run is not at an equilibrium: the estimators' disagreement says nothing there
             warnings=self.notes + _result_warnings(terms.e, e_check if status != "interrupted" else math.nan, q,
-                                                   crossings), options=o)
+                                                   crossings, adaptive=o.adaptive), options=o)
 
 
 def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, checkpoint=None, resume=None,
@@ -1053,6 +1053,14 @@ def _read_checkpoint(path) -> dict:
 
 
 DISAGREEMENT = 0.02
+# A crease or cone the mesh does not resolve: one edge's dihedral angle far above the mesh's
+# typical one. Measured on converged results: 1.2-2.3 times the 90th percentile on prolates,
+# discocytes (regular and irregular, 642 vertices), a dumbbell (10.8k) and a relaxed cube start;
+# 10.4 on the faceted artefacts a coarse bilayer-coupling run reached (fixed mesh and adaptive),
+# whose P1 energies all agreed (the cross-check cannot see them). Below SHARP_MIN_DEG an edge is
+# resolved whatever its neighbours (the adaptive size field aims at about 6 degrees).
+SHARP_RATIO = 4.0
+SHARP_MIN_DEG = 15.0
 
 
 def cross_check_method(method: str) -> str:
@@ -1060,7 +1068,7 @@ def cross_check_method(method: str) -> str:
     return "regularized" if method != "regularized" else "lumped"
 
 
-def _result_warnings(e, e_check, q, n_crossing: int = 0) -> list:
+def _result_warnings(e, e_check, q, n_crossing: int = 0, adaptive: bool = False) -> list:
     """Honest flags: estimators that disagree point at a mesh that cannot resolve the shape
     (creases left from a sharp-edged start, necks narrower than a few triangles); crossing
     faces mean the membrane passes through itself (the local fold checks cannot see that)."""
@@ -1074,6 +1082,12 @@ def _result_warnings(e, e_check, q, n_crossing: int = 0) -> list:
                    "necks); refine it or start from a smoother shape")
     if q["min_angle_deg"] < 10.0:
         out.append(f"smallest triangle angle {q['min_angle_deg']:.1f} degrees: curvature on such triangles is unreliable")
+    if q["max_dihedral_deg"] > max(SHARP_MIN_DEG, SHARP_RATIO * q["dihedral_p90_deg"]):
+        out.append(f"the normal turns by {q['max_dihedral_deg']:.0f} degrees across one edge, where 90 % of the edges "
+                   f"turn it by less than {q['dihedral_p90_deg']:.1f}: the mesh does not resolve the shape there (a "
+                   "crease, cone or collapsed neck); the discrete energies undercount such features, so the result "
+                   "may be a mesh artefact; " + ("refine the size field (a smaller edge_angle, h_max or h_min)" if adaptive
+                                         else "refine the start, or relax with adaptive=True (--adaptive)"))
     return out
 
 

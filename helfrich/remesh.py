@@ -17,11 +17,14 @@ __all__ = ["quality", "redistribute_tangentially", "fair", "onto_moment_ellipsoi
 
 def quality(mesh) -> dict:
     """Minimum corner angle (degrees), maximum aspect ratio (longest edge over the height
-    on it) and edge-length spread (max/min and coefficient of variation)."""
+    on it), edge-length spread (max/min and coefficient of variation), and the largest and the
+    90th-percentile dihedral angle (degrees; a few on a well-resolved smooth surface, 90 on a
+    box's edges)."""
     V, F = mesh.vertices, mesh.faces
     ang = corner_angles(V, F)
     L = edge_lengths(V, mesh.topology.edges)
-    _, areas = face_normals_and_areas(V, F)
+    normals, areas = face_normals_and_areas(V, F)
+    theta = np.degrees(np.abs(dihedral_angles(V, mesh.topology, normals)))
     sides = np.stack([np.linalg.norm(V[F[:, (k + 1) % 3]] - V[F[:, (k + 2) % 3]], axis=1) for k in range(3)], 1)
     longest = sides.max(axis=1)
     aspect = longest**2 / (2.0 * areas)  # longest edge / height over it; sqrt(3)/2... = 1.15 when equilateral
@@ -30,6 +33,8 @@ def quality(mesh) -> dict:
         "max_aspect_ratio": float(aspect.max()),
         "edge_length_ratio": float(L.max() / L.min()),
         "edge_length_cv": float(L.std() / L.mean()),
+        "max_dihedral_deg": float(theta.max()),
+        "dihedral_p90_deg": float(np.percentile(theta, 90)),
     }
 
 

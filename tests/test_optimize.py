@@ -295,11 +295,56 @@ def test_estimator_disagreement_and_small_angles_are_flagged():
     used to trigger the first one now relaxes to the discocyte: tests/test_stress.py.)"""
     from helfrich.optimize import _result_warnings
 
-    w = _result_warnings(1.0, 1.05, {"min_angle_deg": 5.0}, n_crossing=2)
+    smooth = {"max_dihedral_deg": 12.0, "dihedral_p90_deg": 9.0}
+    w = _result_warnings(1.0, 1.05, {"min_angle_deg": 5.0, **smooth}, n_crossing=2)
     assert len(w) == 3 and "disagree by 5.0 %" in w[1] and "5.0 degrees" in w[2] and "2 pairs" in w[0]
-    assert _result_warnings(1.0, 1.01, {"min_angle_deg": 30.0}) == []
+    assert _result_warnings(1.0, 1.01, {"min_angle_deg": 30.0, **smooth}) == []
+    # one edge far sharper than the mesh's typical one: a crease or cone, named with both angles
+    sharp = {"min_angle_deg": 30.0, "max_dihedral_deg": 43.0, "dihedral_p90_deg": 4.1}
+    w = _result_warnings(1.0, 1.0, sharp)
+    assert len(w) == 1 and "turns by 43 degrees" in w[0] and "less than 4.1" in w[0] and "adaptive=True" in w[0]
+    assert "edge_angle" in _result_warnings(1.0, 1.0, sharp, adaptive=True)[0]
+    # a coarse but smooth mesh turns the normal a lot everywhere: not a crease (icosphere(1): 22 degrees)
+    assert _result_warnings(1.0, 1.0, {"min_angle_deg": 30.0, "max_dihedral_deg": 22.5, "dihedral_p90_deg": 22.4}) == []
     good = helfrich.relax(helfrich.ellipsoid(1, 1, 2.0, resolution=3), reduced_volume=0.8)
     assert good.warnings == [] and "restarted" not in good.message
+
+def test_unresolved_cone_is_flagged_though_the_estimators_agree():
+    """A 642-vertex sphere whose cap is pushed out into a cone (apex and rim creases turn the normal
+    by 47 degrees, the other edges by less than 6): the quality figures see the sharp edge, and a
+    result on such a mesh carries the warning."""
+    from helfrich.remesh import quality
+
+    m = helfrich.icosphere(3)
+    V = m.vertices.copy()
+    cap = V[:, 2] > 0.6
+    V[cap, 2] = 0.6 + 0.9 * (1.0 - np.hypot(V[cap, 0], V[cap, 1]) / 0.8)
+    cone = helfrich.Mesh(V, m.faces)
+    q = quality(cone)
+    assert q["max_dihedral_deg"] > 40 and q["dihedral_p90_deg"] < 6
+    assert quality(m)["max_dihedral_deg"] == pytest.approx(quality(m)["dihedral_p90_deg"], rel=0.05)
+    r = helfrich.relax(cone, max_iter=0)
+    assert any("crease, cone or collapsed neck" in w for w in r.warnings)
+    assert not any("crease, cone" in w for w in helfrich.relax(m.with_vertices(m.vertices * [1, 1, 1.3]),
+                                                                max_iter=0).warnings)
+
+
+@pytest.mark.slow
+def test_faceted_bilayer_coupling_artefact_is_flagged():
+    """Found in the bilayer-coupling sweep: near the sphere (v = 0.95, reduced area difference
+    1.03) Newton steps on the 642-vertex prolate start end 'converged' with e = 1.064, below any
+    smooth shape there, on a faceted mesh (vertices crowded into one cap, the rest a few flat
+    faces meeting at 43-degree edges). The P1 estimators agree on that energy, so the
+    cross-check is silent; the sharp-edge warning is not."""
+    from helfrich.sweep import branch_start
+
+    r = helfrich.relax(branch_start("prolate", 0.95, 3), reduced_volume=0.95, reduced_area_difference=1.03,
+                       optimizer="newton", max_iter=300, stability=False)
+    # (should a later optimizer reach a smooth shape here instead, e > 1.08 and this test must be
+    # replaced by another run that ends faceted)
+    assert r.e < 1.08 and abs(r.e_check / r.e - 1) < 0.02
+    assert any("crease, cone or collapsed neck" in w for w in r.warnings)
+
 
 def test_non_finite_stops_with_status_and_last_good_mesh(monkeypatch):
     import helfrich.optimize as O
