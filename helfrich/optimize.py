@@ -75,6 +75,11 @@ STATUSES = ("converged", "saddle", "budded", "max_iterations", "stalled", "line_
 # have collapsed below STALL_ANGLE_DEG has stalled (a fine mesh of an irregular start can keep a
 # dual norm near 1 at its converged shape, with good triangles: that is not a stall)
 STALL_GNORM = 0.1
+# converged at the redistribution's resolution: the energy just before each of the last CYCLES
+# redistributions within CYCLE_FTOL (relative) and the dual gradient norm below CYCLE_GTOL gtol
+CYCLES = 2
+CYCLE_FTOL = 1e-6
+CYCLE_GTOL = 10.0
 STALL_ANGLE_DEG = 5.0
 CREASE_DEG = 40.0  # a stalled run on an input with sharper dihedral angles is restarted once ...
 FAIRED_DEG = 30.0  # ... from a smooth stand-in (fairing, for non-star-shaped inputs, stops below this)
@@ -523,7 +528,41 @@ class Relaxation:
             return "converged", f"dual gradient norm {gnorm:.3e} < gtol {o.gtol:g}"
         if rel < o.ftol:
             return "converged", f"relative energy change {rel:.3e} over 10 iterations < ftol {o.ftol:g}"
+        last = self.history[-1] if self.history else None
+        # the gradient at the end of the period, before the redistribution perturbed it
+        if last is not None and last["energy_before_redistribution"] is not None and last["gradient_norm"] < CYCLE_GTOL * o.gtol:
+            change = self.change_across_redistributions()
+            if change < CYCLE_FTOL:
+                return "converged", (f"the energy before each of the last {CYCLES} redistributions changed by at most "
+                                     f"{change:.1e} relative (< {CYCLE_FTOL:g}), with the dual gradient norm at "
+                                     f"{last['gradient_norm']:.2e}: "
+                                     "stationary at the redistribution's resolution (each redistribution moves the "
+                                     f"discrete problem, which keeps the gradient above gtol {o.gtol:g})")
         return None
+
+    def change_across_redistributions(self) -> float:
+        """Largest relative change of the energy just before consecutive redistributions, over the
+        last CYCLES periods on one connectivity and at the targets (inf when there are fewer).
+
+        Descent between redistributions lowers the discrete energy partly by degrading the
+        triangles (measured: without redistribution a converged adaptive prolate's lumped energy
+        falls 0.08 % as its smallest angle goes to 0); each redistribution undoes that, so the
+        gradient norm settles at 2-5 gtol while the shape no longer changes. The energies at the
+        same phase of each period show that."""
+        ends = []
+        for rec in reversed(self.history):
+            if not rec.get("at_target"):
+                break
+            if "remesh" in rec:  # an adaptive remesh: the energy before it belongs to the old mesh
+                break
+            if rec["energy_before_redistribution"] is not None:
+                ends.append(rec["energy_before_redistribution"])
+                if len(ends) == CYCLES + 1:
+                    break
+        if len(ends) < CYCLES + 1:
+            return math.inf
+        ends = np.array(ends)
+        return float(np.max(np.abs(np.diff(ends))) / max(abs(ends[0]), 1e-300))
 
     def direction(self, cg: ConstrainedGradient):
         """Descent direction p (n, 3) and its slope <gc, p> < 0."""

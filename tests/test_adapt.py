@@ -172,14 +172,13 @@ def test_adaptive_relax_converges_on_a_new_mesh(adaptive_prolate):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known (issue 11): the finer adaptive run (edge_angle 0.2, ~1500 vertices) "
-                   "reaches max_iter = 1500 unconverged (e 1.28518, dual gradient ~1e-3): on coarse graded meshes the "
-                   "discrete energy keeps falling along a mesh-degrading path that each redistribution partly undoes "
-                   "(Newton does not converge either; RESULTS.md), so there is no converged discretisation reference yet")
 def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_error(adaptive_prolate):
     """Remesh the converged prolate to another size field and relax again (fixed mesh): e moves
     by less than the discretisation error, measured as the distance to the same adaptive run at
-    a finer size field (edge_angle 0.2: 1.285 against 1.2845, 7e-4)."""
+    a finer size field (edge_angle 0.2: 1.28518 against 1.28448, 7.0e-4; the move: 3.7e-4). The
+    finer run converges at the redistribution's resolution: its gradient norm stays at 2-5 gtol,
+    because descent between redistributions lowers the discrete energy partly by degrading the
+    triangles and each redistribution undoes that."""
     r = adaptive_prolate
     other, _ = adapt(r.mesh, SizeField(edge_angle=0.25, h_min=0.01, h_max=0.3))
     assert other.n_vertices != r.mesh.n_vertices
@@ -187,6 +186,11 @@ def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_erro
     fine = helfrich.relax(helfrich.icosphere(2), reduced_volume=0.85, max_iter=1500,
                           **{**COARSE, "edge_angle": 0.2, "h_max": 0.25})
     assert fine.status == "converged", fine.message
+    # its final energy is within a few periods' drift of the best it reached on its last mesh
+    H = fine.history
+    last = max(i for i, h in enumerate(H) if "remesh" in h)
+    best = min(h["energy"] for h in H[last:] if h["at_target"])
+    assert H[-1]["energy"] <= best * (1 + 1e-5)
     discretisation = abs(r.e - fine.e)
     assert 0 < abs(again.e - r.e) < discretisation
 

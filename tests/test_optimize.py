@@ -2,6 +2,7 @@
 as tabulated in docs/references.md (digitized, about +-0.01-0.02 in e)."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -344,6 +345,32 @@ def test_faceted_bilayer_coupling_artefact_is_flagged():
     # replaced by another run that ends faceted)
     assert r.e < 1.08 and abs(r.e_check / r.e - 1) < 0.02
     assert any("crease, cone or collapsed neck" in w for w in r.warnings)
+
+
+def test_change_across_redistributions():
+    """The energies just before consecutive redistributions on one mesh and at the targets: their
+    largest relative step over the last CYCLES periods; inf while there are too few, and an
+    adaptive remesh or a point off the targets starts the count again."""
+    from types import SimpleNamespace
+
+    from helfrich.optimize import CYCLES, Relaxation
+
+    def rec(before, at_target=True, remesh=False):
+        r = {"energy_before_redistribution": before, "at_target": at_target}
+        if remesh:
+            r["remesh"] = {}
+        return r
+
+    def change(history):
+        return Relaxation.change_across_redistributions(SimpleNamespace(history=history))
+
+    assert CYCLES == 2
+    steady = [rec(None), rec(10.0), rec(None), rec(10.00001), rec(None), rec(10.00003), rec(None)]
+    assert change(steady) == pytest.approx(2e-6, rel=1e-4)
+    assert change(steady[:4]) == math.inf
+    assert change([rec(10.0, remesh=True)] + steady[1:]) == pytest.approx(2e-6, rel=1e-4)
+    assert change([rec(10.0), rec(10.0, remesh=True), rec(10.0), rec(10.0)]) == math.inf
+    assert change([rec(10.0), rec(10.0), rec(None, at_target=False), rec(10.0), rec(10.0)]) == math.inf
 
 
 def test_non_finite_stops_with_status_and_last_good_mesh(monkeypatch):
