@@ -75,12 +75,12 @@ STATUSES = ("converged", "saddle", "budded", "max_iterations", "stalled", "line_
 # have collapsed below STALL_ANGLE_DEG has stalled (a fine mesh of an irregular start can keep a
 # dual norm near 1 at its converged shape, with good triangles: that is not a stall)
 STALL_GNORM = 0.1
+STALL_ANGLE_DEG = 5.0
 # converged at the redistribution's resolution: the energy just before each of the last CYCLES
 # redistributions within CYCLE_FTOL (relative) and the dual gradient norm below CYCLE_GTOL gtol
 CYCLES = 2
 CYCLE_FTOL = 1e-6
 CYCLE_GTOL = 10.0
-STALL_ANGLE_DEG = 5.0
 CREASE_DEG = 40.0  # a stalled run on an input with sharper dihedral angles is restarted once ...
 FAIRED_DEG = 30.0  # ... from a smooth stand-in (fairing, for non-star-shaped inputs, stops below this)
 # an adaptive run remeshes when more than this fraction of its edges left the band the size
@@ -529,15 +529,16 @@ class Relaxation:
         if rel < o.ftol:
             return "converged", f"relative energy change {rel:.3e} over 10 iterations < ftol {o.ftol:g}"
         last = self.history[-1] if self.history else None
-        # the gradient at the end of the period, before the redistribution perturbed it
-        if last is not None and last["energy_before_redistribution"] is not None and last["gradient_norm"] < CYCLE_GTOL * o.gtol:
+        # just after a redistribution, with the gradient from before it (the redistribution perturbs it)
+        if (last is not None and last["energy_before_redistribution"] is not None
+                and last["gradient_norm"] < CYCLE_GTOL * o.gtol):
             change = self.change_across_redistributions()
             if change < CYCLE_FTOL:
                 return "converged", (f"the energy before each of the last {CYCLES} redistributions changed by at most "
                                      f"{change:.1e} relative (< {CYCLE_FTOL:g}), with the dual gradient norm at "
-                                     f"{last['gradient_norm']:.2e}: "
-                                     "stationary at the redistribution's resolution (each redistribution moves the "
-                                     f"discrete problem, which keeps the gradient above gtol {o.gtol:g})")
+                                     f"{last['gradient_norm']:.2e}: stationary at the redistribution's resolution "
+                                     "(each redistribution moves the discrete problem, which keeps the gradient above "
+                                     f"gtol {o.gtol:g})")
         return None
 
     def change_across_redistributions(self) -> float:
@@ -1110,7 +1111,8 @@ def cross_check_method(method: str) -> str:
 def _result_warnings(e, e_check, q, n_crossing: int = 0, adaptive: bool = False) -> list:
     """Honest flags: estimators that disagree point at a mesh that cannot resolve the shape
     (creases left from a sharp-edged start, necks narrower than a few triangles); crossing
-    faces mean the membrane passes through itself (the local fold checks cannot see that)."""
+    faces mean the membrane passes through itself (the local fold checks cannot see that); one
+    edge far sharper than the rest is a crease or cone on which the estimators can agree."""
     out = []
     if n_crossing:
         out.append(f"the surface intersects itself ({n_crossing} pairs of crossing faces, see "
@@ -1125,8 +1127,9 @@ def _result_warnings(e, e_check, q, n_crossing: int = 0, adaptive: bool = False)
         out.append(f"the normal turns by {q['max_dihedral_deg']:.0f} degrees across one edge, where 90 % of the edges "
                    f"turn it by less than {q['dihedral_p90_deg']:.1f}: the mesh does not resolve the shape there (a "
                    "crease, cone or collapsed neck); the discrete energies undercount such features, so the result "
-                   "may be a mesh artefact; " + ("refine the size field (a smaller edge_angle, h_max or h_min)" if adaptive
-                                         else "refine the start, or relax with adaptive=True (--adaptive)"))
+                   "may be a mesh artefact; "
+                   + ("refine the size field (a smaller edge_angle, h_max or h_min)" if adaptive
+                      else "refine the start, or relax with adaptive=True (--adaptive)"))
     return out
 
 
