@@ -1103,6 +1103,13 @@ SHARP_RATIO = 4.0
 SHARP_MIN_DEG = 15.0
 
 
+def unresolved_edge(quality: dict) -> bool:
+    """True when one edge's dihedral angle is above SHARP_MIN_DEG and SHARP_RATIO times the
+    mesh's 90th percentile (``quality`` as from :func:`helfrich.remesh.quality`): a crease or
+    cone the mesh does not resolve, on which the P1 estimators can agree."""
+    return quality["max_dihedral_deg"] > max(SHARP_MIN_DEG, SHARP_RATIO * quality["dihedral_p90_deg"])
+
+
 def cross_check_method(method: str) -> str:
     """The estimator whose e cross-checks a run that minimized ``method`` (``RelaxResult.e_check``)."""
     return "regularized" if method != "regularized" else "lumped"
@@ -1123,7 +1130,7 @@ def _result_warnings(e, e_check, q, n_crossing: int = 0, adaptive: bool = False)
                    "necks); refine it or start from a smoother shape")
     if q["min_angle_deg"] < 10.0:
         out.append(f"smallest triangle angle {q['min_angle_deg']:.1f} degrees: curvature on such triangles is unreliable")
-    if q["max_dihedral_deg"] > max(SHARP_MIN_DEG, SHARP_RATIO * q["dihedral_p90_deg"]):
+    if unresolved_edge(q):
         out.append(f"the normal turns by {q['max_dihedral_deg']:.0f} degrees across one edge, where 90 % of the edges "
                    f"turn it by less than {q['dihedral_p90_deg']:.1f}: the mesh does not resolve the shape there (a "
                    "crease, cone or collapsed neck); the discrete energies undercount such features, so the result "

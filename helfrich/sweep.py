@@ -41,7 +41,7 @@ from .branches import classify_shape
 from .charts import area_difference_chart, phase_diagram_chart
 from .generators import branch_start
 from .io import file_sha256, read, write, write_json, write_jsonl
-from .optimize import relax
+from .optimize import relax, unresolved_edge
 from .options import RelaxOptions
 from .validate import finite_number
 
@@ -131,7 +131,8 @@ def _run_point(out_dir: str, p: dict, resolution: int, previous: str | None, opt
              "energy": r.energy, "reduced_volume": r.reduced_volume, "iterations": r.iterations,
              "warnings": r.warnings, "n_vertices": r.mesh.n_vertices, "warm_start": previous is not None,
              "branch": classify_shape(r.mesh, r.H), "reduced_area_difference": r.terms.reduced_area_difference,
-             "multipliers": list(r.multipliers), "stability": r.stability_summary(), "escapes": r.escapes}
+             "multipliers": list(r.multipliers), "stability": r.stability_summary(), "escapes": r.escapes,
+             "quality": r.quality, "faceted": unresolved_edge(r.quality)}
     except Exception as exc:  # a failing point is recorded, never fatal for the sweep
         folder.mkdir(parents=True, exist_ok=True)
         s = {"id": p["id"], "status": "error", "message": f"{type(exc).__name__}: {exc}",
@@ -469,10 +470,11 @@ def _grid_key(r: dict) -> tuple:
 def ground_states(records) -> dict:
     """{grid point (v, H0, kappa_b, Delta a, Delta a0): the record of lowest e} over the stable
     converged records of a sweep (one per grid point, whichever start reached it): a saddle is
-    never a ground state."""
+    never a ground state, nor a faceted result (a crease or cone the mesh does not resolve,
+    whose discrete energy is too low)."""
     best = {}
     for r in records:
-        if _unstable(r):
+        if _unstable(r) or r.get("faceted"):
             continue
         key = _grid_key(r)
         if key not in best or r["e"] < best[key]["e"]:
@@ -490,6 +492,17 @@ def unreached_branches(records) -> dict:
         if shape in BRANCH_STARTS and r["status"] in DONE_STATUSES and r.get("branch") not in (None, shape):
             missed.setdefault(shape, {}).setdefault(r["branch"], []).append(r["v"])
     return {s: {b: sorted(v, reverse=True) for b, v in found.items()} for s, found in missed.items()}
+
+
+def _faceted_lines(records) -> list:
+    """One line per start whose finished points are faceted: excluded from the ground states."""
+    faceted = {}
+    for r in records:
+        if r.get("faceted") and r["status"] in DONE_STATUSES:
+            where = f"v = {r['v']:g}" + "".join(f", {k} = {r[k]:g}" for k in ("da", "da0") if r.get(k) is not None)
+            faceted.setdefault(Path(r["shape"]).stem, []).append(where)
+    return [f"faceted (an unresolved crease or cone), not a ground state: {shape} start at {'; '.join(where)}"
+            for shape, where in sorted(faceted.items())]
 
 
 def _unreached_lines(records) -> list:
@@ -543,7 +556,7 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
                      + f"{r['status']} | {_stability_label(r)} | {r.get('branch', '—')} | {e} | {ec} | {da} | "
                      f"{r.get('iterations', '—')} |")
     table = "\n".join(lines) + "\n" + _ground_state_table(rows, axes, names)
-    unreached = _unreached_lines(rows)
+    unreached = _unreached_lines(rows) + _faceted_lines(rows)
     if unreached:
         table += "\n" + "\n".join(unreached) + "\n"
     if chart:

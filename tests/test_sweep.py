@@ -380,3 +380,19 @@ def test_the_readmes_sweep_finds_both_branches_and_the_oblate_ground_state(tmp_p
     ground = S.ground_states(done_)
     assert ground[(0.6, 0.0, 1.0, None, None)]["branch"] == "oblate"
     assert "| 0.6 | oblate |" in S.sweep_report(tmp_path / "phase")
+
+
+def test_faceted_points_are_no_ground_state():
+    """A finished point whose mesh has an edge far sharper than the rest (a crease or cone it
+    does not resolve) has a discrete energy that is too low: it must not be named the ground
+    state, and the report says where such points are."""
+    def rec(shape, e, faceted=False):
+        return {"shape": shape, "v": 0.95, "H0": 0.0, "kappa_b": 1.0, "da": 1.03, "da0": None, "e": e,
+                "status": "converged", "branch": shape, "stability": {}, "faceted": faceted}
+
+    records = [rec("prolate", 1.064, faceted=True), rec("pear", 1.14), rec("oblate", 1.20)]
+    ground = S.ground_states(records)
+    assert [r["branch"] for r in ground.values()] == ["pear"]
+    assert S._faceted_lines(records) == ["faceted (an unresolved crease or cone), not a ground state: prolate start at "
+                                         "v = 0.95, da = 1.03"]
+    assert S._faceted_lines(records[1:]) == []
