@@ -520,8 +520,8 @@ def _ground_state_table(rows, axes, names) -> str:
              + "|---|" + ("---|---|" if several_h0 else "") + "---|" * len(axes) + "---|---|---|---|\n")
     for key, best in sorted(ground_states(done).items(), key=lambda kv: (kv[0][1], kv[0][2], -kv[0][0], kv[0][3:])):
         here = [r for r in rows if _grid_key(r) == key and "e" in r]
-        others = sorted((r for r in here if r["status"] in DONE_STATUSES and r["branch"] != best["branch"]),
-                        key=lambda r: r["e"])
+        others = sorted((r for r in here if r["status"] in DONE_STATUSES and r["branch"] != best["branch"]
+                         and not r.get("faceted")), key=lambda r: r["e"])
         gap = f"{others[0]['branch']}, {others[0]['e'] - best['e']:+.4f}" if others else "—"
         lower = sorted((r for r in here if r["status"] not in DONE_STATUSES and r["e"] < best["e"]), key=lambda r: r["e"])
         low = f"{lower[0]['branch']} {lower[0]['e']:.4f} ({lower[0]['status']})" if lower else "—"

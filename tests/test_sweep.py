@@ -396,3 +396,6 @@ def test_faceted_points_are_no_ground_state():
     assert S._faceted_lines(records) == ["faceted (an unresolved crease or cone), not a ground state: prolate start at "
                                          "v = 0.95, da = 1.03"]
     assert S._faceted_lines(records[1:]) == []
+    # nor is it the next branch: the gap is to the oblate
+    table = S._ground_state_table(records, ["da"], {"da": "Delta a"})
+    assert "| 0.95 | 1.03 | pear | 1.1400 | oblate, +0.0600 |" in table
