@@ -556,9 +556,9 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
                      + f"{r['status']} | {_stability_label(r)} | {r.get('branch', '—')} | {e} | {ec} | {da} | "
                      f"{r.get('iterations', '—')} |")
     table = "\n".join(lines) + "\n" + _ground_state_table(rows, axes, names)
-    unreached = _unreached_lines(rows) + _faceted_lines(rows)
-    if unreached:
-        table += "\n" + "\n".join(unreached) + "\n"
+    notes = _unreached_lines(rows) + _faceted_lines(rows)
+    if notes:
+        table += "\n" + "\n".join(notes) + "\n"
     if chart:
         # equilibria, stable or not: a saddle (unstable, drawn open) is a point of the diagram too
         done = [r for r in rows if r["status"] in DONE_STATUSES]
@@ -568,7 +568,7 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
         else:  # e against v over Seifert's branches (c0 = 0)
             pts = [(r["v"], r["e"], r["branch"], _unstable(r)) for r in done if r["H0"] == 0 and r.get("da0") is None]
             if pts:
-                phase_diagram_chart(pts, chart, title=f"sweep {out.name}", notes=unreached)
+                phase_diagram_chart(pts, chart, title=f"sweep {out.name}", notes=notes)
     return table
 
 
