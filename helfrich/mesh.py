@@ -60,6 +60,53 @@ class SparsityPattern:
         np.cumsum(np.bincount(keys // n, minlength=n), out=indptr[1:])
         return cls(n, indptr, (keys % n).astype(np.int32), scatter.ravel())
 
+    @classmethod
+    def from_topology(cls, topo: Topology) -> SparsityPattern:
+        """The same pattern as :meth:`from_faces`, from the edges without a sort.
+
+        Row i holds its lower neighbours (j < i), then i, then its upper ones, each in column
+        order. ``topo.edges`` come in (lo, hi) key order, so the upper entries are the edges
+        themselves, row by row; the lower ones are their transpose, which the CSR-to-CSC
+        conversion orders by counting (O(nnz), no comparison sort). At 1.3M faces this took
+        0.2 s against 1.5 s for ``np.unique`` of the 11.8M (row, col) keys."""
+        n, E, F = topo.n_vertices, topo.edges, topo.faces
+        lo, hi = np.minimum(E[:, 0], E[:, 1]), np.maximum(E[:, 0], E[:, 1])
+        ne = lo.size
+        if ne and not np.all(lo[1:] >= lo[:-1]):  # a Topology made elsewhere: keep the general path
+            return cls.from_faces(F, n)
+        n_up = np.bincount(lo, minlength=n)
+        n_low = np.bincount(hi, minlength=n)
+        indptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(n_low + n_up + 1, out=indptr[1:])
+        up_ptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(n_up, out=up_ptr[1:])
+        # within a row of the upper triangle, edges are in column order (the key order)
+        idx = np.int32 if ne < 2**31 else np.int64
+        upper = sp.csr_matrix((np.arange(ne, dtype=idx), hi.astype(idx, copy=False), up_ptr), shape=(n, n))
+        lower = upper.T.tocsr()  # counting transpose: row hi, columns lo ascending, data = edge index
+        low_ptr = lower.indptr.astype(np.int64, copy=False)
+        k = np.arange(ne, dtype=np.int64)
+        pos_up = indptr[lo] + n_low[lo] + 1 + (k - up_ptr[lo])
+        low_rows = np.repeat(np.arange(n, dtype=np.int64), n_low)
+        pos_low = np.empty(ne, dtype=np.int64)
+        pos_low[lower.data] = indptr[low_rows] + (k - low_ptr[low_rows])
+        pos_diag = indptr[:-1] + n_low
+        indices = np.empty(indptr[-1], dtype=np.int32)
+        indices[pos_up] = hi
+        indices[pos_low] = lo
+        indices[pos_diag] = np.arange(n, dtype=np.int32)
+        # local entry (a, b) of face f, a != b: the edge opposite its third corner, in its upper
+        # copy when faces[f, a] < faces[f, b] and in its lower one otherwise. For local edge k,
+        # from corner k + 1 to k + 2, both copies come from one interleaved gather.
+        both = np.empty(2 * ne, dtype=np.int64)
+        both[0::2], both[1::2] = pos_up, pos_low
+        g = 2 * topo.face_edges + (F[:, [1, 2, 0]] > F[:, [2, 0, 1]])
+        scatter = np.empty((F.shape[0], 9), dtype=np.int64)  # row-major (a, b) per face
+        scatter[:, [0, 4, 8]] = pos_diag[F]
+        scatter[:, [5, 6, 1]] = both[g]  # (1, 2), (2, 0), (0, 1)
+        scatter[:, [7, 2, 3]] = both[g ^ 1]  # (2, 1), (0, 2), (1, 0)
+        return cls(n, indptr, indices, scatter.reshape(-1))
+
     def assemble(self, local: np.ndarray) -> sp.csr_matrix:
         """CSR matrix from local blocks ``local`` of shape (m, 3, 3)."""
         data = np.bincount(self.scatter, weights=local.reshape(-1), minlength=self.indices.size)
@@ -108,7 +155,7 @@ class Topology:
     @cached_property
     def pattern(self) -> SparsityPattern:
         """Sparsity pattern shared by the P1 mass and stiffness matrices."""
-        return SparsityPattern.from_faces(self.faces, self.n_vertices)
+        return SparsityPattern.from_topology(self)
 
     @cached_property
     def vertex_faces_matrix(self) -> sp.csr_matrix:

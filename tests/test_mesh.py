@@ -220,6 +220,36 @@ def test_components_do_not_depend_on_edge_order():
     np.testing.assert_array_equal(labels2 == labels2[0], labels == labels[0])
 
 
+@pytest.mark.parametrize("make", [
+    lambda: helfrich.icosphere(3),
+    lambda: helfrich.irregular_icosphere(3, seed=2),
+    lambda: helfrich.irregular_torus(3, 1, 12, seed=1),
+    "scrambled",
+])
+def test_pattern_from_edges_is_the_sorted_pattern(make):
+    """The pattern built from the edges (no sort) is exactly ``np.unique``'s: the same indptr,
+    column indices and scatter, on a sphere, an irregular sphere, a torus (genus 1) and a
+    randomly renumbered sphere; with shuffled edges the general path gives it too."""
+    from helfrich.mesh import SparsityPattern, Topology
+
+    if make == "scrambled":
+        m = helfrich.irregular_icosphere(3, seed=3)
+        perm = np.random.default_rng(4).permutation(m.n_vertices)
+        m = Mesh(m.vertices[perm], np.argsort(perm)[m.faces])
+    else:
+        m = make()
+    t = m.topology
+    ref = SparsityPattern.from_faces(t.faces, t.n_vertices)
+    perm = np.random.default_rng(1).permutation(t.n_edges)
+    shuffled = Topology(t.faces, t.n_vertices, t.edges[perm], t.edge_faces[perm],
+                        t.edge_opposite[perm], np.argsort(perm)[t.face_edges])
+    for topo in (t, shuffled):
+        p = SparsityPattern.from_topology(topo)
+        np.testing.assert_array_equal(p.indptr, ref.indptr)
+        np.testing.assert_array_equal(p.indices, ref.indices)
+        np.testing.assert_array_equal(p.scatter, ref.scatter)
+
+
 def test_mesh_error_is_value_error():
     assert issubclass(MeshError, ValueError)
 
