@@ -39,10 +39,17 @@ def local_stiffness(cot: np.ndarray) -> np.ndarray:
 
 
 def mass_matrix(V: np.ndarray, topo, areas: np.ndarray | None = None) -> sp.csr_matrix:
-    """Consistent P1 mass matrix (n, n), symmetric positive definite."""
+    """Consistent P1 mass matrix (n, n), symmetric positive definite.
+
+    Assembled edge by edge (the same values, in the same order of summation, as scattering
+    :func:`local_mass` blocks, without their 9 m entries): M_ij = (|T_L| + |T_R|) / 12 on every
+    edge and M_ii = sum over the faces at i of |T| / 6."""
     if areas is None:
         areas = face_areas(V, topo.faces)
-    return topo.pattern.assemble(local_mass(areas))
+    off = areas * _MASS_REF[0, 1]
+    ef = topo.edge_faces
+    diag = np.bincount(topo.faces.ravel(), weights=np.repeat(areas * _MASS_REF[0, 0], 3), minlength=topo.n_vertices)
+    return topo.pattern.from_edge_values(off[ef[:, 0]] + off[ef[:, 1]], diag)
 
 
 def lumped_mass(V: np.ndarray, topo, areas: np.ndarray | None = None) -> np.ndarray:
@@ -52,6 +59,15 @@ def lumped_mass(V: np.ndarray, topo, areas: np.ndarray | None = None) -> np.ndar
 
 def stiffness_matrix(V: np.ndarray, topo, areas: np.ndarray | None = None) -> sp.csr_matrix:
     """P1 stiffness (cotangent Laplacian) K_ij = int grad phi_i . grad phi_j, (n, n), PSD,
-    K @ 1 = 0."""
+    K @ 1 = 0.
+
+    Assembled edge by edge, as :func:`mass_matrix`: K_ij = -(cot of the two corners opposite
+    the edge) / 2, and K_ii the sum over the faces at i of minus the face's two off-diagonal
+    entries of row i (the values and summation order of :func:`local_stiffness` blocks)."""
     cot = corner_cotangents(V, topo.faces, areas)
-    return topo.pattern.assemble(local_stiffness(cot))
+    c = -0.5 * cot  # (m, 3): the entry between the two corners other than k
+    corners = topo.edge_corners
+    flat = c.ravel()
+    diag = -(c[:, [2, 0, 1]] + c[:, [1, 2, 0]])  # row k: entries (k, k + 1) and (k, k + 2)
+    diag = np.bincount(topo.faces.ravel(), weights=diag.ravel(), minlength=topo.n_vertices)
+    return topo.pattern.from_edge_values(flat[corners[:, 0]] + flat[corners[:, 1]], diag)

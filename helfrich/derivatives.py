@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import cross
+from .geometry import cross, rows
 
 __all__ = ["Scatter", "face_area_derivatives", "add_face_area_terms", "add_edge_length_terms", "add_dihedral_terms",
            "add_cotangent_terms", "add_volume_terms", "add_cross_terms", "mass_form_weights", "stiffness_form_weights"]
@@ -51,7 +51,7 @@ class Scatter:
 def face_area_derivatives(V, F, normals) -> np.ndarray:
     """``d|T|/dx_a`` for every corner a of every face: (3, m, 3), [a, T] = 1/2 nu_T x (x_c - x_b)."""
     D = np.empty((3, F.shape[0], 3))
-    x = [V[F[:, k]] for k in range(3)]
+    x = [rows(V, F[:, k]) for k in range(3)]
     half_n = 0.5 * normals
     for a in range(3):
         b, c = (a + 1) % 3, (a + 2) % 3
@@ -66,7 +66,7 @@ def add_face_area_terms(S: Scatter, D, w_face) -> None:
 
 def add_edge_length_terms(S: Scatter, V, edges, lengths, w_edge) -> None:
     """Add sum_E w_E ``d|E|/dX``."""
-    e = V[edges[:, 1]] - V[edges[:, 0]]
+    e = rows(V, edges[:, 1]) - rows(V, edges[:, 0])
     g = (w_edge / lengths)[:, None] * e
     S.edge[1] += g
     S.edge[0] -= g
@@ -77,13 +77,13 @@ def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> 
     i, j = topo.edges[:, 0], topo.edges[:, 1]
     k, l = topo.edge_opposite[:, 0], topo.edge_opposite[:, 1]
     fl, fr = topo.edge_faces[:, 0], topo.edge_faces[:, 1]
-    xi = V[i]
-    e = V[j] - xi
+    xi = rows(V, i)
+    e = rows(V, j) - xi
     inv_l2 = 1.0 / (lengths * lengths)
-    s_k = (np.einsum("ij,ij->i", V[k] - xi, e) * inv_l2)[:, None]
-    s_l = (np.einsum("ij,ij->i", V[l] - xi, e) * inv_l2)[:, None]
-    gk = (-w_edge * lengths / (2.0 * areas[fl]))[:, None] * normals[fl]
-    gl = (-w_edge * lengths / (2.0 * areas[fr]))[:, None] * normals[fr]
+    s_k = (np.einsum("ij,ij->i", rows(V, k) - xi, e) * inv_l2)[:, None]
+    s_l = (np.einsum("ij,ij->i", rows(V, l) - xi, e) * inv_l2)[:, None]
+    gk = (-w_edge * lengths / (2.0 * areas[fl]))[:, None] * rows(normals, fl)
+    gl = (-w_edge * lengths / (2.0 * areas[fr]))[:, None] * rows(normals, fr)
     S.edge[2] += gk
     S.edge[3] += gl
     gj = s_k * gk
@@ -97,7 +97,7 @@ def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> 
 def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner) -> np.ndarray:
     """Add sum_{T,k} w_Tk dcot_Tk/dX except its ``d|T|`` part, which is returned as face
     weights (m,) for :func:`add_face_area_terms`; ``w_corner`` (m, 3)."""
-    x = [V[F[:, k]] for k in range(3)]
+    x = [rows(V, F[:, k]) for k in range(3)]
     inv_2A = 1.0 / (2.0 * areas)
     # d cot_k = [d(u.w) - 2 cot_k dA] / (2A)
     w_area = -2.0 * np.einsum("ij,ij->i", w_corner, cot) * inv_2A
@@ -114,7 +114,7 @@ def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner) -> np.ndarray:
 def add_volume_terms(S: Scatter, V, F, w: float) -> None:
     """Add w ``d|Omega|/dX``."""
     Vc = V - V.mean(axis=0)  # the gradient is translation invariant; centring keeps digits
-    x = [Vc[F[:, k]] for k in range(3)]
+    x = [rows(Vc, F[:, k]) for k in range(3)]
     for a in range(3):
         b, c = (a + 1) % 3, (a + 2) % 3
         S.corner[a] += (w / 6.0) * cross(x[b], x[c])
@@ -148,7 +148,7 @@ def stiffness_form_weights(F, pairs) -> np.ndarray:
 
 def add_cross_terms(S: Scatter, V, F, Q) -> None:
     """Add d/dX of sum_T Q_T . c_T with c_T = (x_b - x_a) x (x_c - x_a); Q (m, 3)."""
-    xa, xb, xc = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    xa, xb, xc = rows(V, F[:, 0]), rows(V, F[:, 1]), rows(V, F[:, 2])
     gb = cross(xc - xa, Q)
     gc = cross(Q, xb - xa)
     S.corner[1] += gb

@@ -38,27 +38,44 @@ def _first(idx) -> str:
     return head + (", ..." if idx.size > _SHOW else "")
 
 
-@dataclass(frozen=True)
 class SparsityPattern:
-    """CSR pattern of a P1 matrix assembled from (m, 3, 3) local blocks.
+    """CSR pattern of the P1 matrices: one entry per vertex (the diagonal) and two per edge.
 
-    ``scatter`` maps the 9 m local entries (row-major per face) to positions in
-    ``indices``; assembling is one ``np.bincount`` and needs no sorting.
+    Attributes
+    ----------
+    n : int
+    indptr : (n + 1,) int64
+    indices : (nnz,) int32
+        Column indices, ascending within each row (the layout ``np.unique`` of the (row, col)
+        keys would give).
+    edge_pos : (ne, 2) int64
+        Positions in ``indices`` of the entries (i, j) and (j, i) of every edge (i, j).
+    diag_pos : (n,) int64
+        Position of the entry (i, i).
+    scatter : (9 m,) int64
+        Position of every local entry of (m, 3, 3) blocks, row-major per face (computed on first
+        use: :meth:`assemble` needs it, the edge-based :meth:`from_edge_values` does not).
     """
 
-    n: int
-    indptr: np.ndarray
-    indices: np.ndarray
-    scatter: np.ndarray
+    def __init__(self, n, indptr, indices, edge_pos, diag_pos, topo=None, scatter=None):
+        self.n, self.indptr, self.indices = int(n), indptr, indices
+        self.edge_pos, self.diag_pos = edge_pos, diag_pos
+        self._topo_arrays = None if topo is None else (topo.faces, topo.face_edges, topo.edge_faces)
+        self._scatter = scatter
 
     @classmethod
     def from_faces(cls, faces: np.ndarray, n: int) -> SparsityPattern:
+        """The pattern from the faces alone, by ``np.unique`` of all (row, col) keys (the
+        reference construction; it has no edge positions)."""
         rows = np.repeat(faces, 3, axis=1).ravel()  # (m*9,) a a a b b b c c c
         cols = np.tile(faces, (1, 3)).ravel()  # (m*9,) a b c a b c a b c
         keys, scatter = np.unique(rows * np.int64(n) + cols, return_inverse=True)
         indptr = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(np.bincount(keys // n, minlength=n), out=indptr[1:])
-        return cls(n, indptr, (keys % n).astype(np.int32), scatter.ravel())
+        diag = scatter.reshape(-1, 9)[:, [0, 4, 8]]
+        diag_pos = np.empty(n, dtype=np.int64)
+        diag_pos[faces] = diag
+        return cls(n, indptr, (keys % n).astype(np.int32), None, diag_pos, scatter=scatter.ravel())
 
     @classmethod
     def from_topology(cls, topo: Topology) -> SparsityPattern:
@@ -68,12 +85,18 @@ class SparsityPattern:
         order. ``topo.edges`` come in (lo, hi) key order, so the upper entries are the edges
         themselves, row by row; the lower ones are their transpose, which the CSR-to-CSC
         conversion orders by counting (O(nnz), no comparison sort). At 1.3M faces this took
-        0.2 s against 1.5 s for ``np.unique`` of the 11.8M (row, col) keys."""
-        n, E, F = topo.n_vertices, topo.edges, topo.faces
+        0.1 s against 1.5-2.5 s for ``np.unique`` of the 11.8M (row, col) keys."""
+        n, E = topo.n_vertices, topo.edges
         lo, hi = np.minimum(E[:, 0], E[:, 1]), np.maximum(E[:, 0], E[:, 1])
         ne = lo.size
-        if ne and not np.all(lo[1:] >= lo[:-1]):  # a Topology made elsewhere: keep the general path
-            return cls.from_faces(F, n)
+        if ne and not np.all(lo[1:] >= lo[:-1]):  # a Topology made elsewhere: the general path
+            ref = cls.from_faces(topo.faces, n)
+            fl = topo.edge_faces[:, 0]
+            k = np.argmax(topo.face_edges[fl] == np.arange(ne)[:, None], axis=1)  # local edge k of T_L
+            a, b = (k + 1) % 3, (k + 2) % 3  # it runs from corner a to corner b: (i, j)
+            sc = ref._scatter.reshape(-1, 3, 3)
+            edge_pos = np.stack([sc[fl, a, b], sc[fl, b, a]], axis=1)
+            return cls(n, ref.indptr, ref.indices, edge_pos, ref.diag_pos, topo, ref._scatter)
         n_up = np.bincount(lo, minlength=n)
         n_low = np.bincount(hi, minlength=n)
         indptr = np.zeros(n + 1, dtype=np.int64)
@@ -90,26 +113,47 @@ class SparsityPattern:
         low_rows = np.repeat(np.arange(n, dtype=np.int64), n_low)
         pos_low = np.empty(ne, dtype=np.int64)
         pos_low[lower.data] = indptr[low_rows] + (k - low_ptr[low_rows])
-        pos_diag = indptr[:-1] + n_low
+        diag_pos = indptr[:-1] + n_low
         indices = np.empty(indptr[-1], dtype=np.int32)
         indices[pos_up] = hi
         indices[pos_low] = lo
-        indices[pos_diag] = np.arange(n, dtype=np.int32)
-        # local entry (a, b) of face f, a != b: the edge opposite its third corner, in its upper
-        # copy when faces[f, a] < faces[f, b] and in its lower one otherwise. For local edge k,
-        # from corner k + 1 to k + 2, both copies come from one interleaved gather.
-        both = np.empty(2 * ne, dtype=np.int64)
-        both[0::2], both[1::2] = pos_up, pos_low
-        g = 2 * topo.face_edges + (F[:, [1, 2, 0]] > F[:, [2, 0, 1]])
-        scatter = np.empty((F.shape[0], 9), dtype=np.int64)  # row-major (a, b) per face
-        scatter[:, [0, 4, 8]] = pos_diag[F]
+        indices[diag_pos] = np.arange(n, dtype=np.int32)
+        forward = E[:, 0] < E[:, 1]
+        edge_pos = np.stack([np.where(forward, pos_up, pos_low), np.where(forward, pos_low, pos_up)], axis=1)
+        return cls(n, indptr, indices, edge_pos, diag_pos, topo)
+
+    @property
+    def scatter(self) -> np.ndarray:
+        if self._scatter is None:
+            self._scatter = self._scatter_from_edges()
+        return self._scatter
+
+    def _scatter_from_edges(self) -> np.ndarray:
+        # local edge k of face f runs from corner k + 1 to k + 2: as the edge (i, j) in its left
+        # face, as (j, i) in its right one; both copies come from one interleaved gather
+        F, face_edges, edge_faces = self._topo_arrays
+        m = F.shape[0]
+        left = edge_faces[face_edges, 0] == np.arange(m)[:, None]
+        g = 2 * face_edges + ~left
+        both = self.edge_pos.ravel()
+        scatter = np.empty((m, 9), dtype=np.int64)  # row-major (a, b) per face
+        scatter[:, [0, 4, 8]] = self.diag_pos[F]
         scatter[:, [5, 6, 1]] = both[g]  # (1, 2), (2, 0), (0, 1)
         scatter[:, [7, 2, 3]] = both[g ^ 1]  # (2, 1), (0, 2), (1, 0)
-        return cls(n, indptr, indices, scatter.reshape(-1))
+        return scatter.reshape(-1)
 
     def assemble(self, local: np.ndarray) -> sp.csr_matrix:
         """CSR matrix from local blocks ``local`` of shape (m, 3, 3)."""
         data = np.bincount(self.scatter, weights=local.reshape(-1), minlength=self.indices.size)
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+    def from_edge_values(self, edge: np.ndarray, diag: np.ndarray) -> sp.csr_matrix:
+        """Symmetric CSR matrix with ``edge`` (ne,) at (i, j) and (j, i) of every edge and
+        ``diag`` (n,) on the diagonal: assembly without the 9 m local entries."""
+        data = np.empty(self.indices.size)
+        data[self.edge_pos[:, 0]] = edge
+        data[self.edge_pos[:, 1]] = edge
+        data[self.diag_pos] = diag
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
 
@@ -156,6 +200,15 @@ class Topology:
     def pattern(self) -> SparsityPattern:
         """Sparsity pattern shared by the P1 mass and stiffness matrices."""
         return SparsityPattern.from_topology(self)
+
+    @cached_property
+    def edge_corners(self) -> np.ndarray:
+        """(ne, 2) int64: the corners 3 f + k of T_L and of T_R opposite each edge (the edge is
+        local edge k of face f), flat indices into (m, 3) per-corner arrays."""
+        ne, ef = self.n_edges, self.edge_faces
+        e = np.arange(ne)[:, None]
+        k = np.stack([np.argmax(self.face_edges[ef[:, s]] == e, axis=1) for s in (0, 1)], axis=1)
+        return 3 * ef + k
 
     @cached_property
     def vertex_faces_matrix(self) -> sp.csr_matrix:
@@ -244,6 +297,7 @@ class Topology:
         face_edges = he_edge.reshape(m, 3)
 
         topo = cls(faces, n, edges, edge_faces, edge_opposite, face_edges)
+        topo.__dict__["edge_corners"] = np.stack([h_l, h_r], axis=1)  # the half-edges are the opposite corners
         _check_vertex_manifold(topo, h_l, h_r)
         return topo
 
