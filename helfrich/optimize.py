@@ -162,6 +162,10 @@ class RelaxResult:
     run converged and ``options.stability``; None otherwise)."""
     escapes: list = field(default_factory=list)
     """One record per step taken along an unstable mode (energy before and after, eigenvalue)."""
+    returned_iteration: int | None = None
+    """When the run ended ``converged`` or ``max_iterations`` on a state above an earlier one of the
+    same connectivity at the targets, that earlier, lower state is returned and this is its
+    iteration (the history goes on to the last one); None when the last iterate is returned."""
     neck: dict | None = None
     """Of a ``budded`` run: ``radius``, ``centre``, ``axis``, ``compartments`` (area, volume and
     reduced volume of each side; 1 for a sphere), ``limit_e`` (two spheres with the same area and volume, e = sum of (1 - H0 R)^2)
@@ -278,6 +282,16 @@ class ConstrainedGradient:
 
 
 @dataclass
+class _Best:
+    """The lowest objective seen at the targets on one connectivity, with its mesh and evaluation."""
+
+    W: float
+    mesh: Mesh
+    current: object
+    iteration: int
+
+
+@dataclass
 class Trial:
     """An accepted line-search point: mesh, its curvature state (solved once, reused for
     the gradient) and the step length."""
@@ -338,6 +352,8 @@ class Relaxation:
         self.lam = (math.nan,) * (3 if self.bc else 2)
         self.stability: StabilityResult | None = None  # of the converged mesh
         self.escapes: list = []
+        self.best: _Best | None = None  # the lowest state at the targets on the current connectivity
+        self.returned_iteration: int | None = None
         self._crossings = None  # (mesh, crossing face pairs) of the last mesh counted
         self.metric, self.metric_it = None, self.it0
         # the sparse factor costs ~n^1.5 against ~n for an iteration: refactor less often on large
@@ -797,6 +813,40 @@ class Relaxation:
     def _forget(self) -> None:
         self.stepper.forget()
 
+    def keep_best(self, it: int) -> None:
+        """Remember the current state if it is the lowest at the targets on this connectivity.
+
+        Descent between tangential redistributions lowers the energy partly by degrading the
+        triangles, and each redistribution gives some of that back (1e-6-3e-6 relative on a
+        converged adaptive prolate), so the last iterate can sit above an earlier one of the
+        same discrete problem; :meth:`restore_best` returns that one instead."""
+        if not self.at_target():
+            return
+        W = self.objective(self.current)
+        b = self.best
+        if b is None or b.mesh.topology is not self.mesh.topology or W < b.W:
+            self.best = _Best(W, self.mesh, self.current, it)
+
+    def restore_best(self) -> str:
+        """Go back to the lowest state at the targets on the current connectivity when it is below
+        the current one and its dual gradient norm is no larger than the current one's (or below
+        gtol): a better point of the same discrete problem, never a less stationary one. Its own
+        multipliers and dual norm then replace the current ones. Returns the sentence for the
+        result's message ("" when the current state is kept)."""
+        b, W = self.best, self.objective(self.current)
+        if b is None or b.mesh.topology is not self.mesh.topology or not self.at_target() or not b.W < W:
+            return ""
+        kept = (self.mesh, self.current, self.directions, self.lam, self.gradient_norm, self.relative_change)
+        self.mesh, self.current = b.mesh, b.current
+        cg = self.constrained_gradient()
+        if cg is None or cg.norm > max(kept[4], self.options.gtol):
+            self.mesh, self.current, self.directions, self.lam, self.gradient_norm, self.relative_change = kept
+            return ""
+        self._forget()
+        self.returned_iteration = b.iteration
+        return (f"; the lowest state at the targets on this mesh is returned, from iteration {b.iteration} "
+                f"({(W - b.W) / abs(W):.1e} relative below the last iterate, dual gradient norm {cg.norm:.2e})")
+
     # --- driving ---------------------------------------------------------------------------------
 
     def iterate(self, it: int):
@@ -811,7 +861,7 @@ class Relaxation:
             return "non_finite", "energy or gradient is not finite"
         stop = self.stop_reason(cg)
         if stop and stop[0] == "converged":
-            return self.second_order(it, stop[1])
+            return self.second_order(it, stop[1] + self.restore_best())
         if stop:  # stalled: a closing neck is the likelier reason
             return self.check_neck() or stop
         p, slope = self.direction(cg)
@@ -821,7 +871,9 @@ class Relaxation:
                 return None
             return self.check_neck() or ("line_search_failed", "no step decreased the energy (30 halvings)")
         self.accept(trial, cg)
+        self.keep_best(it)
         rec = self.record(it, trial.t, self.remesh(it))
+        self.keep_best(it)
         o = self.options
         every = max(o.redistribute_every, 1) if self.size_field is not None else FIXED_NECK_EVERY
         if it % every == 0:
@@ -856,6 +908,8 @@ class Relaxation:
             status, message = "interrupted", f"interrupted ({how}); the last accepted mesh is returned"
         # a second signal must not lose the report of the first (or of a finished run)
         with deferred_interrupts() as late:
+            if status == "max_iterations":
+                message += self.restore_best()
             self.save_checkpoint(it)
             result = self.result(status, message)
         if late and result.status != "interrupted":
@@ -889,6 +943,7 @@ class Relaxation:
             gradient_norm=self.gradient_norm, relative_energy_change=self.relative_change, multipliers=self.lam,
             sigma=self.current.sigma, H=self.current.state.kappa, e_check=e_check,
             stability=self.stability, escapes=list(self.escapes), neck=self.neck,
+            returned_iteration=self.returned_iteration,
             # an interrupted run is not at an equilibrium: the estimators' disagreement says nothing there
             warnings=self.notes + _result_warnings(terms.e, e_check if status != "interrupted" else math.nan, q,
                                                    crossings, adaptive=o.adaptive), options=o)

@@ -186,11 +186,15 @@ def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_erro
     fine = helfrich.relax(helfrich.icosphere(2), reduced_volume=0.85, max_iter=1500,
                           **{**COARSE, "edge_angle": 0.2, "h_max": 0.25})
     assert fine.status == "converged", fine.message
-    # its final energy is within a few periods' drift of the best it reached on its last mesh
+    # it returns the lowest state it reached on its last mesh (measured: 5.9e-6 below the last
+    # iterate, which follows a redistribution), before or after any redistribution there
     H = fine.history
     last = max(i for i, h in enumerate(H) if "remesh" in h)
-    best = min(h["energy"] for h in H[last:] if h["at_target"])
-    assert H[-1]["energy"] <= best * (1 + 1e-5)
+    best = min([h["energy"] for h in H[last:] if h["at_target"]]
+               + [h["energy_before_redistribution"] for h in H[last + 1:]
+                  if h["at_target"] and h["energy_before_redistribution"] is not None])
+    assert fine.returned_iteration is not None and "lowest state" in fine.message
+    assert fine.energy <= best * (1 + 1e-12) and fine.energy < H[-1]["energy"]
     discretisation = abs(r.e - fine.e)
     assert 0 < abs(again.e - r.e) < discretisation
 

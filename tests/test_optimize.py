@@ -529,3 +529,43 @@ def test_newton_with_penalties_and_ade(options):
                        max_iter=300, **options)
     assert r.converged, r.message
     assert r.iterations < 100
+
+
+@pytest.mark.parametrize("gtol, returned", [(1e-4, True), (1e-14, False)])
+def test_restore_best_returns_a_lower_state_only_if_it_is_as_stationary(gtol, returned):
+    """At the end of a run, the lowest state at the targets on the final connectivity replaces
+    the last iterate when it is lower and its dual norm is no larger than the last one's (or below
+    gtol); otherwise the last iterate stays. Here the last iterate is the best one redistributed
+    tangentially (higher W on the same connectivity), reported with a large dual norm (kept: the
+    best is returned) or with a dual norm of 0 and gtol 1e-14 (the best is less stationary: kept)."""
+    from helfrich.optimize import Relaxation, RelaxOptions
+    from helfrich.remesh import redistribute_tangentially
+
+    opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, gtol=gtol, redistribute_every=0)
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    rel = Relaxation(start, opts, opts.targets(start))
+    for it in range(1, 300):
+        if rel.iterate(it):  # converged (or, with gtol 1e-14, the line search gave up)
+            break
+    assert rel.at_target()
+    rel.keep_best(it)
+    it = rel.best.iteration
+    best_mesh, best_W = rel.best.mesh, rel.best.W
+    assert best_W <= rel.objective(rel.current)
+    moved, _ = rel.place(redistribute_tangentially(best_mesh))
+    rel.mesh, rel.current = moved, rel.evaluate(moved)
+    assert rel.mesh.topology is best_mesh.topology and rel.objective(rel.current) > best_W
+    rel.constrained_gradient()
+    rel.gradient_norm = 1e9 if returned else 0.0
+    sentence = rel.restore_best()
+    if returned:
+        assert rel.mesh is best_mesh and rel.objective(rel.current) == best_W
+        assert rel.returned_iteration == it and f"from iteration {it}" in sentence
+        assert rel.gradient_norm < 1e9  # the returned state's own dual norm
+    else:
+        assert rel.mesh is moved and sentence == "" and rel.returned_iteration is None and rel.gradient_norm == 0.0
+    # a state on another connectivity is never returned
+    rel.best = None
+    rel.keep_best(it)
+    rel.mesh = helfrich.Mesh(rel.mesh.vertices, rel.mesh.faces)
+    assert rel.restore_best() == ""

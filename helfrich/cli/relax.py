@@ -453,6 +453,7 @@ class _Run:
             "optimizer": self.options.optimizer, "constraints": self.options.constraints,
             "levels": res.levels, "warnings": res.warnings,
             "stability": res.stability_summary(), "escapes": res.escapes, "neck": res.neck,
+            "returned_iteration": res.returned_iteration,
             "fitted_curvature": fit_summary,
         })
         write_json(self.summary_path, summary)
