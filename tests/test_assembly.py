@@ -60,3 +60,22 @@ def test_local_stiffness_of_right_triangle():
     # grad phi_0 = (-1, -1), grad phi_1 = (1, 0), grad phi_2 = (0, 1), area 1/2
     G = np.array([[-1.0, -1], [1, 0], [0, 1]])
     np.testing.assert_allclose(K, 0.5 * G @ G.T, atol=1e-15)
+
+
+def test_edge_assembly_is_the_block_assembly_bit_for_bit(mesh):
+    """The edge-by-edge mass and stiffness matrices hold exactly the values of scattering the
+    (m, 3, 3) local blocks (same sums in the same order), also on a Topology whose edges are not
+    in key order (the pattern's general path)."""
+    from helfrich.mesh import Topology
+
+    V, t = mesh.vertices, mesh.topology
+    perm = np.random.default_rng(2).permutation(t.n_edges)
+    shuffled = Topology(t.faces, t.n_vertices, t.edges[perm], t.edge_faces[perm], t.edge_opposite[perm],
+                        np.argsort(perm)[t.face_edges])
+    for topo in (t, shuffled):
+        a = face_areas(V, topo.faces)
+        for fast, local in ((mass_matrix(V, topo), local_mass(a)),
+                            (stiffness_matrix(V, topo), local_stiffness(corner_cotangents(V, topo.faces)))):
+            blocks = topo.pattern.assemble(local)
+            np.testing.assert_array_equal(fast.indices, blocks.indices)
+            np.testing.assert_array_equal(fast.data, blocks.data)
