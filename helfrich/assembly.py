@@ -68,6 +68,6 @@ def stiffness_matrix(V: np.ndarray, topo, areas: np.ndarray | None = None) -> sp
     c = -0.5 * cot  # (m, 3): the entry between the two corners other than k
     corners = topo.edge_corners
     flat = c.ravel()
-    diag = -(c[:, [2, 0, 1]] + c[:, [1, 2, 0]])  # row k: entries (k, k + 1) and (k, k + 2)
+    diag = -(np.take(c, [2, 0, 1], axis=1) + np.take(c, [1, 2, 0], axis=1))  # row k: entries (k, k + 1), (k, k + 2)
     diag = np.bincount(topo.faces.ravel(), weights=diag.ravel(), minlength=topo.n_vertices)
     return topo.pattern.from_edge_values(flat[corners[:, 0]] + flat[corners[:, 1]], diag)
