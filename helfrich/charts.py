@@ -104,9 +104,16 @@ def pareto_chart(rows, path, *, title: str | None = None,
     return _save(fig, path)
 
 
+FACETED_LABEL = "faceted result (an unresolved crease or cone, not a shape)"
+
+
 def _plot_points(ax, points, markers, colors) -> None:
-    """One series per branch; points ``(x, y, branch[, unstable])``, the unstable ones (a negative
-    eigenvalue of the second variation) drawn open."""
+    """One series per branch; points ``(x, y, branch[, unstable[, faceted]])``, the unstable ones
+    (a negative eigenvalue of the second variation) drawn open. Faceted results (an edge far
+    sharper than the rest of the mesh, :func:`helfrich.optimize.unresolved_edge`) are no point of
+    any branch: they are drawn as grey crosses in a series of their own."""
+    faceted = [(p[0], p[1]) for p in points if len(p) > 4 and bool(p[4])]
+    points = [p for p in points if not (len(p) > 4 and bool(p[4]))]
     for branch in dict.fromkeys(p[2] for p in points):
         style = dict(color=colors[branch]) if branch in colors else {}
         for unstable in (False, True):
@@ -116,11 +123,14 @@ def _plot_points(ax, points, markers, colors) -> None:
                                label=f"helfrich {branch}" + (" (unstable)" if unstable else ""),
                                **({**style, "mfc": "none"} if unstable else style))[0]
                 style.setdefault("color", line.get_color())
+    if faceted:
+        ax.plot(*zip(*faceted), "x", color="0.35", ms=7, label=FACETED_LABEL)
 
 
 def phase_diagram_chart(points, path, *, title: str | None = None, notes=()) -> Path:
-    """e against reduced volume: computed points ``[(v, e, branch[, unstable]), ...]`` over
-    Seifert's prolate and oblate branches (c0 = 0); unstable points (saddles) are drawn open.
+    """e against reduced volume: computed points ``[(v, e, branch[, unstable[, faceted]]), ...]``
+    over Seifert's prolate and oblate branches (c0 = 0); unstable points (saddles) are drawn open,
+    faceted results as grey crosses outside every branch.
     Seifert's stomatocyte level (~1.98) is drawn only where no stomatocyte was computed.
     ``notes`` (lines of text, e.g. the requested branches not reached) are written on the chart."""
     plt = _pyplot()

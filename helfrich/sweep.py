@@ -566,7 +566,8 @@ def sweep_report(out_dir, chart: str | None = None) -> str:
             area_difference_chart([(r["v"], r["da"], r["branch"], _unstable(r)) for r in ground_states(done).values()], chart,
                                   title=f"sweep {out.name}: lowest-energy branch found")
         else:  # e against v over Seifert's branches (c0 = 0)
-            pts = [(r["v"], r["e"], r["branch"], _unstable(r)) for r in done if r["H0"] == 0 and r.get("da0") is None]
+            pts = [(r["v"], r["e"], r["branch"], _unstable(r), bool(r.get("faceted"))) for r in done
+                   if r["H0"] == 0 and r.get("da0") is None]
             if pts:
                 phase_diagram_chart(pts, chart, title=f"sweep {out.name}", notes=notes)
     return table

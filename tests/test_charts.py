@@ -64,3 +64,20 @@ def test_relaxation_study(tmp_path):
     lb = {r["n_vertices"]: r for r in rows if r["method"] == "lbfgs"}
     assert abs(lb[642]["rel_error"]) < abs(lb[162]["rel_error"]) < 0.01
     assert chart_cli.main(["relax-pareto", "--max-resolution", "2", "-o", str(tmp_path / "rp.png")]) == 0
+
+
+def test_faceted_results_are_drawn_apart_from_their_branch():
+    """A faceted result is no point of the branch its shape was classified as: the branch series
+    holds only the smooth results, the faceted one is its own series of crosses."""
+    plt = pytest.importorskip("matplotlib.pyplot")
+    fig, ax = plt.subplots()
+    try:
+        charts._plot_points(ax, [(0.9, 1.19, "prolate", False, False), (0.95, 1.064, "prolate", False, True),
+                                 (0.8, 1.39, "prolate", False)], {"prolate": "o"}, {})
+        series = {line.get_label(): line for line in ax.lines}
+        assert set(series) == {"helfrich prolate", charts.FACETED_LABEL}
+        assert list(series["helfrich prolate"].get_xdata()) == [0.9, 0.8]
+        assert list(series[charts.FACETED_LABEL].get_xdata()) == [0.95]
+        assert series[charts.FACETED_LABEL].get_marker() == "x"
+    finally:
+        plt.close(fig)
