@@ -85,7 +85,7 @@ class SparsityPattern:
         order. ``topo.edges`` come in (lo, hi) key order, so the upper entries are the edges
         themselves, row by row; the lower ones are their transpose, which the CSR-to-CSC
         conversion orders by counting (O(nnz), no comparison sort). At 1.3M faces this took
-        0.1 s against 1.5-2.5 s for ``np.unique`` of the 11.8M (row, col) keys."""
+        0.15 s against 1.5-2.5 s for ``np.unique`` of the 11.8M (row, col) keys."""
         n, E = topo.n_vertices, topo.edges
         lo, hi = np.minimum(E[:, 0], E[:, 1]), np.maximum(E[:, 0], E[:, 1])
         ne = lo.size
@@ -150,6 +150,9 @@ class SparsityPattern:
     def from_edge_values(self, edge: np.ndarray, diag: np.ndarray) -> sp.csr_matrix:
         """Symmetric CSR matrix with ``edge`` (ne,) at (i, j) and (j, i) of every edge and
         ``diag`` (n,) on the diagonal: assembly without the 9 m local entries."""
+        if self.edge_pos is None:
+            raise ValueError("this pattern was made from the faces alone and has no edge positions: "
+                             "use SparsityPattern.from_topology (or Topology.pattern)")
         data = np.empty(self.indices.size)
         data[self.edge_pos[:, 0]] = edge
         data[self.edge_pos[:, 1]] = edge
@@ -205,9 +208,9 @@ class Topology:
     def edge_corners(self) -> np.ndarray:
         """(ne, 2) int64: the corners 3 f + k of T_L and of T_R opposite each edge (the edge is
         local edge k of face f), flat indices into (m, 3) per-corner arrays."""
-        ne, ef = self.n_edges, self.edge_faces
-        e = np.arange(ne)[:, None]
-        k = np.stack([np.argmax(self.face_edges[ef[:, s]] == e, axis=1) for s in (0, 1)], axis=1)
+        ef, opp = self.edge_faces, self.edge_opposite
+        # (computed here, on first use by the stiffness matrix, not in build(): Mesh() stays lean)
+        k = np.stack([np.argmax(self.faces[ef[:, s]] == opp[:, s, None], axis=1) for s in (0, 1)], axis=1)
         return 3 * ef + k
 
     @cached_property
@@ -298,7 +301,6 @@ class Topology:
         face_edges = he_edge.reshape(m, 3)
 
         topo = cls(faces, n, edges, edge_faces, edge_opposite, face_edges)
-        topo.__dict__["edge_corners"] = np.stack([h_l, h_r], axis=1)  # the half-edges are the opposite corners
         _check_vertex_manifold(topo, h_l, h_r)
         return topo
 
