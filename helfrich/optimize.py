@@ -283,11 +283,12 @@ class ConstrainedGradient:
 
 @dataclass
 class _Best:
-    """The lowest objective seen at the targets on one connectivity, with its mesh and evaluation."""
+    """The lowest objective seen at the targets on one connectivity and its mesh (the positions
+    only: its evaluation is redone if it is returned, so that a long run does not hold a second
+    set of matrices and gradients)."""
 
     W: float
     mesh: Mesh
-    current: object
     iteration: int
 
 
@@ -825,7 +826,8 @@ class Relaxation:
         W = self.objective(self.current)
         b = self.best
         if b is None or b.mesh.topology is not self.mesh.topology or W < b.W:
-            self.best = _Best(W, self.mesh, self.current, it)
+            # a bare copy of the positions: the mesh itself may hold its solved curvature state
+            self.best = _Best(W, self.mesh.with_vertices(self.mesh.vertices), it)
 
     def restore_best(self) -> str:
         """Go back to the lowest state at the targets on the current connectivity when it is below
@@ -837,7 +839,7 @@ class Relaxation:
         if b is None or b.mesh.topology is not self.mesh.topology or not self.at_target() or not b.W < W:
             return ""
         kept = (self.mesh, self.current, self.directions, self.lam, self.gradient_norm, self.relative_change)
-        self.mesh, self.current = b.mesh, b.current
+        self.mesh, self.current = b.mesh, self.evaluate(b.mesh)
         cg = self.constrained_gradient()
         if cg is None or cg.norm > max(kept[4], self.options.gtol):
             self.mesh, self.current, self.directions, self.lam, self.gradient_norm, self.relative_change = kept

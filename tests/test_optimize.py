@@ -559,7 +559,7 @@ def test_restore_best_returns_a_lower_state_only_if_it_is_as_stationary(gtol, re
     rel.gradient_norm = 1e9 if returned else 0.0
     sentence = rel.restore_best()
     if returned:
-        assert rel.mesh is best_mesh and rel.objective(rel.current) == best_W
+        assert rel.mesh is best_mesh and rel.objective(rel.current) == best_W  # re-evaluated: the same W
         assert rel.returned_iteration == it and f"from iteration {it}" in sentence
         assert rel.gradient_norm < 1e9  # the returned state's own dual norm
     else:
