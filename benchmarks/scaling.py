@@ -113,7 +113,7 @@ def main(argv=None):
     table = "\n".join(lines) + "\n"
     (out / f"{args.name}.md").write_text(table)
     print("\n" + table)
-    if one_path:
+    if one_path and len(rows) > 1:  # a chart of one size says nothing (and has no slope to draw)
         chart(rows, fit, out / f"{args.name}.png")
 
 
