@@ -208,10 +208,14 @@ class Topology:
     def edge_corners(self) -> np.ndarray:
         """(ne, 2) int64: the corners 3 f + k of T_L and of T_R opposite each edge (the edge is
         local edge k of face f), flat indices into (m, 3) per-corner arrays."""
-        ef, opp = self.edge_faces, self.edge_opposite
-        # (computed here, on first use by the stiffness matrix, not in build(): Mesh() stays lean)
-        k = np.stack([np.argmax(self.faces[ef[:, s]] == opp[:, s, None], axis=1) for s in (0, 1)], axis=1)
-        return 3 * ef + k
+        # computed here, on first use by the stiffness matrix, not in build(): Mesh() stays lean.
+        # Corner c = 3 f + k is opposite local edge k of face f, the edge face_edges[f, k]; it goes
+        # to column 0 when f is that edge's left face (0.10 s at 1.3M faces)
+        fe = self.face_edges.ravel()
+        left = np.repeat(np.arange(self.n_faces), 3) == np.ascontiguousarray(self.edge_faces[:, 0])[fe]
+        out = np.empty(2 * self.n_edges, dtype=np.int64)
+        out[2 * fe + ~left] = np.arange(fe.size)
+        return out.reshape(-1, 2)
 
     @cached_property
     def vertex_faces_matrix(self) -> sp.csr_matrix:

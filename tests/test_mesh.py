@@ -278,3 +278,14 @@ def test_fans_of_high_valence_vertices():
     Vall = np.vstack([V, V2])[keep]
     with pytest.raises(MeshError, match=r"1 non-manifold vertex\(es\).*first vertices: 64"):
         helfrich.Mesh(Vall, remap[np.vstack([F, F2])])
+
+
+def test_edge_corners_are_the_corners_opposite_each_edge():
+    """edge_corners[e] = (3 T_L + k, 3 T_R + l): local edge k of T_L and l of T_R is e, and the
+    corner's vertex is the edge's opposite vertex in that face."""
+    t = helfrich.irregular_torus(3, 1, 12, seed=2).topology
+    ec = t.edge_corners
+    ne = t.n_edges
+    np.testing.assert_array_equal(t.face_edges.ravel()[ec], np.repeat(np.arange(ne)[:, None], 2, axis=1))
+    np.testing.assert_array_equal(ec // 3, t.edge_faces)
+    np.testing.assert_array_equal(t.faces.ravel()[ec], t.edge_opposite)
