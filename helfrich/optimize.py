@@ -863,7 +863,10 @@ class Relaxation:
             return "non_finite", "energy or gradient is not finite"
         stop = self.stop_reason(cg)
         if stop and stop[0] == "converged":
-            return self.second_order(it, stop[1] + self.restore_best())
+            done = self.second_order(it, stop[1] + self.restore_best())
+            if done is None:  # stepped off a saddle: the run goes on, its end decides what is returned
+                self.returned_iteration = None
+            return done
         if stop:  # stalled: a closing neck is the likelier reason
             return self.check_neck() or stop
         p, slope = self.direction(cg)

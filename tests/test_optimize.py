@@ -569,3 +569,25 @@ def test_restore_best_returns_a_lower_state_only_if_it_is_as_stationary(gtol, re
     rel.keep_best(it)
     rel.mesh = helfrich.Mesh(rel.mesh.vertices, rel.mesh.faces)
     assert rel.restore_best() == ""
+
+
+def test_a_returned_state_is_forgotten_when_the_run_steps_off_a_saddle(monkeypatch):
+    """If the converged (possibly restored) state is a saddle and the run steps along its unstable
+    mode and goes on, the returned iteration no longer applies: the run's end decides anew."""
+    from helfrich.optimize import Relaxation, RelaxOptions
+
+    opts = RelaxOptions.coerce(None, reduced_volume=0.95, stability=False)
+    start = helfrich.icosphere(2)
+    rel = Relaxation(start, opts, opts.targets(start))
+
+    def restore():
+        rel.returned_iteration = 7
+        return ""
+
+    monkeypatch.setattr(rel, "at_target", lambda: True)
+    monkeypatch.setattr(rel, "stop_reason", lambda cg: ("converged", "test"))
+    monkeypatch.setattr(rel, "restore_best", restore)
+    monkeypatch.setattr(rel, "second_order", lambda it, message: None)  # an escape: the run goes on
+    assert rel.iterate(1) is None and rel.returned_iteration is None
+    monkeypatch.setattr(rel, "second_order", lambda it, message: ("converged", message))
+    assert rel.iterate(2) == ("converged", "test") and rel.returned_iteration == 7
