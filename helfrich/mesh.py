@@ -91,8 +91,7 @@ class SparsityPattern:
         ne = lo.size
         if ne and not np.all(lo[1:] >= lo[:-1]):  # a Topology made elsewhere: the general path
             ref = cls.from_faces(topo.faces, n)
-            fl = topo.edge_faces[:, 0]
-            k = np.argmax(topo.face_edges[fl] == np.arange(ne)[:, None], axis=1)  # local edge k of T_L
+            fl, k = np.divmod(topo.edge_corners[:, 0], 3)  # the edge is local edge k of T_L
             a, b = (k + 1) % 3, (k + 2) % 3  # it runs from corner a to corner b: (i, j)
             sc = ref._scatter.reshape(-1, 3, 3)
             edge_pos = np.stack([sc[fl, a, b], sc[fl, b, a]], axis=1)
