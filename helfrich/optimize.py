@@ -877,8 +877,10 @@ class Relaxation:
             return self.check_neck() or ("line_search_failed", "no step decreased the energy (30 halvings)")
         self.accept(trial, cg)
         self.keep_best(it)
-        rec = self.record(it, trial.t, self.remesh(it))
-        self.keep_best(it)
+        before_remesh = self.remesh(it)
+        rec = self.record(it, trial.t, before_remesh)
+        if before_remesh is not None:  # the redistributed (or remeshed) state is a candidate too
+            self.keep_best(it)
         o = self.options
         every = max(o.redistribute_every, 1) if self.size_field is not None else FIXED_NECK_EVERY
         if it % every == 0:
