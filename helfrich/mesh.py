@@ -21,7 +21,7 @@ from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from .errors import MeshError, MeshOrientationWarning
 from .geometry import (enclosed_volume, face_areas, reduced_area_difference, reduced_volume,
@@ -206,15 +206,30 @@ class Topology:
     @cached_property
     def edge_corners(self) -> np.ndarray:
         """(ne, 2) int64: the corners 3 f + k of T_L and of T_R opposite each edge (the edge is
-        local edge k of face f), flat indices into (m, 3) per-corner arrays."""
-        # computed here, on first use by the stiffness matrix, not in build(): Mesh() stays lean.
-        # Corner c = 3 f + k is opposite local edge k of face f, the edge face_edges[f, k]; it goes
-        # to column 0 when f is that edge's left face (0.10 s at 1.3M faces)
+        local edge k of face f), flat indices into (m, 3) per-corner arrays. Corner 3 f + k is
+        also the half-edge 3 f + k, local edge k of face f."""
+        # build() sets this from its sort for free; a Topology made otherwise (tests, shuffled
+        # edges) scatters the corners: corner c = 3 f + k goes to column 0 when f is the left face
+        # of its edge face_edges[f, k] (0.10 s at 1.3M faces)
         fe = self.face_edges.ravel()
         left = np.repeat(np.arange(self.n_faces), 3) == np.ascontiguousarray(self.edge_faces[:, 0])[fe]
         out = np.empty(2 * self.n_edges, dtype=np.int64)
         out[2 * fe + ~left] = np.arange(fe.size)
         return out.reshape(-1, 2)
+
+    @cached_property
+    def twin(self) -> np.ndarray:
+        """(3 m,) int32 (int64 above 2^31 corners): the half-edge of the other face on the same
+        edge, for every half-edge h = 3 f + k (local edge k of face f)."""
+        ec = self.edge_corners
+        out = np.empty(3 * self.n_faces, dtype=np.int32 if 3 * self.n_faces < 2**31 else np.int64)
+        out[ec[:, 0]], out[ec[:, 1]] = ec[:, 1], ec[:, 0]
+        return out
+
+    @cached_property
+    def valence(self) -> np.ndarray:
+        """(n,) int64: the number of faces at every vertex (0 for a vertex of no face)."""
+        return np.bincount(self.faces.ravel(), minlength=self.n_vertices)
 
     @cached_property
     def vertex_faces_matrix(self) -> sp.csr_matrix:
@@ -241,8 +256,18 @@ class Topology:
     @cached_property
     def components(self) -> tuple[int, np.ndarray]:
         """Number of connected components and the component label of every face."""
-        # through the edges between vertices: three times faster than the face adjacency graph, and
-        # the same components once every vertex is manifold (no two fans meet at a vertex)
+        m = self.n_faces
+        # the common case, one component, by one breadth-first search over the faces: each face's
+        # three neighbours across its edges are a CSR graph with no sort (0.06 s at 1.3M faces
+        # against 0.09-0.13 s for the components of the vertex graph, which need its transpose)
+        twin = self.twin
+        neighbours = twin // twin.dtype.type(3)
+        graph = sp.csr_matrix((np.ones(3 * m), neighbours, np.arange(0, 3 * m + 1, 3, dtype=twin.dtype)), shape=(m, m))
+        reached = breadth_first_order(graph, 0, directed=True, return_predecessors=False)
+        if reached.size == m:
+            return 1, np.zeros(m, dtype=np.int32)
+        # several: through the edges between vertices, the same components once every vertex is
+        # manifold (no two fans meet at a vertex)
         n, E = self.n_vertices, self.edges
         lo, hi = np.minimum(E[:, 0], E[:, 1]), np.maximum(E[:, 0], E[:, 1])
         ones = np.ones(E.shape[0], dtype=np.int8)
@@ -254,7 +279,7 @@ class Topology:
             graph = sp.csr_matrix((ones, (lo, hi)), shape=(n, n))
         ncomp, labels = connected_components(graph, directed=False)
         labels = labels[self.faces[:, 0]]
-        if np.bincount(self.faces.ravel(), minlength=n).min() == 0:  # a vertex of no face is no component
+        if self.valence.min() == 0:  # a vertex of no face is no component
             _, labels = np.unique(labels, return_inverse=True)
             ncomp = int(labels.max()) + 1
         return ncomp, labels.ravel()
@@ -268,14 +293,17 @@ class Topology:
         # half-edge h = 3 f + k is local edge k of face f (np.take: 4x faster than faces[:, [1, 2, 0]])
         src = np.take(faces, [1, 2, 0], axis=1).ravel()
         dst = np.take(faces, [2, 0, 1], axis=1).ravel()
-        lo, hi = np.minimum(src, dst), np.maximum(src, dst)
-        key = lo * np.int64(n) + hi
+        key = np.minimum(src, dst)  # lo * n + hi, in place: each 31 MB temporary costs page faults
+        key *= np.int64(n)
+        key += np.maximum(src, dst)
         # one stable sort pairs the two half-edges of every edge, lower face first (h = 3 f + k)
-        order, sk = stable_argsort(key, n * n - 1)
+        order, sk = stable_argsort(key, n * n - 1, overwrite=True)
+        del key
         paired = sk.size % 2 == 0 and np.array_equal(sk[0::2], sk[1::2]) and bool(np.all(sk[2::2] != sk[1:-1:2]))
         if paired:  # the common case, a closed edge-manifold: every key exactly twice
             he_edge = np.empty(src.size, dtype=np.int64)
-            he_edge[order] = np.repeat(np.arange(sk.size // 2), 2)
+            e = np.arange(sk.size // 2)
+            he_edge[order[0::2]], he_edge[order[1::2]] = e, e
         else:
             keys, counts = np.unique(sk, return_counts=True)
             _raise_edge_errors(keys, counts, n)
@@ -298,19 +326,21 @@ class Topology:
         edges = np.empty((lo_e.size, 2), dtype=np.int64)
         edges[:, 0] = np.where(up_l, lo_e, hi_e)
         edges[:, 1] = np.where(up_l, hi_e, lo_e)
-        edge_faces = np.stack([h_l // 3, h_r // 3], axis=1)
+        corners = order.reshape(-1, 2)  # rows (h_l, h_r)
+        edge_faces = corners // 3
         # corner opposite local edge k is corner k itself
-        edge_opposite = np.stack([faces.ravel()[h_l], faces.ravel()[h_r]], axis=1)
+        edge_opposite = np.take(faces.ravel(), corners)
         face_edges = he_edge.reshape(m, 3)
 
         topo = cls(faces, n, edges, edge_faces, edge_opposite, face_edges)
-        _check_vertex_manifold(topo, h_l, h_r)
+        topo.__dict__["edge_corners"] = corners  # the sort's own array
+        _check_vertex_manifold(topo)
         return topo
 
 
-def stable_argsort(key: np.ndarray, key_max: int) -> tuple[np.ndarray, np.ndarray]:
+def stable_argsort(key: np.ndarray, key_max: int, *, overwrite: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """``np.argsort(key, kind="stable")`` and ``key`` sorted, for non-negative int64 keys
-    (k,) not above ``key_max``.
+    (k,) not above ``key_max``. With ``overwrite`` the caller's ``key`` may be used as scratch.
 
     When the key and its index fit in 63 bits together, the index is packed into the key's
     low bits and the packed values get NumPy's plain (SIMD) sort: ties come out in index
@@ -321,8 +351,12 @@ def stable_argsort(key: np.ndarray, key_max: int) -> tuple[np.ndarray, np.ndarra
     if int(key_max).bit_length() + bits > 63:
         order = np.argsort(key, kind="stable")
         return order, key[order]
-    packed = np.sort((key << bits) | np.arange(key.size, dtype=np.int64))
-    return packed & ((1 << bits) - 1), packed >> bits
+    packed = np.left_shift(key, bits, out=key if overwrite else None)
+    packed |= np.arange(key.size, dtype=np.int64)
+    packed.sort()
+    order = packed & ((1 << bits) - 1)
+    packed >>= bits
+    return order, packed
 
 
 def _raise_edge_errors(keys: np.ndarray, counts: np.ndarray, n: int) -> None:
@@ -348,38 +382,46 @@ def _first_pairs(pairs: np.ndarray) -> str:
     return head + (", ..." if len(pairs) > _SHOW else "")
 
 
-def _check_vertex_manifold(topo: Topology, h_l: np.ndarray, h_r: np.ndarray) -> None:
+def _check_vertex_manifold(topo: Topology) -> None:
     """Every vertex's faces must form a single fan (a disk), not several touching at the vertex.
 
     Corner c = 3 f + k (vertex faces[f, k]) continues around its vertex into the face across the
     half-edge leaving it (local edge k - 1, from corner k): the corner of that twin half-edge's
-    face at the same vertex. Walking so from one corner of each vertex returns to it after
-    visiting one fan; the vertex is manifold when that fan holds all its corners. All vertices
-    walk at once, and a vertex stops as soon as it is back (total work: the number of corners)."""
+    face at the same vertex. Walking so from one corner of a vertex returns to it after visiting
+    one fan; the vertex is manifold when it first returns after as many steps as it has corners.
+    All vertices walk at once, ordered by valence, so those still walking at step s are a suffix
+    (slices, no compaction) and the vertices of valence s must be back exactly then."""
     faces = topo.faces
     m, n = faces.shape[0], topo.n_vertices
-    idx = np.int32 if 3 * m < 2**31 else np.int64
-    twin = np.empty(3 * m, dtype=idx)
-    twin[h_l], twin[h_r] = h_r, h_l
+    twin = topo.twin
+    idx = twin.dtype
     back_one = np.tile(np.array([2, -1, -1], dtype=idx), m)  # corner k -> k - 1 in its face
-    leaving = twin[np.arange(3 * m, dtype=idx) + back_one]  # twin of the half-edge leaving each corner
-    succ = leaving + back_one[leaving]  # it ends at our vertex: corner (j + 2) = (j - 1) of its face
+    leaving = np.take(twin, np.arange(3 * m, dtype=idx) + back_one)  # twin of the half-edge leaving each corner
+    succ = leaving + np.take(back_one, leaving)  # it ends at our vertex: corner (j + 2) = (j - 1) of its face
+    del leaving, back_one
     corner_vertex = faces.ravel()
-    valence = np.bincount(corner_vertex, minlength=n)
+    valence = topo.valence
     start = np.empty(n, dtype=idx)
     start[corner_vertex] = np.arange(3 * m, dtype=idx)  # one corner of every vertex
-    fan = np.zeros(n, dtype=np.int64)  # corners in the fan through ``start``
-    walking = np.flatnonzero(valence)  # unreferenced vertices are reported by the caller
-    at = start[walking]
-    step = 0
-    while walking.size:
-        step += 1
-        at = succ[at]
-        back = at == start[walking]
-        fan[walking[back]] = step
-        walking, at = walking[~back], at[~back]
-    bad = np.flatnonzero(fan != valence)
-    if bad.size:
+    # valences are small: a 16-bit key gets NumPy's radix sort
+    by_valence = np.argsort(valence.astype(np.int16) if valence.max() < 2**15 else valence, kind="stable")
+    counts = np.bincount(valence)
+    first = np.cumsum(counts)  # vertices of valence < s are by_valence[:first[s - 1]]
+    start = np.take(start, by_valence)
+    at = start.copy()
+    bad = []
+    for s in range(1, counts.size):  # unreferenced vertices (valence 0) are reported by the caller
+        a = first[s - 1]
+        walk = at[a:]
+        np.take(succ, walk, out=walk)
+        back = walk == start[a:]
+        k = counts[s]
+        # back too early (a fan smaller than the vertex's corners), or not back after them all
+        if back[k:].any() or not back[:k].all():
+            bad.append(a + k + np.flatnonzero(back[k:]))
+            bad.append(a + np.flatnonzero(~back[:k]))
+    if bad:
+        bad = np.unique(by_valence[np.concatenate(bad)])
         raise MeshError(
             f"{bad.size} non-manifold vertex(es) where separate fans of faces touch, first vertices: "
             f"{_first(bad)}. Duplicate those vertices (one copy per fan) or remesh."
@@ -474,7 +516,7 @@ class Mesh:
         except MeshError:
             _check_duplicate_faces(f, v.shape[0])  # the more specific reason, if it is one
             raise
-        unused = np.flatnonzero(np.bincount(f.ravel(), minlength=v.shape[0]) == 0)
+        unused = np.flatnonzero(topo.valence == 0)
         if unused.size:
             raise MeshError(
                 f"{unused.size} unreferenced vertex(es) belong to no face, first indices: {_first(unused)}. "
@@ -611,26 +653,41 @@ def _check_faces(v: np.ndarray, f: np.ndarray) -> np.ndarray:
             f"(e.g. face {int(repeated[0])} = {f[repeated[0]].tolist()}); remove them"
         )
     # relative to the mesh's extent, in normalized coordinates: squares of 1e-160 or 1e+160
-    # lengths under- or overflow, which made every face of a tiny or huge mesh "zero area"
-    lo = v.min(axis=0)
-    scale = (v.max(axis=0) - lo).max()
-    u = (v - lo) / scale if scale > 0 else v
-    # one coordinate at a time, on contiguous copies: 2.5x faster than gathering (m, 3) rows
-    # u[f[:, k]] (measured 0.26 s against 0.64 s at 1.3M faces)
-    x, y, z = (np.ascontiguousarray(u[:, k])[f] for k in range(3))  # (m, 3) each
-    x1, x2 = x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]
-    y1, y2 = y[:, 1] - y[:, 0], y[:, 2] - y[:, 0]
-    z1, z2 = z[:, 1] - z[:, 0], z[:, 2] - z[:, 0]
-    cx, cy, cz = y1 * z2 - z1 * y2, z1 * x2 - x1 * z2, x1 * y2 - y1 * x2  # (d1 x d2), (m,) each
-    area2 = np.sqrt(cx * cx + cy * cy + cz * cz)
-    zero = np.flatnonzero(area2 <= 1e-14)
+    # lengths under- or overflow, which made every face of a tiny or huge mesh "zero area".
+    # One coordinate at a time on (3, n) and (3, m) copies, with in-place products: 0.08 s at
+    # 1.3M faces, against 0.15 s for (m, 3) gathers per coordinate and 0.26 s for (m, 3) rows
+    vt = np.array(v.T, order="C")  # a copy even when v is Fortran-ordered (then v.T is C-ordered)
+    lo = vt.min(axis=1)
+    scale = (vt.max(axis=1) - lo).max()
+    if scale > 0:
+        vt -= lo[:, None]
+        vt /= scale
+    ft = np.ascontiguousarray(f.T)
+    x, y, z = (np.take(vt[k], ft) for k in range(3))  # (3, m) each: the coordinate at each corner
+    x1, x2 = x[1] - x[0], x[2] - x[0]
+    y1, y2 = y[1] - y[0], y[2] - y[0]
+    z1, z2 = z[1] - z[0], z[2] - z[0]
+    cx = y1 * z2
+    cx -= z1 * y2
+    cy = z1 * x2
+    cy -= x1 * z2
+    cz = x1 * y2
+    cz -= y1 * x2  # (d1 x d2), (m,) each
+    area2_sq = cx * cx
+    area2_sq += cy * cy
+    area2_sq += cz * cz  # |d1 x d2|^2 = (2 area)^2
+    zero = np.flatnonzero(area2_sq <= 1e-28)  # 2 area <= 1e-14 in normalized coordinates
     if zero.size:
         raise MeshError(
             f"{zero.size} degenerate face(s) with zero area (collinear or coincident corners), first "
             f"faces: {_first(zero)}; collapse or remove them before computing curvature"
         )
     # x_a . (x_b x x_c) = x_a . ((x_b - x_a) x (x_c - x_a)): the signed volumes, for the orientation
-    return (x[:, 0] * cx + y[:, 0] * cy + z[:, 0] * cz) / 6.0
+    vol = x[0] * cx
+    vol += y[0] * cy
+    vol += z[0] * cz
+    vol /= 6.0
+    return vol
 
 
 def _check_duplicate_faces(f: np.ndarray, n: int) -> None:

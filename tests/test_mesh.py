@@ -289,3 +289,82 @@ def test_edge_corners_are_the_corners_opposite_each_edge():
     np.testing.assert_array_equal(t.face_edges.ravel()[ec], np.repeat(np.arange(ne)[:, None], 2, axis=1))
     np.testing.assert_array_equal(ec // 3, t.edge_faces)
     np.testing.assert_array_equal(t.faces.ravel()[ec], t.edge_opposite)
+
+
+def glued_at_apex(k1, k2):
+    """A k1- and a k2-gon bipyramid sharing one apex: that vertex has fans of k1 and k2 faces."""
+    V, F = bipyramid(k1)
+    V2, F2 = bipyramid(k2, apex_shift=(0.0, 0.0, 2.0))
+    F2 = F2 + len(V)
+    F2[F2 == len(V) + k2 + 1] = k1  # the second one's lower apex is the first one's upper apex
+    keep = np.r_[0:len(V), len(V):len(V) + k2 + 1]  # drop the merged duplicate (the last vertex)
+    remap = np.full(len(V) + len(V2), -1)
+    remap[keep] = np.arange(keep.size)
+    return np.vstack([V, V2])[keep], remap[np.vstack([F, F2])]
+
+
+@pytest.mark.parametrize("k1, k2", [(4, 6), (6, 4), (3, 9), (5, 5)])
+def test_fans_of_different_sizes(k1, k2):
+    """The walk of the shared apex comes back after the first fan's k1 steps, before its k1 + k2
+    corners are visited (and, for equal fans, is back again after them all): non-manifold either
+    way, whichever fan the walk starts in. The other vertices are manifold."""
+    V, F = glued_at_apex(k1, k2)
+    assert np.bincount(F.ravel())[k1] == k1 + k2
+    with pytest.raises(MeshError, match=rf"^1 non-manifold vertex\(es\).*first vertices: {k1}\."):
+        Mesh(V, F)
+
+
+def test_three_fans_and_two_bad_vertices():
+    """Two non-manifold vertices are both reported, in index order."""
+    V, F = glued_at_apex(4, 6)
+    V3, F3 = bipyramid(5, apex_shift=(0.0, 0.0, -2.0))
+    F3 = F3 + len(V)
+    F3[F3 == len(V) + 5] = 5  # its upper apex is the first one's lower apex (vertex 5)
+    keep = np.r_[0:len(V), len(V):len(V) + 5, len(V) + 6]
+    remap = np.full(len(V) + len(V3), -1)
+    remap[keep] = np.arange(keep.size)
+    with pytest.raises(MeshError, match=r"^2 non-manifold vertex\(es\).*first vertices: 4, 5\."):
+        Mesh(np.vstack([V, V3])[keep], remap[np.vstack([F, F3])])
+
+
+def test_twin_pairs_the_half_edges_of_every_edge():
+    """twin is an involution without fixed points; a half-edge and its twin are the same edge,
+    in different faces, traversed in opposite directions."""
+    t = helfrich.irregular_torus(3, 1, 12, seed=2).topology
+    tw = t.twin
+    h = np.arange(3 * t.n_faces)
+    np.testing.assert_array_equal(tw[tw], h)
+    assert np.all(tw != h) and np.all(tw // 3 != h // 3)
+    np.testing.assert_array_equal(t.face_edges.ravel()[tw], t.face_edges.ravel())
+    src = t.faces[:, [1, 2, 0]].ravel()  # local edge k runs from corner k + 1 to corner k + 2
+    dst = t.faces[:, [2, 0, 1]].ravel()
+    np.testing.assert_array_equal(src[tw], dst)
+
+
+def test_build_edge_corners_and_components_match_the_general_path():
+    """build() takes edge_corners from its sort; a Topology made from the same (shuffled) edges
+    scatters them. Both agree, and the one-component search gives one label on both."""
+    from helfrich.mesh import Topology
+
+    t = helfrich.irregular_icosphere(3, seed=5).topology
+    perm = np.random.default_rng(2).permutation(t.n_edges)
+    shuffled = Topology(t.faces, t.n_vertices, t.edges[perm], t.edge_faces[perm],
+                        t.edge_opposite[perm], np.argsort(perm)[t.face_edges])
+    np.testing.assert_array_equal(shuffled.edge_corners, t.edge_corners[perm])
+    np.testing.assert_array_equal(shuffled.twin, t.twin)
+    for topo in (t, shuffled):
+        ncomp, labels = topo.components
+        assert ncomp == 1 and labels.shape == (t.n_faces,) and not labels.any()
+    np.testing.assert_array_equal(t.valence, np.bincount(t.faces.ravel()))
+
+
+def test_fortran_ordered_vertices_are_not_touched():
+    """The validation normalizes a transposed copy of the coordinates; with Fortran-ordered
+    input that transpose is C-ordered, and it must still be a copy (it once normalized the
+    mesh's own vertices in place)."""
+    m = helfrich.irregular_icosphere(2, seed=1)
+    V = np.asfortranarray(m.vertices * 3.0 + 5.0)
+    keep = V.copy()
+    mesh = Mesh(V, m.faces)
+    np.testing.assert_array_equal(mesh.vertices, keep)
+    np.testing.assert_array_equal(V, keep)
