@@ -46,12 +46,12 @@ def test_sc_equilibrium_is_a_bc_equilibrium(family, v, H0):
     assert np.abs(bc.mesh.vertices - sc.mesh.vertices).max() < 1e-3
 
 
-@pytest.mark.slow  # five relaxations, about 25 s
+@pytest.mark.slow  # four relaxations, about 15 s
 def test_bc_from_another_start_reaches_the_sc_energy_within_the_discretisation_error():
-    """BC from another spheroid reaches the energy the SC equilibrium predicts. The tolerance is
-    the discretisation error of that SC run, measured by its two estimators' disagreement
-    |e - e_check| (1.3e-3 and 7.4e-4 at 642 vertices; the BC gaps were 8.4e-4 and 5.8e-4). The
-    prolate gap closes under refinement (measured 3.2e-3 at 162 vertices, 8.4e-4 at 642, 4.9e-5
+    """BC from another spheroid reaches the energy the SC equilibrium predicts (a prolate; the
+    oblate case is the next test). The tolerance is the discretisation error of that SC run,
+    measured by its two estimators' disagreement |e - e_check| (1.3e-3 at 642 vertices; the BC
+    gap was 8.4e-4). The prolate gap closes under refinement (measured 3.2e-3 at 162 vertices, 8.4e-4 at 642, 4.9e-5
     at 2562). The shapes agree less well than the energies: on the prolate band Delta a hardly
     depends on the shape at fixed v, so the BC energy is flat along a family of shapes
     (docs/models.md)."""
@@ -66,12 +66,27 @@ def test_bc_from_another_start_reaches_the_sc_energy_within_the_discretisation_e
             assert gaps[3] < abs(sc.e - sc.e_check)
     assert gaps[2] / gaps[3] > 2.0  # the error of a second-order scheme, halving h: measured 3.8
 
-    sc, e_pred = sc_and_predicted_bc(helfrich.ellipsoid(1, 1, 0.45, resolution=3), 0.8, -0.5, gtol=1e-6)
-    bc = helfrich.relax(helfrich.ellipsoid(1, 1, 0.6, resolution=3), reduced_volume=0.8,
-                        reduced_area_difference=sc.terms.reduced_area_difference, gtol=1e-6)
-    assert sc.converged and bc.converged
-    assert abs(bc.e - e_pred) / e_pred < abs(sc.e - sc.e_check)
-    assert classify_shape(bc.mesh, bc.H) == "oblate"
+
+@pytest.mark.slow  # four relaxations, about 40 s
+def test_bc_oblate_from_another_start_reaches_the_sc_energy_as_the_mesh_is_refined():
+    """The oblate case of the test above, at 642 and 2562 vertices. The BC run ends on its own
+    vertex distribution, so its energy and the SC prediction are two discrete energies of the
+    same shape on different meshes: their difference is bounded by the sum of the two runs'
+    discretisation errors, each measured by its estimators' disagreement |e - e_check|.
+    Measured (2026-12-20): |e_BC - e_pred| = 1.08e-3 against 7.4e-4 + 5.8e-4 at 642 vertices,
+    5.0e-4 against 2.8e-4 + 3.5e-4 at 2562; the gap halves with h (ratio 2.1). At 642 vertices
+    alone the gap sits at the SC run's error (it was 5.8e-4 relative on one machine and 7.5e-4
+    on another: the redistributions the two runs make depend on rounding), hence the second level."""
+    gaps = {}
+    for level in (3, 4):
+        sc, e_pred = sc_and_predicted_bc(helfrich.ellipsoid(1, 1, 0.45, resolution=level), 0.8, -0.5, gtol=1e-6)
+        bc = helfrich.relax(helfrich.ellipsoid(1, 1, 0.6, resolution=level), reduced_volume=0.8,
+                            reduced_area_difference=sc.terms.reduced_area_difference, gtol=1e-6)
+        assert sc.converged and bc.converged, bc.message
+        gaps[level] = abs(bc.e - e_pred)
+        assert gaps[level] < abs(sc.e - sc.e_check) + abs(bc.e - bc.e_check)
+        assert classify_shape(bc.mesh, bc.H) == "oblate"
+    assert gaps[3] / gaps[4] > 1.5  # halving h: measured 2.1
 
 
 @pytest.mark.slow  # seven relaxations of 162 vertices, about 40 s
