@@ -96,6 +96,7 @@ NECK_RESOLUTION = 3  # a neck narrower than this many h_min is closed: the run e
 FIXED_NECK_EDGES = 0.5
 FIXED_NECK_EVERY = 5  # iterations between neck checks on a fixed mesh
 QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribution on demand)
+REDISTRIBUTION_RATES = (0.5, 0.25, 0.1, 0.0)  # tried in turn until one turns no face away (0: flips only)
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
 CHECKPOINT_KEYS = ("vertices", "faces", "A_t", "V_t", "iteration", "history", "targets", "options", "input_sha256")
@@ -634,17 +635,18 @@ class Relaxation:
             if poor or (it >= self.next_adapt and out_of_band(X, targets[0]) > ADAPT_FRACTION):
                 return self.adapt(it, targets)
             size = targets[0]  # the mesh fits its size field: only redistribute, keeping the grading
-        Xr = redistribute_tangentially(X, size=size)
-        nflips = 0
-        # flips change the lumped energy by up to ~1e-2 (connectivity dependence) and break
-        # the symmetry of structured meshes: on good inputs only once triangles degrade
-        if o.remesh and (self.irregular_input or quality(Xr)["min_angle_deg"] < 15.0):
-            try:
-                Xr, nflips = delaunay_flips(Xr, max_passes=3)
-            except MeshError as exc:  # a repair must never end a run: keep the redistributed mesh
-                logger.debug("edge flips skipped at iteration %d: %s", it, exc)
-        Xr, res = self.place(Xr)
-        if res > RETRACTION_TOL or _inverted(X.vertices, X.faces, Xr.vertices, Xr.faces):
+        # gentler moves when the full one turns a face away from the surface: around a neck a few
+        # edges wide, three sweeps at rate 0.5 rotate faces by more than 60 degrees (measured on a
+        # 642-vertex stomatocyte: every full redistribution refused from iteration 245 on while its
+        # triangles collapsed; a quarter of the rate, or the flips alone, passed)
+        for rate in REDISTRIBUTION_RATES:
+            Xr, nflips = self._redistributed(X, size, rate, it)
+            if Xr is None:
+                continue
+            Xr, res = self.place(Xr)
+            if res <= RETRACTION_TOL and not _inverted(X.vertices, X.faces, Xr.vertices, Xr.faces):
+                break
+        else:
             return None
         before = self.objective(self.current)
         self.mesh, self.current = Xr, self.evaluate(Xr)
@@ -652,6 +654,22 @@ class Relaxation:
         if nflips:  # new connectivity: new metric
             self.metric = None
         return before
+
+    def _redistributed(self, X, size, rate: float, it: int):
+        """The mesh X redistributed at ``rate`` (0: not moved) and, where allowed, Delaunay-flipped,
+        with its number of flips; (None, 0) when that changes nothing."""
+        Xr = redistribute_tangentially(X, size=size, rate=rate) if rate > 0 else X
+        nflips = 0
+        # flips change the lumped energy by up to ~1e-2 (connectivity dependence) and break
+        # the symmetry of structured meshes: on good inputs only once triangles degrade
+        if self.options.remesh and (self.irregular_input or quality(Xr)["min_angle_deg"] < 15.0):
+            try:
+                Xr, nflips = delaunay_flips(Xr, max_passes=3)
+            except MeshError as exc:  # a repair must never end a run: keep the redistributed mesh
+                logger.debug("edge flips skipped at iteration %d: %s", it, exc)
+        if rate == 0 and nflips == 0:
+            return None, 0
+        return Xr, nflips
 
     def adapt(self, it: int, targets=None):
         """Remesh to the size field (splits, collapses, flips, weighted redistribution) and
@@ -709,8 +727,13 @@ class Relaxation:
         # e 2.2x the limit); the limit energy then does not describe the shape
         caveat = ("" if not lumpy else "; the compartments are not yet round (reduced volume "
                   + ", ".join(f"{x:.3f}" for x in lumpy) + "), so the shape is not at its two-sphere limit")
+        if math.isnan(d["limit_e"]):
+            against = (f"no two spheres have this area and volume (reduced volume {terms.reduced_volume:.3f} < 1/sqrt(2)), "
+                       "so the limit has more than two compartments")
+        else:
+            against = f"against the two-sphere limit {d['limit_e']:.5f}{caveat}"
         return "budded", (f"the neck closed to radius {neck.radius:.3g} ({below}); compartments: {parts}; e {terms.e:.5f} "
-                          f"against the two-sphere limit {d['limit_e']:.5f}{caveat}")
+                          f"{against}")
 
     def _note_budget(self, rep: AdaptReport) -> None:
         """Say once when the vertex budget, not the curvature, set the finest edges."""

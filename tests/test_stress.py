@@ -128,6 +128,10 @@ def test_restart_that_cannot_be_built_keeps_the_first_result(monkeypatch):
 
     monkeypatch.setattr(opt, "STALL_GNORM", 0.0)
     monkeypatch.setattr(opt, "STALL_ANGLE_DEG", 180.0)
+    # full-rate redistributions only, as before the gentler ones existed: this 98-vertex box then
+    # stalls (with them it runs on until its waist closes, status budded), and the stall is what
+    # the restart under test needs
+    monkeypatch.setattr(opt, "REDISTRIBUTION_RATES", (0.5,))
 
     def folded(mesh):
         raise helfrich.MeshError("12 edge(s) have inconsistent orientation")
@@ -196,6 +200,20 @@ def test_long_run_into_a_stomatocyte_neck():
     assert_sane(r)
 
 
+def test_redistribution_backs_off_where_the_full_one_would_turn_faces():
+    """While the invaginated start's neck narrows, three full-rate sweeps of the tangential
+    redistribution turn some face more than 60 degrees away from the surface, and were refused
+    every time from iteration 245 on: the triangles then collapsed (smallest angle 0.01 degrees
+    by 285, a stall at 483). The gentler rates and the flips alone are tried in turn, so the
+    redistributions keep coming and the triangles stay open (measured 2026-12-20: a smallest
+    angle of 19 degrees after 3000 iterations)."""
+    r = helfrich.relax(invaginated_start(3), reduced_volume=0.55, max_iter=300)
+    late = [h for h in r.history if h["iteration"] > 240]
+    assert sum(h["energy_before_redistribution"] is not None for h in late) >= 3
+    assert min(h["min_angle_deg"] for h in late if h.get("min_angle_deg") is not None) > 5.0
+    assert_sane(r)
+
+
 def test_default_runs_are_monotone_and_sane():
     for start, v in ((helfrich.ellipsoid(1, 1, 2.0, resolution=3), 0.8),
                      (helfrich.generators.branch_start("oblate", 0.6, 3), 0.6)):
@@ -224,3 +242,14 @@ def test_fairing_rounds_creases_off_at_fixed_area():
     s = helfrich.icosphere(3)
     same, rounds = fair(s)
     assert rounds == 0 and same is s
+
+
+def test_a_neck_below_the_two_sphere_range_says_so():
+    """A 98-vertex 1 x 1 x 3 box (v = 0.609) relaxed at its own targets, past the default
+    tolerance, closes its waist (measured 2026-12-20: budded after 175 iterations). Below
+    v = 1/sqrt(2) no two spheres have its area and volume: the message says so instead of
+    quoting a limit energy of nan."""
+    r = helfrich.relax(box_start((1, 1, 3), 2), gtol=1e-12)
+    assert r.status == "budded", r.message
+    assert "nan" not in r.message and "no two spheres have this area and volume" in r.message
+    assert np.isnan(r.neck["limit_e"])
