@@ -633,7 +633,7 @@ class Relaxation:
             targets = target_edge_lengths(X, self.size_field)
             poor = quality(X)["min_angle_deg"] < 15.0
             if poor or (it >= self.next_adapt and out_of_band(X, targets[0]) > ADAPT_FRACTION):
-                return self.adapt(it, targets)
+                return self.adapt(it, targets, reason="quality" if poor else "size")
             size = targets[0]  # the mesh fits its size field: only redistribute, keeping the grading
         # gentler moves when the full one turns a face away from the surface: around a neck a few
         # edges wide, three sweeps at rate 0.5 rotate faces by more than 60 degrees (measured on a
@@ -671,10 +671,12 @@ class Relaxation:
             return None, 0
         return Xr, nflips
 
-    def adapt(self, it: int, targets=None):
+    def adapt(self, it: int, targets=None, reason: str = "size"):
         """Remesh to the size field (splits, collapses, flips, weighted redistribution) and
         retract; the run restarts its memory and metric on the new connectivity. Returns the
-        energy before, or None if the mesh was kept."""
+        energy before, or None if the mesh was kept. ``reason`` goes to the history: "size"
+        (the mesh left its size field, on schedule) or "quality" (triangles below 15 degrees,
+        whenever that happens)."""
         X = self.mesh
         Xr, rep = adapt(X, self.size_field, targets=targets)
         self._note_budget(rep)
@@ -689,6 +691,7 @@ class Relaxation:
         self._forget()
         self.metric = None
         self.adapt_report = rep
+        self.adapt_reason = reason
         # each event restarts the optimizer's memory: the next waits twice as long (unless
         # triangles degrade), so that a run that follows its shape early still converges
         self.adapt_interval *= 2
@@ -729,7 +732,7 @@ class Relaxation:
                   + ", ".join(f"{x:.3f}" for x in lumpy) + "), so the shape is not at its two-sphere limit")
         if math.isnan(d["limit_e"]):
             against = (f"no two spheres have this area and volume (reduced volume {terms.reduced_volume:.3f} < 1/sqrt(2)), "
-                       "so the limit has more than two compartments")
+                       f"so the limit has more than two compartments{caveat}")
         else:
             against = f"against the two-sphere limit {d['limit_e']:.5f}{caveat}"
         return "budded", (f"the neck closed to radius {neck.radius:.3g} ({below}); compartments: {parts}; e {terms.e:.5f} "
@@ -762,7 +765,7 @@ class Relaxation:
         if self.options.ade_modulus > 0:
             rec["ade"] = cur.terms.ade
         if energy_before_remesh is not None and self.adapt_report is not None:
-            rec["remesh"] = self.adapt_report.to_dict()
+            rec["remesh"] = {**self.adapt_report.to_dict(), "reason": self.adapt_reason}
             self.adapt_report = None
         if it % 10 == 0 or it == self.it0 + 1 or "remesh" in rec:
             rec.update(quality(self.mesh))

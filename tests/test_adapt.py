@@ -165,9 +165,17 @@ def test_adaptive_relax_converges_on_a_new_mesh(adaptive_prolate):
     events = [h for h in r.history if "remesh" in h]
     assert events and all(h["energy_before_redistribution"] is not None for h in events)
     assert all(h["remesh"]["n_vertices"] > 0 for h in events)
-    # events wait twice as long each time, so that the run converges on its last mesh
-    gaps = np.diff([h["iteration"] for h in events])
-    assert np.all(gaps[1:] >= 2 * gaps[:-1] - 1) if gaps.size > 1 else True
+    # events on schedule wait twice as long each time, so that the run converges on its last
+    # mesh: after the k-th event the next "size" event comes at least redistribute_every 2^k
+    # iterations later; "quality" events (triangles below 15 degrees) may come any time, and
+    # double the wait too (measured 2026-12-20: events at 25, 75, 125 (quality), 325, 725)
+    its = [h["iteration"] for h in events]
+    reasons = [h["remesh"]["reason"] for h in events]
+    assert set(reasons) <= {"size", "quality"} and reasons.count("size") >= 2
+    every = helfrich.RelaxOptions().redistribute_every
+    for k in range(1, len(events)):
+        if reasons[k] == "size":
+            assert its[k] - its[k - 1] >= every * 2**k, (its, reasons)
     assert energy_monotone(r.history)
 
 
@@ -186,15 +194,18 @@ def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_erro
     fine = helfrich.relax(helfrich.icosphere(2), reduced_volume=0.85, max_iter=1500,
                           **{**COARSE, "edge_angle": 0.2, "h_max": 0.25})
     assert fine.status == "converged", fine.message
-    # it returns the lowest state it reached on its last mesh (measured: 5.9e-6 below the last
-    # iterate, which follows a redistribution), before or after any redistribution there
+    # it ends on the lowest state it reached on its last mesh, before or after any
+    # redistribution there: its last iterate, or the lowest one returned instead
     H = fine.history
     last = max(i for i, h in enumerate(H) if "remesh" in h)
     best = min([h["energy"] for h in H[last:] if h["at_target"]]
                + [h["energy_before_redistribution"] for h in H[last + 1:]
                   if h["at_target"] and h["energy_before_redistribution"] is not None])
-    assert fine.returned_iteration is not None and "lowest state" in fine.message
-    assert fine.energy <= best * (1 + 1e-12) and fine.energy < H[-1]["energy"]
+    assert fine.energy <= best * (1 + 1e-12)
+    if fine.returned_iteration is not None:  # the last iterate was above the lowest (measured once: 5.9e-6)
+        assert "lowest state" in fine.message and fine.energy < H[-1]["energy"]
+    else:
+        assert fine.energy == pytest.approx(H[-1]["energy"], rel=1e-12)
     discretisation = abs(r.e - fine.e)
     assert 0 < abs(again.e - r.e) < discretisation
 

@@ -135,3 +135,7 @@ def test_budded_says_when_the_compartments_are_not_round():
     assert lumpy and f"{lumpy[0]['reduced_volume']:.3f}" in r.message
     c = lumpy[0]
     assert c["reduced_volume"] == pytest.approx(6 * math.sqrt(math.pi) * c["volume"] / c["area"] ** 1.5)
+    # the stretch leaves v = 0.682, below 1/sqrt(2): no two spheres have this area and volume,
+    # which the message says instead of quoting a limit energy of nan
+    assert r.reduced_volume < 1 / math.sqrt(2) and math.isnan(r.neck["limit_e"])
+    assert "no two spheres have this area and volume" in r.message and "nan" not in r.message

@@ -128,16 +128,15 @@ def test_restart_that_cannot_be_built_keeps_the_first_result(monkeypatch):
 
     monkeypatch.setattr(opt, "STALL_GNORM", 0.0)
     monkeypatch.setattr(opt, "STALL_ANGLE_DEG", 180.0)
-    # full-rate redistributions only, as before the gentler ones existed: this 98-vertex box then
-    # stalls (with them it runs on until its waist closes, status budded), and the stall is what
-    # the restart under test needs
-    monkeypatch.setattr(opt, "REDISTRIBUTION_RATES", (0.5,))
 
     def folded(mesh):
         raise helfrich.MeshError("12 edge(s) have inconsistent orientation")
 
     monkeypatch.setattr(opt, "onto_moment_ellipsoid", folded)
-    r = helfrich.relax(box_start((1, 1, 3), 2), gtol=1e-12)
+    # the stall the restart needs, as soon as the energy changes by less than 1e-3 over 10
+    # iterations: where this coarse box goes after that depends on rounding (measured: budded, or
+    # collapsed triangles and a failed line search)
+    r = helfrich.relax(box_start((1, 1, 3), 2), gtol=1e-12, ftol=1e-3)
     assert r.status == "stalled" and "no restart: a smooth stand-in of the input could not be built" in r.message
     assert r.restarted_from is None and np.all(np.isfinite(r.mesh.vertices))
 
@@ -242,14 +241,3 @@ def test_fairing_rounds_creases_off_at_fixed_area():
     s = helfrich.icosphere(3)
     same, rounds = fair(s)
     assert rounds == 0 and same is s
-
-
-def test_a_neck_below_the_two_sphere_range_says_so():
-    """A 98-vertex 1 x 1 x 3 box (v = 0.609) relaxed at its own targets, past the default
-    tolerance, closes its waist (measured 2026-12-20: budded after 175 iterations). Below
-    v = 1/sqrt(2) no two spheres have its area and volume: the message says so instead of
-    quoting a limit energy of nan."""
-    r = helfrich.relax(box_start((1, 1, 3), 2), gtol=1e-12)
-    assert r.status == "budded", r.message
-    assert "nan" not in r.message and "no two spheres have this area and volume" in r.message
-    assert np.isnan(r.neck["limit_e"])
