@@ -224,7 +224,7 @@ class Consistent:
     def state(self, mesh, solver: str = "auto") -> CurvatureState:
         st = _geometry(self, mesh)
         st.M = mass_matrix(mesh.vertices, mesh.topology, st.areas)
-        st.solver = SPDSolver(st.M, solver)
+        st.solver = SPDSolver(st.M, solver, reordering=mesh.topology.cg_reordering)
         st.kappa = st.solver.solve(st.b, x0=st.b / st.vertex_areas)
         return st
 
@@ -260,7 +260,7 @@ class Regularized:
         st.alpha = smoothing_length2(st.total_area, topo.n_faces, self.smoothing)
         # M and K share the topology's pattern: add their value arrays, no sparse addition
         A = sp.csr_matrix((st.M.data + st.alpha * st.K.data, st.M.indices, st.M.indptr), shape=st.M.shape)
-        st.solver = SPDSolver(A, solver)
+        st.solver = SPDSolver(A, solver, reordering=topo.cg_reordering)
         # warm starts: the lumped estimate for kappa, kappa itself for its smoothed copy
         st.kappa = st.solver.solve(st.b, x0=st.b / st.vertex_areas)
         st.kappa2 = st.solver.solve(st.M @ st.kappa, x0=st.kappa)

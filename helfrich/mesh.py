@@ -204,6 +204,18 @@ class Topology:
         return SparsityPattern.from_topology(self)
 
     @cached_property
+    def cg_reordering(self):
+        """The :class:`helfrich.solvers.Reordering` of the P1 pattern that the conjugate-gradient
+        solves of meshes above :data:`helfrich.solvers.REORDER_MIN_UNKNOWNS` vertices run on
+        (reverse Cuthill-McKee; computed once per connectivity), or None below."""
+        from .solvers import REORDER_MIN_UNKNOWNS, Reordering  # solvers imports this module
+
+        if self.n_vertices < REORDER_MIN_UNKNOWNS:
+            return None
+        p = self.pattern
+        return Reordering.reverse_cuthill_mckee(p.indptr, p.indices)
+
+    @cached_property
     def edge_corners(self) -> np.ndarray:
         """(ne, 2) int64: the corners 3 f + k of T_L and of T_R opposite each edge (the edge is
         local edge k of face f), flat indices into (m, 3) per-corner arrays. Corner 3 f + k is

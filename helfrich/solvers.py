@@ -14,7 +14,15 @@ from threadpoolctl import ThreadpoolController
 
 from .errors import SolverError
 
-__all__ = ["SPDSolver", "DIRECT_MAX_UNKNOWNS", "REUSED_DIRECT_MAX_UNKNOWNS", "stiffness_solver_method"]
+__all__ = ["SPDSolver", "Reordering", "DIRECT_MAX_UNKNOWNS", "REUSED_DIRECT_MAX_UNKNOWNS", "REORDER_MIN_UNKNOWNS",
+           "stiffness_solver_method"]
+
+REORDER_MIN_UNKNOWNS = 100_000
+"""Smallest system whose CG solves run on a reverse Cuthill-McKee renumbering of the unknowns.
+Jacobi-CG is bound by the matrix-vector products' scattered reads of x once the vectors no
+longer fit in cache: at 655k unknowns one regularized-lifting solve took 6.5 s on a randomly
+renumbered mesh, 2.2-2.7 s in the icosphere's own numbering and 1.7 s after RCM (0.41 s to
+compute, once per connectivity; benchmarks/RESULTS.md)."""
 
 DIRECT_MAX_UNKNOWNS = 250_000
 """Largest stiffness-dominated system factored directly for a few solves (the fairing of a
@@ -52,6 +60,70 @@ def stiffness_solver_method(n: int, reused: bool = False) -> str:
     return "direct" if n <= (REUSED_DIRECT_MAX_UNKNOWNS if reused else DIRECT_MAX_UNKNOWNS) else "amg"
 
 
+class Reordering:
+    """A symmetric renumbering of the unknowns of one CSR sparsity pattern, set up once and
+    applied to every matrix with that pattern and to the vectors of its solves.
+
+    Parameters
+    ----------
+    indptr, indices : (n + 1,), (nnz,) int arrays
+        The pattern (column indices ascending within each row, as the P1 matrices have them).
+    perm : (n,) int array
+        New-to-old numbering: unknown ``perm[k]`` becomes unknown k.
+
+    Attributes
+    ----------
+    map : (nnz,) int32 (int64 above 2^31 entries)
+        ``A_new.data = A.data[map]`` for any matrix ``A`` with the pattern.
+    indptr, indices
+        The renumbered pattern (ascending columns).
+    """
+
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, perm: np.ndarray):
+        from .mesh import stable_argsort
+
+        n = indptr.size - 1
+        self.n = n
+        self.perm = np.asarray(perm, dtype=np.int64)
+        inv = np.empty(n, dtype=np.int64)
+        inv[self.perm] = np.arange(n)
+        rows = np.take(inv, np.repeat(np.arange(n), np.diff(indptr)))
+        cols = np.take(inv, indices)
+        order, _ = stable_argsort(rows * np.int64(n) + cols, n * n - 1)
+        self.map = order.astype(np.int32) if indices.size < 2**31 else order
+        self.indptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rows, minlength=n), out=self.indptr[1:])
+        self.indices = np.take(cols, self.map).astype(np.int32)
+        self._source = (indptr, indices)
+
+    @classmethod
+    def reverse_cuthill_mckee(cls, indptr: np.ndarray, indices: np.ndarray) -> Reordering:
+        """The bandwidth-reducing RCM renumbering of a symmetric pattern (scipy.sparse.csgraph)."""
+        from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+        n = indptr.size - 1
+        graph = sp.csr_matrix((np.ones(indices.size, dtype=np.int8), indices, indptr), shape=(n, n))
+        return cls(indptr, indices, reverse_cuthill_mckee(graph, symmetric_mode=True))
+
+    def matrix(self, A: sp.csr_matrix) -> sp.csr_matrix:
+        """``P A P^T`` for ``A`` (n, n) with this pattern: one gather of its values."""
+        indptr, indices = self._source
+        if A.shape != (self.n, self.n) or A.nnz != indices.size or not (
+                (A.indices is indices or np.array_equal(A.indices, indices)) and np.array_equal(A.indptr, indptr)):
+            raise ValueError("the matrix does not have the sparsity pattern this reordering was made for")
+        return sp.csr_matrix((np.take(A.data, self.map), self.indices, self.indptr), shape=A.shape)
+
+    def forward(self, x: np.ndarray) -> np.ndarray:
+        """(n,) in the old numbering -> the new one."""
+        return np.take(x, self.perm)
+
+    def backward(self, y: np.ndarray) -> np.ndarray:
+        """(n,) in the new numbering -> the old one."""
+        out = np.empty_like(y)
+        out[self.perm] = y
+        return out
+
+
 class SPDSolver:
     """Solve ``A x = b`` for a sparse SPD matrix ``A`` (n, n).
 
@@ -71,10 +143,22 @@ class SPDSolver:
         the relaxation uses "COLAMD", faster on that matrix).
     rtol : float
         Relative residual of the CG solves.
+    reordering : Reordering, optional
+        Run the CG solves on this renumbering of the unknowns (same results to rounding; the
+        estimators pass :attr:`helfrich.mesh.Topology.cg_reordering` for large meshes).
+
+    Attributes
+    ----------
+    A : csr_matrix or None
+        The matrix; None with a ``reordering``, whose renumbered copy is the one kept.
+    iterations : list of int
+        CG (or multigrid-CG) iterations of every solve so far.
     """
 
-    def __init__(self, A, method: str = "auto", rtol: float = 1e-10, ordering: str = "MMD_ATA"):
+    def __init__(self, A, method: str = "auto", rtol: float = 1e-10, ordering: str = "MMD_ATA",
+                 reordering: Reordering | None = None):
         self.A = sp.csr_matrix(A)
+        self.reordering = None
         if method == "auto":
             method = "cg"
         if method not in ("direct", "cg", "amg"):
@@ -92,7 +176,13 @@ class SPDSolver:
             import pyamg  # half a second to import, and needed only on large meshes
 
             self._ml = pyamg.smoothed_aggregation_solver(self.A, symmetry="hermitian")
+        elif reordering is not None:
+            self.reordering = reordering
+            self._A_cg = reordering.matrix(self.A)
+            self._dinv = 1.0 / self._A_cg.diagonal()
+            self.A = None  # only the renumbered copy is used: one matrix held, not two
         else:
+            self._A_cg = self.A
             self._dinv = 1.0 / self.A.diagonal()
 
     def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
@@ -103,8 +193,13 @@ class SPDSolver:
             return self._amg(b, x0)
         if b.ndim == 2:
             return np.stack([self.solve(b[:, k]) for k in range(b.shape[1])], axis=1)
+        R = self.reordering
+        if R is None:
+            with _one_blas_thread():
+                return _pcg(self._A_cg, b, self._dinv, self.rtol, x0, self.iterations)
         with _one_blas_thread():
-            return _pcg(self.A, b, self._dinv, self.rtol, x0, self.iterations)
+            x = _pcg(self._A_cg, R.forward(b), self._dinv, self.rtol, None if x0 is None else R.forward(x0), self.iterations)
+        return R.backward(x)
 
 
     def _amg(self, b, x0, maxiter=500):

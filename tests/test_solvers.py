@@ -101,3 +101,57 @@ def test_amg_agrees_with_direct_in_few_iterations():
     assert stiffness_solver_method(DIRECT_MAX_UNKNOWNS + 1) == "amg"
     with pytest.raises(helfrich.errors.SolverError, match="multigrid-preconditioned CG did not reach rtol=1e-30"):
         SPDSolver(A, "amg", rtol=1e-30).solve(B[:, 0])
+
+
+def scrambled_sphere(level=3, seed=0):
+    m = helfrich.irregular_icosphere(level, seed=seed)
+    perm = np.random.default_rng(seed).permutation(m.n_vertices)
+    return helfrich.Mesh(m.vertices[perm], np.argsort(perm)[m.faces])
+
+
+def test_reordering_is_the_symmetric_permutation():
+    """The renumbered matrix is P A P^T entry by entry (against SciPy's fancy indexing), with
+    ascending columns; vectors go forward and back unchanged; another pattern is refused."""
+    from helfrich.solvers import Reordering
+
+    m = scrambled_sphere()
+    t, V = m.topology, m.vertices
+    A = mass_matrix(V, t) + 0.1 * stiffness_matrix(V, t)
+    A = sp.csr_matrix((A.data, A.indices, A.indptr), shape=A.shape)
+    R = Reordering.reverse_cuthill_mckee(t.pattern.indptr, t.pattern.indices)
+    assert sorted(R.perm.tolist()) == list(range(m.n_vertices))
+    Ap = R.matrix(A)
+    ref = A[R.perm][:, R.perm].tocsr()
+    ref.sort_indices()
+    np.testing.assert_array_equal(Ap.indptr, ref.indptr)
+    np.testing.assert_array_equal(Ap.indices, ref.indices)
+    np.testing.assert_array_equal(Ap.data, ref.data)
+    x = np.random.default_rng(1).normal(size=m.n_vertices)
+    np.testing.assert_array_equal(R.backward(R.forward(x)), x)
+    # the bandwidth of the renumbered pattern is far below the scrambled one's
+    rows = np.repeat(np.arange(m.n_vertices), np.diff(Ap.indptr))
+    rows0 = np.repeat(np.arange(m.n_vertices), np.diff(A.indptr))
+    assert np.abs(rows - Ap.indices).max() < 0.2 * np.abs(rows0 - A.indices).max()
+    with pytest.raises(ValueError, match="sparsity pattern"):
+        R.matrix(sp.identity(m.n_vertices, format="csr"))
+
+
+def test_reordered_cg_gives_the_same_solutions(monkeypatch):
+    """With the threshold lowered, the estimators' CG solves run on the renumbering: kappa and
+    the energy agree with the plain solves to rounding, with the same iteration counts. Below
+    the threshold there is no reordering."""
+    import helfrich.solvers as solvers
+
+    m = scrambled_sphere()
+    assert m.topology.cg_reordering is None  # 642 vertices: below REORDER_MIN_UNKNOWNS
+    plain = helfrich.curvature_state(m, "regularized")
+    monkeypatch.setattr(solvers, "REORDER_MIN_UNKNOWNS", 0)
+    m2 = helfrich.Mesh(m.vertices, m.faces)
+    assert m2.topology.cg_reordering is not None
+    for method in ("regularized", "consistent"):
+        st = helfrich.curvature_state(m2, method)
+        assert st.solver.reordering is m2.topology.cg_reordering
+        ref = plain if method == "regularized" else helfrich.curvature_state(m, method)
+        np.testing.assert_allclose(st.kappa, ref.kappa, rtol=0, atol=1e-9 * np.abs(ref.kappa).max())
+        assert st.solver.iterations == ref.solver.iterations
+    assert helfrich.bending_energy(m2) == pytest.approx(helfrich.bending_energy(m), rel=1e-9)
