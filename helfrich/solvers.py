@@ -88,12 +88,16 @@ class Reordering:
         inv = np.empty(n, dtype=np.int64)
         inv[self.perm] = np.arange(n)
         rows = np.take(inv, np.repeat(np.arange(n), np.diff(indptr)))
-        cols = np.take(inv, indices)
-        order, _ = stable_argsort(rows * np.int64(n) + cols, n * n - 1)
-        self.map = order.astype(np.int32) if indices.size < 2**31 else order
         self.indptr = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(np.bincount(rows, minlength=n), out=self.indptr[1:])
-        self.indices = np.take(cols, self.map).astype(np.int32)
+        cols = np.take(inv, indices).astype(np.int32)
+        # the key (new row, new column) in place of rows, sorted in place: few 8-byte temporaries
+        rows *= np.int64(n)
+        rows += cols
+        order, _ = stable_argsort(rows, n * n - 1, overwrite=True)
+        del rows, _
+        self.indices = np.take(cols, order)
+        self.map = order.astype(np.int32) if indices.size < 2**31 else order
         self._source = (indptr, indices)
 
     @classmethod
