@@ -340,6 +340,7 @@ class Relaxation:
         self.R0 = math.sqrt(targets.area / (4 * math.pi))
         self.size_field = options.size_field(self.R0) if options.adaptive else None
         self.adapt_report: AdaptReport | None = None  # of the last remeshing event that changed the mesh
+        self.adapt_reason = "size"  # why that event happened: "size" or "quality"
         self.budget_warned = False
         self.neck = None  # of a budded run
         self.adapt_interval = self.next_adapt = options.redistribute_every
