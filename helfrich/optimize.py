@@ -357,6 +357,7 @@ class Relaxation:
         self.escapes: list = []
         self.best: _Best | None = None  # the lowest state at the targets on the current connectivity
         self.returned_iteration: int | None = None
+        self.polished_from: int | None = None  # the lowest state's iteration, once the run went back to it
         self._crossings = None  # (mesh, crossing face pairs) of the last mesh counted
         self.metric, self.metric_it = None, self.it0
         # the sparse factor costs ~n^1.5 against ~n for an iteration: refactor less often on large
@@ -625,7 +626,8 @@ class Relaxation:
         """Tangential redistribution (and Delaunay flips where triangles degrade), on schedule or
         early when triangles collapse. Returns the energy before it, or None if it did not run."""
         o, X = self.options, self.mesh
-        due = o.redistribute_every and (it % o.redistribute_every == 0 or (
+        scheduled = self.polished_from is None and it % o.redistribute_every == 0 if o.redistribute_every else False
+        due = o.redistribute_every and (scheduled or (
             it % QUALITY_EVERY == 0 and np.degrees(corner_angles(X.vertices, X.faces).min()) < 10.0))
         if not due:
             return None
@@ -876,6 +878,27 @@ class Relaxation:
         return (f"; the lowest state at the targets on this mesh is returned, from iteration {b.iteration} "
                 f"({(W - b.W) / abs(W):.1e} relative below the last iterate, dual gradient norm {cg.norm:.2e})")
 
+    def polish_from_best(self) -> bool:
+        """Once per adaptive run: go back to the lowest state at the targets on this connectivity
+        when it is below the converged one, and descend from there without scheduled
+        redistributions (triangles below 10 degrees still force one, and below 15 degrees a
+        remesh), so that the run ends no higher than it. Measured on an adaptive prolate at
+        v = 0.85 (1522 vertices): the run had converged 2.4e-5 above its lowest state, which lay
+        just before a redistribution (dual norm 1.4e-2); from there it converged 145 iterations
+        later, 1.6e-6 below that state, smallest angle 32 degrees. Not on fixed meshes: there the
+        lowest states are degraded vertex distributions, and descending from them degrades the
+        mesh further (a 642-vertex discocyte at v = 0.6 went on to e = 1.928, 1.5 % below
+        Seifert's, at 13 degrees; docs/relax.md item 6)."""
+        b = self.best
+        if (self.size_field is None or self.polished_from is not None or b is None
+                or b.mesh.topology is not self.mesh.topology
+                or not self.at_target() or not b.W < self.objective(self.current)):
+            return False
+        self.mesh, self.current = b.mesh, self.evaluate(b.mesh)
+        self._forget()
+        self.polished_from = b.iteration
+        return True
+
     # --- driving ---------------------------------------------------------------------------------
 
     def iterate(self, it: int):
@@ -890,7 +913,12 @@ class Relaxation:
             return "non_finite", "energy or gradient is not finite"
         stop = self.stop_reason(cg)
         if stop and stop[0] == "converged":
-            done = self.second_order(it, stop[1] + self.restore_best())
+            restored = self.restore_best()
+            if not restored and self.polish_from_best():
+                return None
+            if self.polished_from is not None:
+                restored += f"; polished from the lowest state at the targets, iteration {self.polished_from}"
+            done = self.second_order(it, stop[1] + restored)
             if done is None:  # stepped off a saddle: the run goes on, its end decides what is returned
                 self.returned_iteration = None
             return done

@@ -195,7 +195,8 @@ def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_erro
                           **{**COARSE, "edge_angle": 0.2, "h_max": 0.25})
     assert fine.status == "converged", fine.message
     # it ends on the lowest state it reached on its last mesh, before or after any
-    # redistribution there: its last iterate, or the lowest one returned instead
+    # redistribution there: its last iterate (descending from the lowest one when that was less
+    # stationary, "polished"), or the lowest one returned instead
     H = fine.history
     last = max(i for i, h in enumerate(H) if "remesh" in h)
     best = min([h["energy"] for h in H[last:] if h["at_target"]]

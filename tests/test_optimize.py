@@ -591,3 +591,40 @@ def test_a_returned_state_is_forgotten_when_the_run_steps_off_a_saddle(monkeypat
     assert rel.iterate(1) is None and rel.returned_iteration is None
     monkeypatch.setattr(rel, "second_order", lambda it, message: ("converged", message))
     assert rel.iterate(2) == ("converged", "test") and rel.returned_iteration == 7
+
+
+@pytest.mark.parametrize("adaptive", [True, False])
+def test_an_adaptive_run_polishes_from_a_lower_less_stationary_state_once(adaptive):
+    """When the lowest state at the targets is below the converged one but less stationary (so
+    it is not returned), an adaptive run goes back to it once and descends from there with the
+    scheduled redistributions off; a fixed-mesh run does not (its lowest states are degraded
+    vertex distributions). Here the converged state is the best one redistributed tangentially
+    and marked as stationary (gtol 1e-14: the lowest state is never below it)."""
+    from helfrich.optimize import Relaxation, RelaxOptions
+    from helfrich.remesh import redistribute_tangentially
+
+    extra = dict(adaptive=True, edge_angle=0.5, h_min=0.05, h_max=0.5) if adaptive else {}
+    opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, gtol=1e-14, max_iter=200, **extra)
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    rel = Relaxation(start, opts, opts.targets(start))
+    assert (rel.size_field is not None) == adaptive
+    for it in range(1, 200):
+        if rel.iterate(it):
+            break
+    rel.keep_best(it)
+    best_mesh, best_W = rel.best.mesh, rel.best.W
+    moved, _ = rel.place(redistribute_tangentially(best_mesh))
+    rel.mesh, rel.current = moved, rel.evaluate(moved)
+    assert rel.mesh.topology is best_mesh.topology and rel.objective(rel.current) > best_W
+    rel.constrained_gradient()
+    rel.gradient_norm = 0.0
+    assert rel.restore_best() == ""  # less stationary than the "converged" state: not returned
+    assert rel.polish_from_best() is adaptive
+    if not adaptive:
+        assert rel.mesh is moved and rel.polished_from is None
+        return
+    assert rel.mesh is best_mesh and rel.objective(rel.current) == best_W and rel.polished_from == rel.best.iteration
+    assert rel.polish_from_best() is False  # once per run
+    # no scheduled redistribution while polishing (the triangles are fine: none is forced)
+    every = opts.redistribute_every
+    assert rel.remesh(every * (it // every + 1)) is None and rel.mesh is best_mesh
