@@ -25,6 +25,7 @@ import numpy as np
 from .geometry import cross, rows
 
 __all__ = ["Scatter", "face_area_derivatives", "add_face_area_terms", "add_edge_length_terms", "add_dihedral_terms",
+           "add_edge_terms_by_face",
            "add_cotangent_terms", "add_volume_terms", "add_cross_terms", "mass_form_weights", "stiffness_form_weights"]
 
 
@@ -36,13 +37,23 @@ class Scatter:
         self.topo = topo
         # slot-major layouts: every update below touches contiguous (m, 3) or (ne, 3) blocks
         self.corner = np.zeros((3, topo.n_faces, 3))  # [corner, face, xyz]
-        self.edge = np.zeros((4, topo.n_edges, 3))  # [(i, j, k, l), edge, xyz]
+        self._edge = None
         self.vertex = np.zeros((topo.n_vertices, 3))
+
+    @property
+    def edge(self) -> np.ndarray:
+        """(4, ne, 3) [(i, j, k, l), edge, xyz], allocated on first use: the estimators add their
+        edge terms face by face (:func:`add_edge_terms_by_face`), so most gradients never need it."""
+        if self._edge is None:
+            self._edge = np.zeros((4, self.topo.n_edges, 3))
+        return self._edge
 
     def result(self) -> np.ndarray:
         t = self.topo
-        return (self.vertex + t.corner_scatter @ self.corner.reshape(-1, 3)
-                + t.edge_stencil_scatter @ self.edge.reshape(-1, 3))
+        out = self.vertex + t.corner_scatter @ self.corner.reshape(-1, 3)
+        if self._edge is not None:
+            out += t.edge_stencil_scatter @ self._edge.reshape(-1, 3)
+        return out
 
 
 # --- derivative kernels: each adds sum_entity w * d(quantity)/dX to a Scatter -----------------
@@ -92,6 +103,37 @@ def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> 
     gk += gl
     gk -= gj  # -dtheta/dx_i = (1 - s_k) g_k + (1 - s_l) g_l
     S.edge[0] -= gk
+
+
+def add_edge_terms_by_face(S: Scatter, V, F, face_edges, normals, areas, w_length, w_dihedral) -> None:
+    """Add sum_E (w_length_E ``d|E|/dX`` + w_dihedral_E dtheta_E/dX) face by face, into the corners.
+
+    The same sum as :func:`add_edge_length_terms` + :func:`add_dihedral_terms`, regrouped: each
+    edge's terms split between its two faces. In face T, corner c faces the side e_c from
+    corner p = c + 1 to q = c + 2. The dihedral part is gamma_c nu_T with
+    gamma_c = -w_dihedral |E_c| / (2 ``|T|``) at c, -(1 - t_c) gamma_c nu_T at p and -t_c gamma_c nu_T
+    at q, t_c = (x_c - x_p) . e_c / ``|e_c|^2`` (the same formula in T_L and in T_R, which
+    traverses the edge backwards: there t_c is 1 - s). The length part is half of the edge's,
+    +-w_length / 2 e_c / ``|e_c|`` at q and p. Every term is then a scalar times nu_T or a side,
+    per face: no gathers of edge stencils and one scatter (with the face-area terms) instead of two.
+    ``face_edges`` (m, 3), ``w_length`` and ``w_dihedral`` (ne,)."""
+    x = [rows(V, F[:, k]) for k in range(3)]
+    e = [x[2] - x[1], x[0] - x[2], x[1] - x[0]]  # e_c = x_{c+2} - x_{c+1}, the side opposite corner c
+    fe = np.ascontiguousarray(face_edges.T)
+    wl, wd = np.take(w_length, fe), np.take(w_dihedral, fe)  # (3, m): the edge opposite each corner
+    L2 = [np.einsum("ij,ij->i", ec, ec) for ec in e]
+    L = [np.sqrt(l2) for l2 in L2]
+    inv_2A = 0.5 / areas
+    gamma = [-wd[c] * L[c] * inv_2A for c in range(3)]
+    # x_c - x_p = -e_{c-1}
+    t = [-np.einsum("ij,ij->i", e[c - 1], e[c]) / L2[c] for c in range(3)]
+    beta = [0.5 * wl[c] / L[c] for c in range(3)]
+    for r in range(3):
+        a, b = (r - 1) % 3, (r + 1) % 3  # r is p of the side opposite a, q of the side opposite b
+        g = gamma[r] - (1.0 - t[a]) * gamma[a] - t[b] * gamma[b]
+        S.corner[r] += g[:, None] * normals
+        S.corner[r] += beta[b][:, None] * e[b]
+        S.corner[r] -= beta[a][:, None] * e[a]
 
 
 def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner) -> np.ndarray:

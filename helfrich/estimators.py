@@ -43,8 +43,7 @@ from .derivatives import (
     Scatter,
     add_cotangent_terms,
     add_cross_terms,
-    add_dihedral_terms,
-    add_edge_length_terms,
+    add_edge_terms_by_face,
     add_face_area_terms,
     mass_form_weights,
     stiffness_form_weights,
@@ -184,9 +183,10 @@ def _jump_terms(mesh, st: CurvatureState, S: Scatter, D, w_face, sigma) -> np.nd
     sigma^T db = sum_E 1/4 (sigma_i + sigma_j) (theta d|E| + |E| dtheta)."""
     V, topo = mesh.vertices, mesh.topology
     add_face_area_terms(S, D, w_face)
-    s_edge = 0.25 * sigma[topo.edges].sum(1)
-    add_edge_length_terms(S, V, topo.edges, st.lengths, s_edge * st.theta)
-    add_dihedral_terms(S, V, topo, st.normals, st.areas, st.lengths, s_edge * st.lengths)
+    E = topo.edges
+    s_edge = 0.25 * (np.take(sigma, E[:, 0]) + np.take(sigma, E[:, 1]))
+    add_edge_terms_by_face(S, V, topo.faces, topo.face_edges, st.normals, st.areas, s_edge * st.theta,
+                           s_edge * st.lengths)
     return S.result()
 
 

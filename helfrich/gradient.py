@@ -14,7 +14,7 @@ import numpy as np
 
 import math
 
-from .derivatives import Scatter, add_dihedral_terms, add_edge_length_terms, face_area_derivatives
+from .derivatives import Scatter, add_edge_terms_by_face, face_area_derivatives
 from .curvature import curvature_state
 from .energy import EnergyTerms, check_ade, check_parameters, energy
 from .estimators import DEFAULT_SMOOTHING, Adjoint, CurvatureState, Estimator
@@ -62,8 +62,7 @@ def total_mean_curvature_gradient(mesh, state: CurvatureState | None = None) -> 
     else:
         normals, areas, theta, lengths = state.normals, state.areas, state.theta, state.lengths
     S = Scatter(topo)
-    add_dihedral_terms(S, V, topo, normals, areas, lengths, 0.5 * lengths)
-    add_edge_length_terms(S, V, topo.edges, lengths, 0.5 * theta)
+    add_edge_terms_by_face(S, V, topo.faces, topo.face_edges, normals, areas, 0.5 * theta, 0.5 * lengths)
     return S.result()
 
 

@@ -194,3 +194,28 @@ def test_taylor_helper_detects_a_wrong_gradient(capsys, monkeypatch):
     r = taylor_test(m, H0=0.4, halvings=10)
     assert r.orders[-1] < 1.2 and r.slope < 1.7  # the first-order remainder exposes the 5 % error
     assert "fitted slope" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("make", [lambda: helfrich.irregular_torus(3, 1, 12, seed=2),
+                                  lambda: helfrich.irregular_icosphere(3, seed=4)])
+def test_edge_terms_by_face_equal_the_edge_stencil_form(make):
+    """The face-by-face regrouping of sum_E (a_E d|E| + b_E dtheta_E) gives the edge-stencil
+    sum to rounding, for random weights on a torus (edges of both signs of theta) and a sphere;
+    and the edge buffer of the scatter is never allocated by it."""
+    from helfrich.derivatives import add_edge_length_terms, add_edge_terms_by_face
+    from helfrich.geometry import edge_lengths, face_normals_and_areas
+
+    m = make()
+    V, t = m.vertices, m.topology
+    normals, areas = face_normals_and_areas(V, t.faces)
+    lengths = edge_lengths(V, t.edges)
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=t.n_edges), rng.normal(size=t.n_edges)
+    ref = Scatter(t)
+    add_edge_length_terms(ref, V, t.edges, lengths, a)
+    add_dihedral_terms(ref, V, t, normals, areas, lengths, b)
+    S = Scatter(t)
+    add_edge_terms_by_face(S, V, t.faces, t.face_edges, normals, areas, a, b)
+    g_ref, g = ref.result(), S.result()
+    np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-13 * np.abs(g_ref).max())
+    assert S._edge is None
