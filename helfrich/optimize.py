@@ -921,6 +921,7 @@ class Relaxation:
             done = self.second_order(it, stop[1] + restored)
             if done is None:  # stepped off a saddle: the run goes on, its end decides what is returned
                 self.returned_iteration = None
+                self.polished_from = None  # and redistributes on schedule again: it may travel far
             return done
         if stop:  # stalled: a closing neck is the likelier reason
             return self.check_neck() or stop
@@ -972,6 +973,8 @@ class Relaxation:
         with deferred_interrupts() as late:
             if status == "max_iterations":
                 message += self.restore_best()
+                if self.polished_from is not None:
+                    message += f"; polishing from the lowest state at the targets, iteration {self.polished_from}"
             self.save_checkpoint(it)
             result = self.result(status, message)
         if late and result.status != "interrupted":

@@ -573,7 +573,8 @@ def test_restore_best_returns_a_lower_state_only_if_it_is_as_stationary(gtol, re
 
 def test_a_returned_state_is_forgotten_when_the_run_steps_off_a_saddle(monkeypatch):
     """If the converged (possibly restored) state is a saddle and the run steps along its unstable
-    mode and goes on, the returned iteration no longer applies: the run's end decides anew."""
+    mode and goes on, the returned iteration no longer applies: the run's end decides anew; a
+    polish ends too (scheduled redistributions resume, and the next end may polish again)."""
     from helfrich.optimize import Relaxation, RelaxOptions
 
     opts = RelaxOptions.coerce(None, reduced_volume=0.95, stability=False)
@@ -588,7 +589,8 @@ def test_a_returned_state_is_forgotten_when_the_run_steps_off_a_saddle(monkeypat
     monkeypatch.setattr(rel, "stop_reason", lambda cg: ("converged", "test"))
     monkeypatch.setattr(rel, "restore_best", restore)
     monkeypatch.setattr(rel, "second_order", lambda it, message: None)  # an escape: the run goes on
-    assert rel.iterate(1) is None and rel.returned_iteration is None
+    rel.polished_from = 3
+    assert rel.iterate(1) is None and rel.returned_iteration is None and rel.polished_from is None
     monkeypatch.setattr(rel, "second_order", lambda it, message: ("converged", message))
     assert rel.iterate(2) == ("converged", "test") and rel.returned_iteration == 7
 
