@@ -111,7 +111,7 @@ def add_edge_terms_by_face(S: Scatter, V, F, face_edges, normals, areas, w_lengt
     The same sum as :func:`add_edge_length_terms` + :func:`add_dihedral_terms`, regrouped: each
     edge's terms split between its two faces. In face T, corner c faces the side e_c from
     corner p = c + 1 to q = c + 2. The dihedral part is gamma_c nu_T with
-    gamma_c = -w_dihedral |E_c| / (2 ``|T|``) at c, -(1 - t_c) gamma_c nu_T at p and -t_c gamma_c nu_T
+    gamma_c = -w_dihedral ``|E_c|`` / (2 ``|T|``) at c, -(1 - t_c) gamma_c nu_T at p and -t_c gamma_c nu_T
     at q, t_c = (x_c - x_p) . e_c / ``|e_c|^2`` (the same formula in T_L and in T_R, which
     traverses the edge backwards: there t_c is 1 - s). The length part is half of the edge's,
     +-w_length / 2 e_c / ``|e_c|`` at q and p. Every term is then a scalar times nu_T or a side,
