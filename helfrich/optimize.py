@@ -626,7 +626,8 @@ class Relaxation:
         """Tangential redistribution (and Delaunay flips where triangles degrade), on schedule or
         early when triangles collapse. Returns the energy before it, or None if it did not run."""
         o, X = self.options, self.mesh
-        scheduled = self.polished_from is None and it % o.redistribute_every == 0 if o.redistribute_every else False
+        # none on schedule while polishing; redistribute_every = 0 turns both off
+        scheduled = bool(o.redistribute_every) and self.polished_from is None and it % o.redistribute_every == 0
         due = o.redistribute_every and (scheduled or (
             it % QUALITY_EVERY == 0 and np.degrees(corner_angles(X.vertices, X.faces).min()) < 10.0))
         if not due:
