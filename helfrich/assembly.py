@@ -57,14 +57,17 @@ def lumped_mass(V: np.ndarray, topo, areas: np.ndarray | None = None) -> np.ndar
     return vertex_areas(V, topo.faces, areas)
 
 
-def stiffness_matrix(V: np.ndarray, topo, areas: np.ndarray | None = None) -> sp.csr_matrix:
+def stiffness_matrix(V: np.ndarray, topo, areas: np.ndarray | None = None, cot: np.ndarray | None = None
+                     ) -> sp.csr_matrix:
     """P1 stiffness (cotangent Laplacian) K_ij = int grad phi_i . grad phi_j, (n, n), PSD,
     K @ 1 = 0.
 
     Assembled edge by edge, as :func:`mass_matrix`: K_ij = -(cot of the two corners opposite
     the edge) / 2, and K_ii the sum over the faces at i of minus the face's two off-diagonal
-    entries of row i (the values and summation order of :func:`local_stiffness` blocks)."""
-    cot = corner_cotangents(V, topo.faces, areas)
+    entries of row i (the values and summation order of :func:`local_stiffness` blocks).
+    ``cot`` (m, 3): the corner cotangents, if already at hand."""
+    if cot is None:
+        cot = corner_cotangents(V, topo.faces, areas)
     c = -0.5 * cot  # (m, 3): the entry between the two corners other than k
     corners = topo.edge_corners
     flat = c.ravel()

@@ -22,11 +22,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import cross, rows
+from .geometry import cross, face_sides, rows
 
 __all__ = ["Scatter", "face_area_derivatives", "add_face_area_terms", "add_edge_length_terms", "add_dihedral_terms",
            "add_edge_terms_by_face",
-           "add_cotangent_terms", "add_volume_terms", "add_cross_terms", "mass_form_weights", "stiffness_form_weights"]
+           "add_cotangent_terms", "add_volume_terms", "add_cross_terms", "corner_values", "mass_form_weights",
+           "stiffness_form_weights"]
 
 
 class Scatter:
@@ -36,9 +37,17 @@ class Scatter:
     def __init__(self, topo):
         self.topo = topo
         # slot-major layouts: every update below touches contiguous (m, 3) or (ne, 3) blocks
-        self.corner = np.zeros((3, topo.n_faces, 3))  # [corner, face, xyz]
+        self._corner = None
         self._edge = None
         self.vertex = np.zeros((topo.n_vertices, 3))
+
+    @property
+    def corner(self) -> np.ndarray:
+        """(3, m, 3) [corner, face, xyz], allocated on first use (or set by the first
+        :func:`add_face_area_terms`, which then writes it without a zeroed array to add to)."""
+        if self._corner is None:
+            self._corner = np.zeros((3, self.topo.n_faces, 3))
+        return self._corner
 
     @property
     def edge(self) -> np.ndarray:
@@ -50,7 +59,7 @@ class Scatter:
 
     def result(self) -> np.ndarray:
         t = self.topo
-        out = self.vertex + t.corner_scatter @ self.corner.reshape(-1, 3)
+        out = self.vertex if self._corner is None else self.vertex + t.corner_scatter @ self._corner.reshape(-1, 3)
         if self._edge is not None:
             out += t.edge_stencil_scatter @ self._edge.reshape(-1, 3)
         return out
@@ -59,20 +68,31 @@ class Scatter:
 # --- derivative kernels: each adds sum_entity w * d(quantity)/dX to a Scatter -----------------
 
 
-def face_area_derivatives(V, F, normals) -> np.ndarray:
-    """``d|T|/dx_a`` for every corner a of every face: (3, m, 3), [a, T] = 1/2 nu_T x (x_c - x_b)."""
+def _sides(V, F, sides):
+    """The (3, m, 3) sides opposite the corners (:func:`helfrich.geometry.face_sides`), unless given."""
+    return face_sides(V, F) if sides is None else sides
+
+
+def face_area_derivatives(V, F, normals, sides=None) -> np.ndarray:
+    """``d|T|/dx_a`` for every corner a of every face: (3, m, 3), [a, T] = 1/2 nu_T x (x_c - x_b).
+
+    ``sides`` (3, m, 3): :attr:`helfrich.Mesh.sides`, if at hand (every kernel here takes it)."""
     D = np.empty((3, F.shape[0], 3))
-    x = [rows(V, F[:, k]) for k in range(3)]
+    e = _sides(V, F, sides)
     half_n = 0.5 * normals
     for a in range(3):
-        b, c = (a + 1) % 3, (a + 2) % 3
-        D[a] = cross(half_n, x[c] - x[b])
+        D[a] = cross(half_n, e[a])  # x_c - x_b is the side opposite a
     return D
 
 
 def add_face_area_terms(S: Scatter, D, w_face) -> None:
     """Add sum_T w_T ``d|T|/dX``, with D from :func:`face_area_derivatives`."""
-    S.corner += w_face[None, :, None] * D
+    w = w_face[:, None]
+    if S._corner is None:  # the first corner terms: one product, no zeroed (3, m, 3) array and no temporary
+        S._corner = np.multiply(w[None], D)
+        return
+    for a in range(3):  # per corner: (m, 3) temporaries, not one of (3, m, 3)
+        S.corner[a] += w * D[a]
 
 
 def add_edge_length_terms(S: Scatter, V, edges, lengths, w_edge) -> None:
@@ -105,7 +125,7 @@ def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> 
     S.edge[0] -= gk
 
 
-def add_edge_terms_by_face(S: Scatter, V, F, face_edges, normals, areas, w_length, w_dihedral) -> None:
+def add_edge_terms_by_face(S: Scatter, V, F, face_edges, normals, areas, w_length, w_dihedral, sides=None) -> None:
     """Add sum_E (w_length_E ``d|E|/dX`` + w_dihedral_E dtheta_E/dX) face by face, into the corners.
 
     The same sum as :func:`add_edge_length_terms` + :func:`add_dihedral_terms`, regrouped: each
@@ -117,8 +137,7 @@ def add_edge_terms_by_face(S: Scatter, V, F, face_edges, normals, areas, w_lengt
     +-w_length / 2 e_c / ``|e_c|`` at q and p. Every term is then a scalar times nu_T or a side,
     per face: no gathers of edge stencils and one scatter (with the face-area terms) instead of two.
     ``face_edges`` (m, 3), ``w_length`` and ``w_dihedral`` (ne,)."""
-    x = [rows(V, F[:, k]) for k in range(3)]
-    e = [x[2] - x[1], x[0] - x[2], x[1] - x[0]]  # e_c = x_{c+2} - x_{c+1}, the side opposite corner c
+    e = _sides(V, F, sides)  # e_c = x_{c+2} - x_{c+1}, the side opposite corner c
     fe = np.ascontiguousarray(face_edges.T)
     wl, wd = np.take(w_length, fe), np.take(w_dihedral, fe)  # (3, m): the edge opposite each corner
     L2 = [np.einsum("ij,ij->i", ec, ec) for ec in e]
@@ -136,20 +155,21 @@ def add_edge_terms_by_face(S: Scatter, V, F, face_edges, normals, areas, w_lengt
         S.corner[r] -= beta[a][:, None] * e[a]
 
 
-def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner) -> np.ndarray:
+def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner, sides=None) -> np.ndarray:
     """Add sum_{T,k} w_Tk dcot_Tk/dX except its ``d|T|`` part, which is returned as face
     weights (m,) for :func:`add_face_area_terms`; ``w_corner`` (m, 3)."""
-    x = [rows(V, F[:, k]) for k in range(3)]
+    e = _sides(V, F, sides)
     inv_2A = 1.0 / (2.0 * areas)
     # d cot_k = [d(u.w) - 2 cot_k dA] / (2A)
     w_area = -2.0 * np.einsum("ij,ij->i", w_corner, cot) * inv_2A
     for k in range(3):
         a, b = (k + 1) % 3, (k + 2) % 3
-        u, w = x[a] - x[k], x[b] - x[k]
+        # the sides leaving corner k: u = x_a - x_k = e_b, w = x_b - x_k = -e_a
+        u, mw = e[b], e[a]
         s = (w_corner[:, k] * inv_2A)[:, None]
-        S.corner[a] += s * w
+        S.corner[a] -= s * mw
         S.corner[b] += s * u
-        S.corner[k] -= s * (u + w)
+        S.corner[k] -= s * (u - mw)
     return w_area
 
 
@@ -165,27 +185,43 @@ def add_volume_terms(S: Scatter, V, F, w: float) -> None:
 # --- bilinear forms of the matrix derivatives ---------------------------------------------------
 
 
-def mass_form_weights(F, pairs) -> np.ndarray:
-    """Face weights w_T with sum_pairs c u^T dM v = sum_T w_T ``d|T|``; pairs of (c, u, v)."""
-    w = np.zeros(F.shape[0])
+def corner_values(topo, u: np.ndarray) -> np.ndarray:
+    """A vertex field u (n,) or (n, d) at every face corner: (3, m) or (3, m, d), corner-major
+    (one gather, shared by the bilinear forms below)."""
+    return np.take(u, topo.corner_vertices, axis=0)
+
+
+def mass_form_weights(pairs) -> np.ndarray:
+    """Face weights w_T with sum_pairs c u^T dM v = sum_T w_T ``d|T|``; pairs of (c, u, v) with
+    u, v the fields' :func:`corner_values` (3, m)."""
+    w = None
     for c, u, v in pairs:
-        uf, vf = u[F], v[F]
-        w += c * (uf.sum(1) * vf.sum(1) + np.einsum("ij,ij->i", uf, vf)) / 12.0
+        dot = u[0] * v[0]
+        dot += u[2] * v[2]  # the order of numpy's einsum over three terms: the same digits as before
+        dot += u[1] * v[1]
+        term = (u[0] + u[1] + u[2]) * (v[0] + v[1] + v[2])
+        term += dot
+        term *= c
+        term /= 12.0
+        if w is None:
+            w = term
+        else:
+            w += term
     return w
 
 
-def stiffness_form_weights(F, pairs) -> np.ndarray:
+def stiffness_form_weights(pairs, m: int) -> np.ndarray:
     """Corner weights (m, 3) with sum_pairs c u^T dK v = sum_{T,k} w_Tk dcot_Tk.
 
-    u, v may be (n,) or (n, d) (then the form is summed over components)."""
-    w = np.zeros(F.shape)
+    u, v: :func:`corner_values` (3, m) or (3, m, d) (then the form is summed over components)."""
+    w = np.zeros((3, m))
     for c, u, v in pairs:
         for k in range(3):
-            a, b = F[:, (k + 1) % 3], F[:, (k + 2) % 3]
+            a, b = (k + 1) % 3, (k + 2) % 3
             du, dv = u[a] - u[b], v[a] - v[b]
             prod = du * dv if du.ndim == 1 else np.einsum("ij,ij->i", du, dv)
-            w[:, k] += 0.5 * c * prod
-    return w
+            w[k] += 0.5 * c * prod
+    return np.ascontiguousarray(w.T)  # (m, 3) C-ordered: einsum over it sums in the usual order
 
 
 def add_cross_terms(S: Scatter, V, F, Q) -> None:

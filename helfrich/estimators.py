@@ -45,13 +45,14 @@ from .derivatives import (
     add_cross_terms,
     add_edge_terms_by_face,
     add_face_area_terms,
+    corner_values,
     mass_form_weights,
     stiffness_form_weights,
 )
 from .geometry import (
     corner_cotangents,
     dihedral_angles,
-    edge_lengths,
+    edge_vectors_from_sides,
     face_normals_and_areas,
     vertex_areas,
     vertex_normal_sums,
@@ -100,6 +101,8 @@ class CurvatureState:
         Factorization of the state matrix, reused by the adjoint.
     vertex_normals, vertex_normal_sums : (n, 3) or None
         Unit and unnormalized area-weighted vertex normals (cotan only).
+    cot : (m, 3) or None
+        Corner cotangents (where K is assembled; the gradient reuses them).
     """
 
     estimator: "Estimator"
@@ -118,6 +121,7 @@ class CurvatureState:
     solver: SPDSolver | None = None
     vertex_normals: np.ndarray | None = None
     vertex_normal_sums: np.ndarray | None = None
+    cot: np.ndarray | None = None
 
     @property
     def total_mean_curvature(self) -> float:
@@ -163,10 +167,11 @@ class Estimator(Protocol):
 def _geometry(estimator, mesh) -> CurvatureState:
     """The quantities every estimator shares: normals, areas, dihedral angles, b."""
     V, topo = mesh.vertices, mesh.topology
-    F = topo.faces
-    normals, areas = face_normals_and_areas(V, F)
-    theta = dihedral_angles(V, topo, normals)
-    lengths = edge_lengths(V, topo.edges)
+    F, sides = topo.faces, mesh.sides
+    normals, areas = face_normals_and_areas(V, F, sides)
+    e = edge_vectors_from_sides(sides, topo)
+    lengths = np.sqrt(np.einsum("ij,ij->i", e, e))
+    theta = dihedral_angles(V, topo, normals, e, lengths)
     b = jump_rhs(theta, lengths, topo.edges, topo.n_vertices)
     return CurvatureState(estimator, None, b, theta, lengths, areas, normals, vertex_areas(V, F, areas))
 
@@ -186,7 +191,7 @@ def _jump_terms(mesh, st: CurvatureState, S: Scatter, D, w_face, sigma) -> np.nd
     E = topo.edges
     s_edge = 0.25 * (np.take(sigma, E[:, 0]) + np.take(sigma, E[:, 1]))
     add_edge_terms_by_face(S, V, topo.faces, topo.face_edges, st.normals, st.areas, s_edge * st.theta,
-                           s_edge * st.lengths)
+                           s_edge * st.lengths, sides=mesh.sides)
     return S.result()
 
 
@@ -206,10 +211,9 @@ class Lumped:
         return _vertex_area_bending(st, kappa_b, H0)
 
     def bending_gradient(self, mesh, st, kappa_b, H0, D):
-        F = mesh.faces
         sigma = 4.0 * kappa_b * (st.kappa - H0)
-        beta = 2.0 * kappa_b * (H0**2 - st.kappa**2)  # weight of dA_i
-        w_face = beta[F].sum(1) / 3.0
+        beta = corner_values(mesh.topology, 2.0 * kappa_b * (H0**2 - st.kappa**2))  # weight of dA_i
+        w_face = (beta[0] + beta[1] + beta[2]) / 3.0
         return _jump_terms(mesh, st, Scatter(mesh.topology), D, w_face, sigma), Adjoint(sigma)
 
     def __repr__(self):
@@ -235,7 +239,9 @@ class Consistent:
     def bending_gradient(self, mesh, st, kappa_b, H0, D):
         km = st.kappa - H0
         sigma = 4.0 * kappa_b * km
-        w_face = mass_form_weights(mesh.faces, [(2.0 * kappa_b, km, km), (-1.0, sigma, st.kappa)])
+        c = corner_values(mesh.topology, np.stack([km, sigma, st.kappa], axis=1))  # (3, m, 3)
+        kmc, sc, kc = c[..., 0], c[..., 1], c[..., 2]
+        w_face = mass_form_weights([(2.0 * kappa_b, kmc, kmc), (-1.0, sc, kc)])
         return _jump_terms(mesh, st, Scatter(mesh.topology), D, w_face, sigma), Adjoint(sigma)
 
     def __repr__(self):
@@ -256,7 +262,8 @@ class Regularized:
         st = _geometry(self, mesh)
         st.smoothing = self.smoothing
         st.M = mass_matrix(V, topo, st.areas)
-        st.K = stiffness_matrix(V, topo, st.areas)
+        st.cot = corner_cotangents(V, topo.faces, st.areas, mesh.sides)
+        st.K = stiffness_matrix(V, topo, st.areas, cot=st.cot)
         st.alpha = smoothing_length2(st.total_area, topo.n_faces, self.smoothing)
         # M and K share the topology's pattern: add their value arrays, no sparse addition
         A = sp.csr_matrix((st.M.data + st.alpha * st.K.data, st.M.indices, st.M.indptr), shape=st.M.shape)
@@ -282,11 +289,13 @@ class Regularized:
         # measured slower)
         sigma2 = st.solver.solve(8.0 * kappa_b * a * Kk2)
         sigma = st.solver.solve(M @ (4.0 * kappa_b * (k1 - H0) + sigma2), x0=4.0 * kappa_b * (k2 - H0) + sigma2)
-        km = k1 - H0
-        w_face = mass_form_weights(F, [(2.0 * kappa_b, km, km), (-1.0, sigma, k1), (1.0, sigma2, k1), (-1.0, sigma2, k2)])
-        w_corner = stiffness_form_weights(F, [(4.0 * kappa_b * a, k2, k2), (-a, sigma, k1), (-a, sigma2, k2)])
-        cot = corner_cotangents(V, F, st.areas)
-        w_face = w_face + add_cotangent_terms(S, V, F, st.areas, cot, w_corner)
+        # the four fields at the face corners in one gather of (n, 4) rows
+        c = corner_values(mesh.topology, np.stack([k1, k2, sigma, sigma2], axis=1))
+        c1, c2, cs, cs2 = c[..., 0], c[..., 1], c[..., 2], c[..., 3]
+        cm = c1 - H0
+        w_face = mass_form_weights([(2.0 * kappa_b, cm, cm), (-1.0, cs, c1), (1.0, cs2, c1), (-1.0, cs2, c2)])
+        w_corner = stiffness_form_weights([(4.0 * kappa_b * a, c2, c2), (-a, cs, c1), (-a, cs2, c2)], F.shape[0])
+        w_face = w_face + add_cotangent_terms(S, V, F, st.areas, st.cot, w_corner, sides=mesh.sides)
         # alpha = c |S| / sqrt(4 pi m): d alpha = alpha / |S| d|S|
         c_alpha = 4.0 * kappa_b * (k2 @ Kk2) - sigma @ (K @ k1) - sigma2 @ Kk2
         w_face = w_face + c_alpha * a / st.total_area
@@ -304,7 +313,8 @@ class Cotan:
     def state(self, mesh, solver: str = "auto") -> CurvatureState:
         V, topo = mesh.vertices, mesh.topology
         st = _geometry(self, mesh)
-        st.K = stiffness_matrix(V, topo, st.areas)
+        st.cot = corner_cotangents(V, topo.faces, st.areas, mesh.sides)
+        st.K = stiffness_matrix(V, topo, st.areas, cot=st.cot)
         N = vertex_normal_sums(V, topo.faces)
         st.vertex_normal_sums, st.vertex_normals = N, N / np.linalg.norm(N, axis=1)[:, None]
         st.kappa = np.einsum("ij,ij->i", st.K @ V, st.vertex_normals) / (2.0 * st.vertex_areas)
@@ -322,8 +332,9 @@ class Cotan:
         S = Scatter(mesh.topology)
         p = w[:, None] * nv
         S.vertex += K @ p  # sum_i p_i . (K dX)_i
-        cot = corner_cotangents(V, F, st.areas)
-        w_area = add_cotangent_terms(S, V, F, st.areas, cot, stiffness_form_weights(F, [(1.0, p, V)]))
+        tp = mesh.topology
+        w_corner = stiffness_form_weights([(1.0, corner_values(tp, p), corner_values(tp, V))], F.shape[0])
+        w_area = add_cotangent_terms(S, V, F, st.areas, st.cot, w_corner, sides=mesh.sides)
         # n_i = N_i / |N_i|, N_i = sum_T c_T: dn_i = (I - n n^T) dN_i / |N_i|
         Nn = np.linalg.norm(st.vertex_normal_sums, axis=1)
         q = w[:, None] * (KX - np.einsum("ij,ij->i", nv, KX)[:, None] * nv) / Nn[:, None]

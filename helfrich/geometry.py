@@ -9,10 +9,12 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "face_sides",
     "face_normals_and_areas",
     "face_areas",
     "face_normals",
     "edge_vectors",
+    "edge_vectors_from_sides",
     "edge_lengths",
     "dihedral_angles",
     "corner_cotangents",
@@ -44,14 +46,35 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _cross_sides(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+def face_sides(V: np.ndarray, F: np.ndarray, corner_vertices: np.ndarray | None = None) -> np.ndarray:
+    """The side opposite each corner, (3, m, 3) corner-major: ``[k, T] = x_{k+2} - x_{k+1}``
+    (corners counted cyclically), so the three sides run counter-clockwise and side k of face T
+    is its local edge k. :attr:`helfrich.Mesh.sides` keeps this array for a mesh, so that the
+    geometry kernels below (``sides=``) share one gather of the corner positions instead of
+    each gathering them again (0.13 s per gather at 1.3M faces). ``corner_vertices``: ``F.T`` as a
+    C-contiguous (3, m) array, if at hand (:attr:`helfrich.mesh.Topology.corner_vertices`)."""
+    FT = np.ascontiguousarray(F.T) if corner_vertices is None else corner_vertices
+    x = np.take(V, FT.ravel(), axis=0).reshape(3, F.shape[0], 3)
+    out = np.empty_like(x)
+    for k in range(3):
+        np.subtract(x[(k + 2) % 3], x[(k + 1) % 3], out=out[k])
+    return out
+
+
+def _cross_sides(V: np.ndarray, F: np.ndarray, sides: np.ndarray | None = None) -> np.ndarray:
+    if sides is not None:
+        # (x1 - x0) x (x2 - x0) = e_2 x (-e_1) = e_1 x e_2: the same products and differences,
+        # so the same digits as the gathered form
+        return cross(sides[1], sides[2])
     x0 = rows(V, F[:, 0])
     return cross(rows(V, F[:, 1]) - x0, rows(V, F[:, 2]) - x0)
 
 
-def face_normals_and_areas(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Outward unit normals (m, 3) and areas (m,) of the faces."""
-    c = _cross_sides(V, F)
+def face_normals_and_areas(V: np.ndarray, F: np.ndarray, sides: np.ndarray | None = None
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals (m, 3) and areas (m,) of the faces; ``sides`` from :func:`face_sides`
+    if already at hand."""
+    c = _cross_sides(V, F, sides)
     two_area = np.sqrt(np.einsum("ij,ij->i", c, c))
     return c / two_area[:, None], 0.5 * two_area
 
@@ -72,34 +95,49 @@ def edge_vectors(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return rows(V, edges[:, 1]) - rows(V, edges[:, 0])
 
 
+def edge_vectors_from_sides(sides: np.ndarray, topo) -> np.ndarray:
+    """:func:`edge_vectors` of ``topo.edges`` from the faces' :func:`face_sides` (3, m, 3): each
+    edge is its left face's side, the same difference of the same coordinates."""
+    return rows(sides.reshape(-1, 3), topo.edge_sides)
+
+
 def edge_lengths(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
     """``|E|`` for every edge: (ne,)."""
     d = edge_vectors(V, edges)
     return np.sqrt(np.einsum("ij,ij->i", d, d))
 
 
-def dihedral_angles(V: np.ndarray, topo, normals: np.ndarray | None = None) -> np.ndarray:
+def dihedral_angles(V: np.ndarray, topo, normals: np.ndarray | None = None, edges: np.ndarray | None = None,
+                    lengths: np.ndarray | None = None) -> np.ndarray:
     """Signed dihedral angle theta_E in (-pi, pi) of every edge: (ne,).
 
     ``theta_E = atan2((nu_L x nu_R) . tau_E, nu_L . nu_R)`` with ``tau_E`` the unit edge
     vector oriented as in the left face. Positive on convex edges, zero on flat ones; the
     atan2 form keeps full accuracy near flat (where arccos of a dot product does not).
+    ``normals`` (m, 3), the edge vectors ``edges`` (ne, 3) (:func:`edge_vectors`) and their
+    ``lengths`` (ne,), if already at hand.
     """
     if normals is None:
         normals = face_normals(V, topo.faces)
     nl = rows(normals, topo.edge_faces[:, 0])
     nr = rows(normals, topo.edge_faces[:, 1])
-    e = edge_vectors(V, topo.edges)
-    tau = e / np.sqrt(np.einsum("ij,ij->i", e, e))[:, None]
+    e = edge_vectors(V, topo.edges) if edges is None else edges
+    tau = e / (np.sqrt(np.einsum("ij,ij->i", e, e)) if lengths is None else lengths)[:, None]
     return np.arctan2(np.einsum("ij,ij->i", cross(nl, nr), tau), np.einsum("ij,ij->i", nl, nr))
 
 
-def corner_cotangents(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = None) -> np.ndarray:
-    """cot of the interior angle at every corner: (m, 3), corner k of face f."""
-    x0, x1, x2 = rows(V, F[:, 0]), rows(V, F[:, 1]), rows(V, F[:, 2])
+def corner_cotangents(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = None,
+                      sides: np.ndarray | None = None) -> np.ndarray:
+    """cot of the interior angle at every corner: (m, 3), corner k of face f; ``sides`` from
+    :func:`face_sides` if already at hand."""
     if areas is None:
-        areas = face_areas(V, F)
+        areas = face_areas(V, F) if sides is None else face_normals_and_areas(V, F, sides)[1]
     two_area = 2.0 * areas
+    if sides is not None:
+        # at corner k the sides leaving it are e_{k+2} and -e_{k+1}
+        dots = np.stack([np.einsum("ij,ij->i", sides[(k + 2) % 3], sides[(k + 1) % 3]) for k in range(3)], axis=1)
+        return dots / -two_area[:, None]
+    x0, x1, x2 = rows(V, F[:, 0]), rows(V, F[:, 1]), rows(V, F[:, 2])
     dots = np.stack(
         [
             np.einsum("ij,ij->i", x1 - x0, x2 - x0),

@@ -62,7 +62,8 @@ def total_mean_curvature_gradient(mesh, state: CurvatureState | None = None) -> 
     else:
         normals, areas, theta, lengths = state.normals, state.areas, state.theta, state.lengths
     S = Scatter(topo)
-    add_edge_terms_by_face(S, V, topo.faces, topo.face_edges, normals, areas, 0.5 * theta, 0.5 * lengths)
+    add_edge_terms_by_face(S, V, topo.faces, topo.face_edges, normals, areas, 0.5 * theta, 0.5 * lengths,
+                           sides=mesh.sides)
     return S.result()
 
 
@@ -163,7 +164,7 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
     st = state if state is not None else curvature_state(mesh, method, smoothing, solver)
     terms = energy(mesh, kappa_b, H0, area, volume, c_A, c_V, state=st, ade_modulus=kbar,
                    reduced_area_difference0=da0)
-    D = face_area_derivatives(mesh.vertices, mesh.faces, st.normals)
+    D = face_area_derivatives(mesh.vertices, mesh.faces, st.normals, sides=mesh.sides)
     gW, adjoint = st.estimator.bending_gradient(mesh, st, kappa_b, H0, D)
     gA = area_gradient(mesh, D)
     gV = volume_gradient(mesh, st.normals, st.areas)

@@ -24,7 +24,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from .errors import MeshError, MeshOrientationWarning
-from .geometry import (enclosed_volume, face_areas, reduced_area_difference, reduced_volume,
+from .geometry import (enclosed_volume, face_areas, face_sides, reduced_area_difference, reduced_volume,
                        signed_volume_per_face, total_mean_curvature)
 
 __all__ = ["Mesh", "Topology", "SparsityPattern"]
@@ -228,6 +228,19 @@ class Topology:
         out = np.empty(2 * self.n_edges, dtype=np.int64)
         out[2 * fe + ~left] = np.arange(fe.size)
         return out.reshape(-1, 2)
+
+    @cached_property
+    def corner_vertices(self) -> np.ndarray:
+        """(3, m) int64, C-contiguous: ``faces.T``, the vertex at corner k of every face (corner-
+        major, so gathers of per-vertex values per corner read one contiguous index row)."""
+        return np.ascontiguousarray(self.faces.T)
+
+    @cached_property
+    def edge_sides(self) -> np.ndarray:
+        """(ne,) int64: every edge's place k m + f among the corner-major (3, m) side arrays
+        (:func:`helfrich.geometry.face_sides`), f its left face and k the corner opposite it."""
+        c = self.edge_corners[:, 0]
+        return (c % 3) * self.n_faces + c // 3
 
     @cached_property
     def twin(self) -> np.ndarray:
@@ -590,6 +603,16 @@ class Mesh:
     @property
     def n_faces(self) -> int:
         return self._topology.n_faces
+
+    @cached_property
+    def sides(self) -> np.ndarray:
+        """(3, m, 3) float64, read-only: the side opposite each corner, ``x_{k+2} - x_{k+1}``
+        (:func:`helfrich.geometry.face_sides`). Computed on first use and kept with the mesh
+        (72 bytes per face), so that the curvature state and the gradient kernels gather the
+        corner positions once."""
+        s = face_sides(self._vertices, self.faces, self._topology.corner_vertices)
+        s.flags.writeable = False
+        return s
 
     def fingerprint(self) -> str:
         """SHA-256 (hex) of the vertex coordinates and faces: equal for equal meshes, different

@@ -128,3 +128,51 @@ def test_reduced_area_difference_is_scale_free_and_one_on_a_sphere():
     # an ellipsoid's Delta a exceeds 1 (Minkowski's inequality M^2 >= 4 pi A for convex bodies)
     assert helfrich.ellipsoid(1, 1, 2, resolution=4).reduced_area_difference > 1.02
     assert reduced_area_difference(5.0, total_mean_curvature_for(5.0, 1.23)) == pytest.approx(1.23, rel=1e-15)
+
+
+def _irregular_ellipsoid():
+    m = helfrich.irregular_icosphere(3, seed=2)
+    return m.with_vertices(m.vertices * [1.3, 0.8, 1.0] + [0.2, -0.1, 3.0])
+
+
+def test_face_sides_are_the_sides_opposite_the_corners():
+    m = _irregular_ellipsoid()
+    V, F = m.vertices, m.faces
+    S = m.sides
+    assert S.shape == (3, m.n_faces, 3) and not S.flags.writeable
+    for k in range(3):
+        np.testing.assert_array_equal(S[k], V[F[:, (k + 2) % 3]] - V[F[:, (k + 1) % 3]])
+    np.testing.assert_array_equal(helfrich.geometry.face_sides(V, F), S)
+    # a new position array gets its own sides, not the old mesh's
+    moved = m.with_vertices(V * 2.0)
+    np.testing.assert_array_equal(moved.sides, 2.0 * S)
+
+
+def test_kernels_give_the_same_digits_from_the_shared_sides():
+    # the shared-gather forms reorder no arithmetic: every value is bit-for-bit the gathered one
+    from helfrich.geometry import edge_vectors, edge_vectors_from_sides
+
+    m = _irregular_ellipsoid()
+    V, F, t, S = m.vertices, m.faces, m.topology, m.sides
+    n0, a0 = face_normals_and_areas(V, F)
+    n1, a1 = face_normals_and_areas(V, F, S)
+    np.testing.assert_array_equal(n0, n1)
+    np.testing.assert_array_equal(a0, a1)
+    np.testing.assert_array_equal(corner_cotangents(V, F, a0), corner_cotangents(V, F, a0, S))
+    np.testing.assert_array_equal(corner_cotangents(V, F), corner_cotangents(V, F, sides=S))
+    e = edge_vectors_from_sides(S, t)
+    np.testing.assert_array_equal(e, edge_vectors(V, t.edges))
+    L = np.sqrt(np.einsum("ij,ij->i", e, e))
+    np.testing.assert_array_equal(L, edge_lengths(V, t.edges))
+    np.testing.assert_array_equal(dihedral_angles(V, t, n0, e, L), dihedral_angles(V, t))
+
+
+def test_corner_vertices_and_edge_sides_index_the_left_face():
+    m = _irregular_ellipsoid()
+    t = m.topology
+    np.testing.assert_array_equal(t.corner_vertices, m.faces.T)
+    assert t.corner_vertices.flags.c_contiguous
+    k, f = np.divmod(t.edge_sides, t.n_faces)
+    np.testing.assert_array_equal(f, t.edge_faces[:, 0])
+    np.testing.assert_array_equal(t.faces[f, (k + 1) % 3], t.edges[:, 0])
+    np.testing.assert_array_equal(t.faces[f, (k + 2) % 3], t.edges[:, 1])
