@@ -98,7 +98,7 @@ def _constraint_values(mesh, X, n: int, normals=None, areas=None) -> np.ndarray:
 
 def _constraint_gradients(m, n: int, normals, areas) -> np.ndarray:
     """The constraints' gradients as columns (3 n_vertices, n), from the faces' normals and areas."""
-    D = face_area_derivatives(m.vertices, m.faces, normals)
+    D = face_area_derivatives(np.ascontiguousarray(normals.T), m.sides)
     G = [area_gradient(m, D).ravel(), volume_gradient(m, normals, areas).ravel()]
     if n == 3:
         G.append(total_mean_curvature_gradient(m).ravel())

@@ -3,7 +3,13 @@
 Every estimator's shape gradient (:mod:`helfrich.estimators`) is assembled from these
 blocks; the derivation is written out in ``docs/gradient.md`` and the names follow it.
 All kernels are vectorized and add into one :class:`Scatter`, which scatters to the
-vertices with two sparse products.
+vertices with sparse products.
+
+Per-face and per-corner vectors are component-major: (3, m) for one vector per face (``[d, T]``)
+and (3, 3, m) for one per corner (``[d, k, T]``), the layout of :attr:`helfrich.Mesh.sides`.
+Every product then runs on contiguous rows instead of the strided columns of (m, 3) arrays
+(2-3x faster per operation, measured at 20k and 1.3M faces). ``normals_t`` are the faces' unit
+normals in this layout (:func:`helfrich.geometry.face_normals_and_areas_t`).
 
 * ``d|T|``:  dA_T/dx_a = 1/2 nu_T x (x_c - x_b)               (a, b, c cyclic)
 * ``d|E|``:  ``d|E|/dx_j`` = -``d|E|/dx_i`` = e / ``|e|``
@@ -22,12 +28,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import cross, face_sides, rows
+from .geometry import cross, cross_t, dot_t, rows
 
 __all__ = ["Scatter", "face_area_derivatives", "add_face_area_terms", "add_edge_length_terms", "add_dihedral_terms",
            "add_edge_terms_by_face",
            "add_cotangent_terms", "add_volume_terms", "add_cross_terms", "corner_values", "mass_form_weights",
-           "stiffness_form_weights"]
+           "stiffness_form_weights", "scatter_corners", "scatter_faces"]
 
 
 class Scatter:
@@ -43,10 +49,10 @@ class Scatter:
 
     @property
     def corner(self) -> np.ndarray:
-        """(3, m, 3) [corner, face, xyz], allocated on first use (or set by the first
+        """(3, 3, m) [xyz, corner, face], allocated on first use (or set by the first
         :func:`add_face_area_terms`, which then writes it without a zeroed array to add to)."""
         if self._corner is None:
-            self._corner = np.zeros((3, self.topo.n_faces, 3))
+            self._corner = np.zeros((3, 3, self.topo.n_faces))
         return self._corner
 
     @property
@@ -59,40 +65,49 @@ class Scatter:
 
     def result(self) -> np.ndarray:
         t = self.topo
-        out = self.vertex if self._corner is None else self.vertex + t.corner_scatter @ self._corner.reshape(-1, 3)
+        out = self.vertex if self._corner is None else self.vertex + scatter_corners(t, self._corner)
         if self._edge is not None:
             out += t.edge_stencil_scatter @ self._edge.reshape(-1, 3)
         return out
 
 
+def scatter_corners(topo, C: np.ndarray) -> np.ndarray:
+    """Sum per-corner vectors C (3, 3, m) at the vertices: (n, 3), one sparse product per
+    component (each sums its row's corners in the same order as one product with 3 columns)."""
+    out = np.empty((topo.n_vertices, 3))
+    for d in range(3):
+        out[:, d] = topo.corner_scatter @ C[d].ravel()
+    return out
+
+
+def scatter_faces(topo, P: np.ndarray) -> np.ndarray:
+    """Add a per-face vector P (3, m) to each of the face's three vertices: (n, 3)."""
+    out = np.empty((topo.n_vertices, 3))
+    for d in range(3):
+        out[:, d] = topo.vertex_faces_matrix @ P[d]
+    return out
+
+
 # --- derivative kernels: each adds sum_entity w * d(quantity)/dX to a Scatter -----------------
 
 
-def _sides(V, F, sides):
-    """The (3, m, 3) sides opposite the corners (:func:`helfrich.geometry.face_sides`), unless given."""
-    return face_sides(V, F) if sides is None else sides
-
-
-def face_area_derivatives(V, F, normals, sides=None) -> np.ndarray:
-    """``d|T|/dx_a`` for every corner a of every face: (3, m, 3), [a, T] = 1/2 nu_T x (x_c - x_b).
-
-    ``sides`` (3, m, 3): :attr:`helfrich.Mesh.sides`, if at hand (every kernel here takes it)."""
-    D = np.empty((3, F.shape[0], 3))
-    e = _sides(V, F, sides)
-    half_n = 0.5 * normals
+def face_area_derivatives(normals_t: np.ndarray, sides: np.ndarray) -> np.ndarray:
+    """``d|T|/dx_a`` for every corner a of every face, (3, 3, m): ``[:, a, T] = 1/2 nu_T x
+    (x_c - x_b)``, from the unit normals (3, m) and :attr:`helfrich.Mesh.sides` (3, 3, m)."""
+    D = np.empty(sides.shape)
+    half_n = 0.5 * normals_t
     for a in range(3):
-        D[a] = cross(half_n, e[a])  # x_c - x_b is the side opposite a
+        D[:, a] = cross_t(half_n, sides[:, a])  # x_c - x_b is the side opposite a
     return D
 
 
 def add_face_area_terms(S: Scatter, D, w_face) -> None:
-    """Add sum_T w_T ``d|T|/dX``, with D from :func:`face_area_derivatives`."""
-    w = w_face[:, None]
-    if S._corner is None:  # the first corner terms: one product, no zeroed (3, m, 3) array and no temporary
-        S._corner = np.multiply(w[None], D)
+    """Add sum_T w_T ``d|T|/dX``, with D (3, 3, m) from :func:`face_area_derivatives`."""
+    if S._corner is None:  # the first corner terms: one product, no zeroed array and no temporary
+        S._corner = np.multiply(w_face, D)
         return
-    for a in range(3):  # per corner: (m, 3) temporaries, not one of (3, m, 3)
-        S.corner[a] += w * D[a]
+    for a in range(3):  # per corner: (3, m) temporaries
+        S.corner[:, a] += w_face * D[:, a]
 
 
 def add_edge_length_terms(S: Scatter, V, edges, lengths, w_edge) -> None:
@@ -125,7 +140,7 @@ def add_dihedral_terms(S: Scatter, V, topo, normals, areas, lengths, w_edge) -> 
     S.edge[0] -= gk
 
 
-def add_edge_terms_by_face(S: Scatter, V, F, face_edges, normals, areas, w_length, w_dihedral, sides=None) -> None:
+def add_edge_terms_by_face(S: Scatter, normals_t, areas, sides, face_edges_t, w_length, w_dihedral) -> None:
     """Add sum_E (w_length_E ``d|E|/dX`` + w_dihedral_E dtheta_E/dX) face by face, into the corners.
 
     The same sum as :func:`add_edge_length_terms` + :func:`add_dihedral_terms`, regrouped: each
@@ -136,50 +151,52 @@ def add_edge_terms_by_face(S: Scatter, V, F, face_edges, normals, areas, w_lengt
     traverses the edge backwards: there t_c is 1 - s). The length part is half of the edge's,
     +-w_length / 2 e_c / ``|e_c|`` at q and p. Every term is then a scalar times nu_T or a side,
     per face: no gathers of edge stencils and one scatter (with the face-area terms) instead of two.
-    ``face_edges`` (m, 3), ``w_length`` and ``w_dihedral`` (ne,)."""
-    e = _sides(V, F, sides)  # e_c = x_{c+2} - x_{c+1}, the side opposite corner c
-    fe = np.ascontiguousarray(face_edges.T)
-    wl, wd = np.take(w_length, fe), np.take(w_dihedral, fe)  # (3, m): the edge opposite each corner
-    L2 = [np.einsum("ij,ij->i", ec, ec) for ec in e]
+    ``normals_t`` (3, m), ``sides`` (3, 3, m), ``face_edges_t`` (3, m)
+    (:attr:`helfrich.mesh.Topology.face_edges_t`), ``w_length`` and ``w_dihedral`` (ne,)."""
+    e = [sides[:, c] for c in range(3)]  # e_c = x_{c+2} - x_{c+1}, the side opposite corner c: (3, m)
+    wl, wd = np.take(w_length, face_edges_t), np.take(w_dihedral, face_edges_t)  # (3, m): the edge opposite each corner
+    L2 = [dot_t(ec, ec) for ec in e]
     L = [np.sqrt(l2) for l2 in L2]
     inv_2A = 0.5 / areas
     gamma = [-wd[c] * L[c] * inv_2A for c in range(3)]
     # x_c - x_p = -e_{c-1}
-    t = [-np.einsum("ij,ij->i", e[c - 1], e[c]) / L2[c] for c in range(3)]
+    t = [-dot_t(e[c - 1], e[c]) / L2[c] for c in range(3)]
     beta = [0.5 * wl[c] / L[c] for c in range(3)]
+    C = S.corner
     for r in range(3):
         a, b = (r - 1) % 3, (r + 1) % 3  # r is p of the side opposite a, q of the side opposite b
         g = gamma[r] - (1.0 - t[a]) * gamma[a] - t[b] * gamma[b]
-        S.corner[r] += g[:, None] * normals
-        S.corner[r] += beta[b][:, None] * e[b]
-        S.corner[r] -= beta[a][:, None] * e[a]
+        C[:, r] += g * normals_t
+        C[:, r] += beta[b] * e[b]
+        C[:, r] -= beta[a] * e[a]
 
 
-def add_cotangent_terms(S: Scatter, V, F, areas, cot, w_corner, sides=None) -> np.ndarray:
+def add_cotangent_terms(S: Scatter, areas, cot, w_corner, sides) -> np.ndarray:
     """Add sum_{T,k} w_Tk dcot_Tk/dX except its ``d|T|`` part, which is returned as face
-    weights (m,) for :func:`add_face_area_terms`; ``w_corner`` (m, 3)."""
-    e = _sides(V, F, sides)
+    weights (m,) for :func:`add_face_area_terms`; ``w_corner`` and ``cot`` (m, 3), ``sides``
+    (3, 3, m)."""
     inv_2A = 1.0 / (2.0 * areas)
     # d cot_k = [d(u.w) - 2 cot_k dA] / (2A)
     w_area = -2.0 * np.einsum("ij,ij->i", w_corner, cot) * inv_2A
+    C = S.corner
     for k in range(3):
         a, b = (k + 1) % 3, (k + 2) % 3
         # the sides leaving corner k: u = x_a - x_k = e_b, w = x_b - x_k = -e_a
-        u, mw = e[b], e[a]
-        s = (w_corner[:, k] * inv_2A)[:, None]
-        S.corner[a] -= s * mw
-        S.corner[b] += s * u
-        S.corner[k] -= s * (u - mw)
+        u, mw = sides[:, b], sides[:, a]
+        s = w_corner[:, k] * inv_2A
+        C[:, a] -= s * mw
+        C[:, b] += s * u
+        C[:, k] -= s * (u - mw)
     return w_area
 
 
 def add_volume_terms(S: Scatter, V, F, w: float) -> None:
     """Add w ``d|Omega|/dX``."""
     Vc = V - V.mean(axis=0)  # the gradient is translation invariant; centring keeps digits
-    x = [rows(Vc, F[:, k]) for k in range(3)]
+    x = np.stack([np.take(np.ascontiguousarray(Vc[:, d]), F.T) for d in range(3)])  # (3, 3, m)
     for a in range(3):
         b, c = (a + 1) % 3, (a + 2) % 3
-        S.corner[a] += (w / 6.0) * cross(x[b], x[c])
+        S.corner[:, a] += (w / 6.0) * cross_t(x[:, b], x[:, c])
 
 
 # --- bilinear forms of the matrix derivatives ---------------------------------------------------
@@ -224,11 +241,12 @@ def stiffness_form_weights(pairs, m: int) -> np.ndarray:
     return np.ascontiguousarray(w.T)  # (m, 3) C-ordered: einsum over it sums in the usual order
 
 
-def add_cross_terms(S: Scatter, V, F, Q) -> None:
-    """Add d/dX of sum_T Q_T . c_T with c_T = (x_b - x_a) x (x_c - x_a); Q (m, 3)."""
-    xa, xb, xc = rows(V, F[:, 0]), rows(V, F[:, 1]), rows(V, F[:, 2])
-    gb = cross(xc - xa, Q)
-    gc = cross(Q, xb - xa)
-    S.corner[1] += gb
-    S.corner[2] += gc
-    S.corner[0] -= gb + gc
+def add_cross_terms(S: Scatter, sides, Q) -> None:
+    """Add d/dX of sum_T Q_T . c_T with c_T = (x_b - x_a) x (x_c - x_a); Q (3, m), ``sides`` (3, 3, m)."""
+    # x_c - x_a = -e_1, x_b - x_a = e_2
+    gb = cross_t(Q, sides[:, 1])
+    gc = cross_t(Q, sides[:, 2])
+    C = S.corner
+    C[:, 1] += gb
+    C[:, 2] += gc
+    C[:, 0] -= gb + gc

@@ -51,9 +51,10 @@ from .derivatives import (
 )
 from .geometry import (
     corner_cotangents,
-    dihedral_angles,
+    dihedral_angles_t,
+    dot_t,
     edge_vectors_from_sides,
-    face_normals_and_areas,
+    face_normals_and_areas_t,
     vertex_areas,
     vertex_normal_sums,
 )
@@ -88,7 +89,8 @@ class CurvatureState:
     kappa : (n,) float64
         Nodal mean curvature H (our sign convention).
     b : (n,) jump right-hand side.  theta, lengths : (ne,) dihedral angles, edge lengths.
-    areas : (m,) face areas.  normals : (m, 3) unit face normals.
+    areas : (m,) face areas.  normals_t : (3, m) unit face normals, component-major
+    (``normals`` is the (m, 3) view of them).
     vertex_areas : (n,) barycentric areas.
     M, K : sparse (n, n) consistent mass and stiffness (None where unused).
     alpha : float
@@ -111,7 +113,7 @@ class CurvatureState:
     theta: np.ndarray
     lengths: np.ndarray
     areas: np.ndarray
-    normals: np.ndarray
+    normals_t: np.ndarray
     vertex_areas: np.ndarray
     M: sp.csr_matrix | None = None
     K: sp.csr_matrix | None = None
@@ -122,6 +124,11 @@ class CurvatureState:
     vertex_normals: np.ndarray | None = None
     vertex_normal_sums: np.ndarray | None = None
     cot: np.ndarray | None = None
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(m, 3) unit face normals (a view of ``normals_t``)."""
+        return self.normals_t.T
 
     @property
     def total_mean_curvature(self) -> float:
@@ -161,19 +168,20 @@ class Estimator(Protocol):
 
     def bending_gradient(self, mesh, st: CurvatureState, kappa_b: float, H0: float,
                          D: np.ndarray) -> tuple[np.ndarray, Adjoint]:
-        """dW/dX (n, 3) and the adjoint fields; D (3, m, 3) face-area derivatives."""
+        """dW/dX (n, 3) and the adjoint fields; D (3, 3, m) face-area derivatives
+        (:func:`helfrich.derivatives.face_area_derivatives`)."""
 
 
 def _geometry(estimator, mesh) -> CurvatureState:
     """The quantities every estimator shares: normals, areas, dihedral angles, b."""
     V, topo = mesh.vertices, mesh.topology
     F, sides = topo.faces, mesh.sides
-    normals, areas = face_normals_and_areas(V, F, sides)
+    normals_t, areas = face_normals_and_areas_t(sides)
     e = edge_vectors_from_sides(sides, topo)
-    lengths = np.sqrt(np.einsum("ij,ij->i", e, e))
-    theta = dihedral_angles(V, topo, normals, e, lengths)
+    lengths = np.sqrt(dot_t(e, e))
+    theta = dihedral_angles_t(normals_t, topo, e, lengths)
     b = jump_rhs(theta, lengths, topo.edges, topo.n_vertices)
-    return CurvatureState(estimator, None, b, theta, lengths, areas, normals, vertex_areas(V, F, areas))
+    return CurvatureState(estimator, None, b, theta, lengths, areas, normals_t, vertex_areas(V, F, areas))
 
 
 def _vertex_area_bending(st: CurvatureState, kappa_b: float, H0: float) -> float:
@@ -186,12 +194,12 @@ def _jump_terms(mesh, st: CurvatureState, S: Scatter, D, w_face, sigma) -> np.nd
     """Add the face-area terms and sigma^T db, then scatter: the tail of every lifted gradient.
 
     sigma^T db = sum_E 1/4 (sigma_i + sigma_j) (theta d|E| + |E| dtheta)."""
-    V, topo = mesh.vertices, mesh.topology
+    topo = mesh.topology
     add_face_area_terms(S, D, w_face)
-    E = topo.edges
-    s_edge = 0.25 * (np.take(sigma, E[:, 0]) + np.take(sigma, E[:, 1]))
-    add_edge_terms_by_face(S, V, topo.faces, topo.face_edges, st.normals, st.areas, s_edge * st.theta,
-                           s_edge * st.lengths, sides=mesh.sides)
+    E = topo.edges_t
+    s_edge = 0.25 * (np.take(sigma, E[0]) + np.take(sigma, E[1]))
+    add_edge_terms_by_face(S, st.normals_t, st.areas, mesh.sides, topo.face_edges_t, s_edge * st.theta,
+                           s_edge * st.lengths)
     return S.result()
 
 
@@ -295,7 +303,7 @@ class Regularized:
         cm = c1 - H0
         w_face = mass_form_weights([(2.0 * kappa_b, cm, cm), (-1.0, cs, c1), (1.0, cs2, c1), (-1.0, cs2, c2)])
         w_corner = stiffness_form_weights([(4.0 * kappa_b * a, c2, c2), (-a, cs, c1), (-a, cs2, c2)], F.shape[0])
-        w_face = w_face + add_cotangent_terms(S, V, F, st.areas, st.cot, w_corner, sides=mesh.sides)
+        w_face = w_face + add_cotangent_terms(S, st.areas, st.cot, w_corner, mesh.sides)
         # alpha = c |S| / sqrt(4 pi m): d alpha = alpha / |S| d|S|
         c_alpha = 4.0 * kappa_b * (k2 @ Kk2) - sigma @ (K @ k1) - sigma2 @ Kk2
         w_face = w_face + c_alpha * a / st.total_area
@@ -334,11 +342,11 @@ class Cotan:
         S.vertex += K @ p  # sum_i p_i . (K dX)_i
         tp = mesh.topology
         w_corner = stiffness_form_weights([(1.0, corner_values(tp, p), corner_values(tp, V))], F.shape[0])
-        w_area = add_cotangent_terms(S, V, F, st.areas, st.cot, w_corner, sides=mesh.sides)
+        w_area = add_cotangent_terms(S, st.areas, st.cot, w_corner, mesh.sides)
         # n_i = N_i / |N_i|, N_i = sum_T c_T: dn_i = (I - n n^T) dN_i / |N_i|
         Nn = np.linalg.norm(st.vertex_normal_sums, axis=1)
         q = w[:, None] * (KX - np.einsum("ij,ij->i", nv, KX)[:, None] * nv) / Nn[:, None]
-        add_cross_terms(S, V, F, q[F].sum(1))
+        add_cross_terms(S, mesh.sides, np.ascontiguousarray(q[F].sum(1).T))
         # A_i terms: 2 kappa_b (H - H0)^2 dA_i - 2 kappa_b 2 (H - H0) H dA_i
         beta = 2.0 * kappa_b * (H - H0) ** 2 - 2.0 * w * H
         add_face_area_terms(S, D, w_area + beta[F].sum(1) / 3.0)

@@ -15,6 +15,11 @@ __all__ = [
     "face_normals",
     "edge_vectors",
     "edge_vectors_from_sides",
+    "face_normals_and_areas_t",
+    "dihedral_angles_t",
+    "cross_t",
+    "dot_t",
+    "take_t",
     "edge_lengths",
     "dihedral_angles",
     "corner_cotangents",
@@ -46,26 +51,58 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def face_sides(V: np.ndarray, F: np.ndarray, corner_vertices: np.ndarray | None = None) -> np.ndarray:
-    """The side opposite each corner, (3, m, 3) corner-major: ``[k, T] = x_{k+2} - x_{k+1}``
-    (corners counted cyclically), so the three sides run counter-clockwise and side k of face T
-    is its local edge k. :attr:`helfrich.Mesh.sides` keeps this array for a mesh, so that the
-    geometry kernels below (``sides=``) share one gather of the corner positions instead of
-    each gathering them again (0.13 s per gather at 1.3M faces). ``corner_vertices``: ``F.T`` as a
-    C-contiguous (3, m) array, if at hand (:attr:`helfrich.mesh.Topology.corner_vertices`)."""
-    FT = np.ascontiguousarray(F.T) if corner_vertices is None else corner_vertices
-    x = np.take(V, FT.ravel(), axis=0).reshape(3, F.shape[0], 3)
-    out = np.empty_like(x)
-    for k in range(3):
-        np.subtract(x[(k + 2) % 3], x[(k + 1) % 3], out=out[k])
+def cross_t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of component-major vectors: a, b (3, ...) -> (3, ...). Each component is a
+    contiguous row, so the products run on whole rows (2-3x faster than the (N, 3) form's
+    strided columns); the same arithmetic as :func:`cross`, element by element."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    np.subtract(a[1] * b[2], a[2] * b[1], out=out[0])
+    np.subtract(a[2] * b[0], a[0] * b[2], out=out[1])
+    np.subtract(a[0] * b[1], a[1] * b[0], out=out[2])
     return out
 
 
-def _cross_sides(V: np.ndarray, F: np.ndarray, sides: np.ndarray | None = None) -> np.ndarray:
-    if sides is not None:
-        # (x1 - x0) x (x2 - x0) = e_2 x (-e_1) = e_1 x e_2: the same products and differences,
-        # so the same digits as the gathered form
-        return cross(sides[1], sides[2])
+def dot_t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot product of component-major vectors (3, ...) -> (...), summed in the order numpy's
+    ``einsum("ij,ij->i")`` sums a row of three ((p0 + p2) + p1), so that both forms give the
+    same digits."""
+    out = a[0] * b[0]
+    out += a[2] * b[2]
+    out += a[1] * b[1]
+    return out
+
+
+def face_sides(V: np.ndarray, F: np.ndarray, corner_vertices: np.ndarray | None = None) -> np.ndarray:
+    """The side opposite each corner, component-major: (3, 3, m), ``[d, k, T]`` the component d
+    of ``x_{k+2} - x_{k+1}`` (corners counted cyclically), so the three sides run counter-clockwise
+    and side k of face T is its local edge k.
+
+    :attr:`helfrich.Mesh.sides` keeps this array for a mesh, so that the geometry and derivative
+    kernels (``sides=``) share one gather of the corner positions; the layout makes every
+    component of every side a contiguous row (scalar gathers of each coordinate run 3-5x faster
+    than gathers of (n, 3) rows, and the kernels' products run on whole rows).
+    ``corner_vertices``: ``F.T`` as a C-contiguous (3, m) array, if at hand
+    (:attr:`helfrich.mesh.Topology.corner_vertices`)."""
+    FT = np.ascontiguousarray(F.T) if corner_vertices is None else corner_vertices
+    out = np.empty((3, 3, F.shape[0]))
+    for d in range(3):
+        x = np.take(np.ascontiguousarray(V[:, d]), FT)  # (3, m): coordinate d of every corner
+        for k in range(3):
+            np.subtract(x[(k + 2) % 3], x[(k + 1) % 3], out=out[d, k])
+    return out
+
+
+def face_normals_and_areas_t(sides: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals, component-major (3, m), and areas (m,) of the faces, from
+    :func:`face_sides`."""
+    # (x1 - x0) x (x2 - x0) = e_2 x (-e_1) = e_1 x e_2: the same products and differences
+    c = cross_t(sides[:, 1], sides[:, 2])
+    two_area = np.sqrt(dot_t(c, c))
+    c /= two_area
+    return c, 0.5 * two_area
+
+
+def _cross_sides(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     x0 = rows(V, F[:, 0])
     return cross(rows(V, F[:, 1]) - x0, rows(V, F[:, 2]) - x0)
 
@@ -73,10 +110,9 @@ def _cross_sides(V: np.ndarray, F: np.ndarray, sides: np.ndarray | None = None) 
 def face_normals_and_areas(V: np.ndarray, F: np.ndarray, sides: np.ndarray | None = None
                            ) -> tuple[np.ndarray, np.ndarray]:
     """Outward unit normals (m, 3) and areas (m,) of the faces; ``sides`` from :func:`face_sides`
-    if already at hand."""
-    c = _cross_sides(V, F, sides)
-    two_area = np.sqrt(np.einsum("ij,ij->i", c, c))
-    return c / two_area[:, None], 0.5 * two_area
+    if already at hand (the same digits either way)."""
+    nt, areas = face_normals_and_areas_t(face_sides(V, F) if sides is None else sides)
+    return np.ascontiguousarray(nt.T), areas
 
 
 def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -95,10 +131,19 @@ def edge_vectors(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return rows(V, edges[:, 1]) - rows(V, edges[:, 0])
 
 
+def take_t(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``a[:, idx]`` for a component-major (3, N) array: one fast 1-D gather per component."""
+    out = np.empty((a.shape[0],) + idx.shape)
+    for d in range(a.shape[0]):
+        np.take(a[d], idx, out=out[d])
+    return out
+
+
 def edge_vectors_from_sides(sides: np.ndarray, topo) -> np.ndarray:
-    """:func:`edge_vectors` of ``topo.edges`` from the faces' :func:`face_sides` (3, m, 3): each
-    edge is its left face's side, the same difference of the same coordinates."""
-    return rows(sides.reshape(-1, 3), topo.edge_sides)
+    """:func:`edge_vectors` of ``topo.edges``, component-major (3, ne), from the faces'
+    :func:`face_sides` (3, 3, m): each edge is its left face's side, the same difference of the
+    same coordinates."""
+    return take_t(sides.reshape(3, -1), topo.edge_sides)
 
 
 def edge_lengths(V: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -117,13 +162,19 @@ def dihedral_angles(V: np.ndarray, topo, normals: np.ndarray | None = None, edge
     ``normals`` (m, 3), the edge vectors ``edges`` (ne, 3) (:func:`edge_vectors`) and their
     ``lengths`` (ne,), if already at hand.
     """
-    if normals is None:
-        normals = face_normals(V, topo.faces)
-    nl = rows(normals, topo.edge_faces[:, 0])
-    nr = rows(normals, topo.edge_faces[:, 1])
-    e = edge_vectors(V, topo.edges) if edges is None else edges
-    tau = e / (np.sqrt(np.einsum("ij,ij->i", e, e)) if lengths is None else lengths)[:, None]
-    return np.arctan2(np.einsum("ij,ij->i", cross(nl, nr), tau), np.einsum("ij,ij->i", nl, nr))
+    nt = face_normals_and_areas_t(face_sides(V, topo.faces))[0] if normals is None else np.ascontiguousarray(normals.T)
+    et = np.ascontiguousarray((edge_vectors(V, topo.edges) if edges is None else edges).T)
+    return dihedral_angles_t(nt, topo, et, lengths)
+
+
+def dihedral_angles_t(normals_t: np.ndarray, topo, edges_t: np.ndarray, lengths: np.ndarray | None = None
+                      ) -> np.ndarray:
+    """:func:`dihedral_angles` from component-major face normals (3, m) and edge vectors (3, ne)."""
+    ef = topo.edge_faces_t
+    nl, nr = take_t(normals_t, ef[0]), take_t(normals_t, ef[1])
+    L = np.sqrt(dot_t(edges_t, edges_t)) if lengths is None else lengths
+    tau = edges_t / L
+    return np.arctan2(dot_t(cross_t(nl, nr), tau), dot_t(nl, nr))
 
 
 def corner_cotangents(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = None,
@@ -135,7 +186,7 @@ def corner_cotangents(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = N
     two_area = 2.0 * areas
     if sides is not None:
         # at corner k the sides leaving it are e_{k+2} and -e_{k+1}
-        dots = np.stack([np.einsum("ij,ij->i", sides[(k + 2) % 3], sides[(k + 1) % 3]) for k in range(3)], axis=1)
+        dots = np.stack([dot_t(sides[:, (k + 2) % 3], sides[:, (k + 1) % 3]) for k in range(3)], axis=1)
         return dots / -two_area[:, None]
     x0, x1, x2 = rows(V, F[:, 0]), rows(V, F[:, 1]), rows(V, F[:, 2])
     dots = np.stack(
@@ -160,16 +211,23 @@ def corner_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return out
 
 
-def signed_volume_per_face(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """(1/6) x_a . (x_b x x_c) per face: (m,); their sum is the enclosed volume."""
-    return np.einsum("ij,ij->i", rows(V, F[:, 0]), cross(rows(V, F[:, 1]), rows(V, F[:, 2]))) / 6.0
+def signed_volume_per_face(V: np.ndarray, F: np.ndarray, corner_vertices: np.ndarray | None = None) -> np.ndarray:
+    """(1/6) x_a . (x_b x x_c) per face: (m,); their sum is the enclosed volume.
+    ``corner_vertices``: ``F.T`` C-contiguous, if at hand."""
+    FT = np.ascontiguousarray(F.T) if corner_vertices is None else corner_vertices
+    x = np.empty((3, 3, F.shape[0]))  # [xyz, corner, face]
+    for d in range(3):
+        np.take(np.ascontiguousarray(V[:, d]), FT, out=x[d])
+    out = dot_t(x[:, 0], cross_t(x[:, 1], x[:, 2]))
+    out /= 6.0
+    return out
 
 
-def enclosed_volume(V: np.ndarray, F: np.ndarray) -> float:
+def enclosed_volume(V: np.ndarray, F: np.ndarray, corner_vertices: np.ndarray | None = None) -> float:
     """``|Omega|`` enclosed by a closed, outward-oriented mesh (positive)."""
     # Shift to the centroid first: the sum is translation invariant but loses digits far from 0.
     c = V.mean(axis=0)
-    return float(signed_volume_per_face(V - c, F).sum())
+    return float(signed_volume_per_face(V - c, F, corner_vertices).sum())
 
 
 def reduced_volume(area: float, volume: float) -> float:

@@ -14,11 +14,11 @@ import numpy as np
 
 import math
 
-from .derivatives import Scatter, add_edge_terms_by_face, face_area_derivatives
+from .derivatives import Scatter, add_edge_terms_by_face, face_area_derivatives, scatter_corners, scatter_faces
 from .curvature import curvature_state
 from .energy import EnergyTerms, check_ade, check_parameters, energy
 from .estimators import DEFAULT_SMOOTHING, Adjoint, CurvatureState, Estimator
-from .geometry import dihedral_angles, edge_lengths, face_normals_and_areas
+from .geometry import dihedral_angles_t, dot_t, edge_vectors_from_sides, face_normals_and_areas_t
 
 __all__ = [
     "EnergyGradient",
@@ -32,11 +32,11 @@ __all__ = [
 
 
 def area_gradient(mesh, D: np.ndarray | None = None) -> np.ndarray:
-    """``d|S|/dX`` (n, 3); D (3, m, 3) from :func:`face_area_derivatives` if already at hand."""
+    """``d|S|/dX`` (n, 3); D (3, 3, m) from :func:`helfrich.derivatives.face_area_derivatives`
+    if already at hand."""
     if D is None:
-        normals, _ = face_normals_and_areas(mesh.vertices, mesh.faces)
-        D = face_area_derivatives(mesh.vertices, mesh.faces, normals)
-    return mesh.topology.corner_scatter @ D.reshape(-1, 3)
+        D = face_area_derivatives(face_normals_and_areas_t(mesh.sides)[0], mesh.sides)
+    return scatter_corners(mesh.topology, D)
 
 
 def volume_gradient(mesh, normals: np.ndarray | None = None, areas: np.ndarray | None = None) -> np.ndarray:
@@ -47,23 +47,26 @@ def volume_gradient(mesh, normals: np.ndarray | None = None, areas: np.ndarray |
     the vertex), i.e. the area vectors: no cross products beyond the normals, which the caller
     usually has (``normals``, ``areas`` of the faces)."""
     if normals is None or areas is None:
-        normals, areas = face_normals_and_areas(mesh.vertices, mesh.faces)
-    return mesh.topology.vertex_faces_matrix @ ((areas / 3.0)[:, None] * normals)
+        normals_t, areas = face_normals_and_areas_t(mesh.sides)
+    else:
+        normals_t = np.asarray(normals).T
+    return scatter_faces(mesh.topology, (areas / 3.0) * normals_t)
 
 
 def total_mean_curvature_gradient(mesh, state: CurvatureState | None = None) -> np.ndarray:
     """dM/dX (n, 3) of M = 1/2 sum_E theta_E ``|E|``: ``1/2 sum_E (|E| dtheta_E + theta_E d|E|)``.
 
     ``state`` (any estimator's, of this mesh) supplies the angles, lengths and normals."""
-    V, topo = mesh.vertices, mesh.topology
+    topo = mesh.topology
     if state is None:
-        normals, areas = face_normals_and_areas(V, mesh.faces)
-        theta, lengths = dihedral_angles(V, topo, normals), edge_lengths(V, topo.edges)
+        normals_t, areas = face_normals_and_areas_t(mesh.sides)
+        e = edge_vectors_from_sides(mesh.sides, topo)
+        lengths = np.sqrt(dot_t(e, e))
+        theta = dihedral_angles_t(normals_t, topo, e, lengths)
     else:
-        normals, areas, theta, lengths = state.normals, state.areas, state.theta, state.lengths
+        normals_t, areas, theta, lengths = state.normals_t, state.areas, state.theta, state.lengths
     S = Scatter(topo)
-    add_edge_terms_by_face(S, V, topo.faces, topo.face_edges, normals, areas, 0.5 * theta, 0.5 * lengths,
-                           sides=mesh.sides)
+    add_edge_terms_by_face(S, normals_t, areas, mesh.sides, topo.face_edges_t, 0.5 * theta, 0.5 * lengths)
     return S.result()
 
 
@@ -164,7 +167,7 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
     st = state if state is not None else curvature_state(mesh, method, smoothing, solver)
     terms = energy(mesh, kappa_b, H0, area, volume, c_A, c_V, state=st, ade_modulus=kbar,
                    reduced_area_difference0=da0)
-    D = face_area_derivatives(mesh.vertices, mesh.faces, st.normals, sides=mesh.sides)
+    D = face_area_derivatives(st.normals_t, mesh.sides)
     gW, adjoint = st.estimator.bending_gradient(mesh, st, kappa_b, H0, D)
     gA = area_gradient(mesh, D)
     gV = volume_gradient(mesh, st.normals, st.areas)

@@ -236,8 +236,23 @@ class Topology:
         return np.ascontiguousarray(self.faces.T)
 
     @cached_property
+    def edges_t(self) -> np.ndarray:
+        """(2, ne) int64, C-contiguous: ``edges.T`` (the ends i and j as contiguous index rows)."""
+        return np.ascontiguousarray(self.edges.T)
+
+    @cached_property
+    def edge_faces_t(self) -> np.ndarray:
+        """(2, ne) int64, C-contiguous: ``edge_faces.T`` (T_L and T_R as contiguous index rows)."""
+        return np.ascontiguousarray(self.edge_faces.T)
+
+    @cached_property
+    def face_edges_t(self) -> np.ndarray:
+        """(3, m) int64, C-contiguous: ``face_edges.T``, the edge opposite corner k of every face."""
+        return np.ascontiguousarray(self.face_edges.T)
+
+    @cached_property
     def edge_sides(self) -> np.ndarray:
-        """(ne,) int64: every edge's place k m + f among the corner-major (3, m) side arrays
+        """(ne,) int64: every edge's place k m + f in each component (3, m) of the side array
         (:func:`helfrich.geometry.face_sides`), f its left face and k the corner opposite it."""
         c = self.edge_corners[:, 0]
         return (c % 3) * self.n_faces + c // 3
@@ -606,10 +621,10 @@ class Mesh:
 
     @cached_property
     def sides(self) -> np.ndarray:
-        """(3, m, 3) float64, read-only: the side opposite each corner, ``x_{k+2} - x_{k+1}``
-        (:func:`helfrich.geometry.face_sides`). Computed on first use and kept with the mesh
-        (72 bytes per face), so that the curvature state and the gradient kernels gather the
-        corner positions once."""
+        """(3, 3, m) float64, read-only: the side opposite each corner, ``x_{k+2} - x_{k+1}``,
+        component-major (``[d, k, T]``, :func:`helfrich.geometry.face_sides`). Computed on first
+        use and kept with the mesh (72 bytes per face), so that the curvature state and the
+        gradient kernels gather the corner positions once."""
         s = face_sides(self._vertices, self.faces, self._topology.corner_vertices)
         s.flags.writeable = False
         return s

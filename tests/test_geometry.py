@@ -139,9 +139,9 @@ def test_face_sides_are_the_sides_opposite_the_corners():
     m = _irregular_ellipsoid()
     V, F = m.vertices, m.faces
     S = m.sides
-    assert S.shape == (3, m.n_faces, 3) and not S.flags.writeable
+    assert S.shape == (3, 3, m.n_faces) and not S.flags.writeable  # [xyz, corner, face]
     for k in range(3):
-        np.testing.assert_array_equal(S[k], V[F[:, (k + 2) % 3]] - V[F[:, (k + 1) % 3]])
+        np.testing.assert_array_equal(S[:, k].T, V[F[:, (k + 2) % 3]] - V[F[:, (k + 1) % 3]])
     np.testing.assert_array_equal(helfrich.geometry.face_sides(V, F), S)
     # a new position array gets its own sides, not the old mesh's
     moved = m.with_vertices(V * 2.0)
@@ -160,11 +160,19 @@ def test_kernels_give_the_same_digits_from_the_shared_sides():
     np.testing.assert_array_equal(a0, a1)
     np.testing.assert_array_equal(corner_cotangents(V, F, a0), corner_cotangents(V, F, a0, S))
     np.testing.assert_array_equal(corner_cotangents(V, F), corner_cotangents(V, F, sides=S))
-    e = edge_vectors_from_sides(S, t)
-    np.testing.assert_array_equal(e, edge_vectors(V, t.edges))
-    L = np.sqrt(np.einsum("ij,ij->i", e, e))
+    e = edge_vectors_from_sides(S, t)  # (3, ne)
+    np.testing.assert_array_equal(e.T, edge_vectors(V, t.edges))
+    L = np.sqrt(helfrich.geometry.dot_t(e, e))
     np.testing.assert_array_equal(L, edge_lengths(V, t.edges))
-    np.testing.assert_array_equal(dihedral_angles(V, t, n0, e, L), dihedral_angles(V, t))
+    np.testing.assert_array_equal(dihedral_angles(V, t, n0, e.T, L), dihedral_angles(V, t))
+    nt, at = helfrich.geometry.face_normals_and_areas_t(S)
+    np.testing.assert_array_equal(nt.T, n0)
+    np.testing.assert_array_equal(at, a0)
+    np.testing.assert_array_equal(helfrich.geometry.dihedral_angles_t(nt, t, e), dihedral_angles(V, t))
+    # the component-major products sum as einsum does over C-ordered rows of three
+    ef = np.ascontiguousarray(e.T[:m.n_faces])
+    np.testing.assert_array_equal(helfrich.geometry.dot_t(nt, e[:, :m.n_faces]), np.einsum("ij,ij->i", n0, ef))
+    np.testing.assert_array_equal(helfrich.geometry.cross_t(nt, e[:, :m.n_faces]).T, helfrich.geometry.cross(n0, ef))
 
 
 def test_corner_vertices_and_edge_sides_index_the_left_face():

@@ -215,7 +215,7 @@ def test_edge_terms_by_face_equal_the_edge_stencil_form(make):
     add_edge_length_terms(ref, V, t.edges, lengths, a)
     add_dihedral_terms(ref, V, t, normals, areas, lengths, b)
     S = Scatter(t)
-    add_edge_terms_by_face(S, V, t.faces, t.face_edges, normals, areas, a, b)
+    add_edge_terms_by_face(S, np.ascontiguousarray(normals.T), areas, m.sides, t.face_edges_t, a, b)
     g_ref, g = ref.result(), S.result()
     np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-13 * np.abs(g_ref).max())
     assert S._edge is None
