@@ -196,8 +196,8 @@ def _jump_terms(mesh, st: CurvatureState, S: Scatter, D, w_face, sigma) -> np.nd
     sigma^T db = sum_E 1/4 (sigma_i + sigma_j) (theta d|E| + |E| dtheta)."""
     topo = mesh.topology
     add_face_area_terms(S, D, w_face)
-    E = topo.edges_t
-    s_edge = 0.25 * (np.take(sigma, E[0]) + np.take(sigma, E[1]))
+    E = topo.edges
+    s_edge = 0.25 * (np.take(sigma, E[:, 0]) + np.take(sigma, E[:, 1]))
     add_edge_terms_by_face(S, st.normals_t, st.areas, mesh.sides, topo.face_edges_t, s_edge * st.theta,
                            s_edge * st.lengths)
     return S.result()

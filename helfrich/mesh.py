@@ -236,11 +236,6 @@ class Topology:
         return np.ascontiguousarray(self.faces.T)
 
     @cached_property
-    def edges_t(self) -> np.ndarray:
-        """(2, ne) int64, C-contiguous: ``edges.T`` (the ends i and j as contiguous index rows)."""
-        return np.ascontiguousarray(self.edges.T)
-
-    @cached_property
     def edge_faces_t(self) -> np.ndarray:
         """(2, ne) int64, C-contiguous: ``edge_faces.T`` (T_L and T_R as contiguous index rows)."""
         return np.ascontiguousarray(self.edge_faces.T)
