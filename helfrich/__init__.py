@@ -8,6 +8,7 @@ e = W / (8 pi kappa_b); reduced volume v = 6 sqrt(pi) V / A^(3/2).
 import logging
 
 from ._version import __version__
+from .allocator import keep_freed_memory
 from .curvature import METHODS, curvature_state, mean_curvature
 from .energy import EnergyTerms, bending_energy, energy
 from .estimators import ESTIMATORS, Estimator, get_estimator
@@ -40,5 +41,5 @@ __all__ = [
     "bending_energy", "energy", "EnergyTerms",
     "energy_and_gradient", "shape_gradient", "area_gradient", "volume_gradient", "EnergyGradient",
     "relax", "relax_coarse_to_fine", "RelaxOptions", "stability", "StabilityResult", "Relaxation", "RelaxResult", "snapshot", "RenderError",
-    "__version__",
+    "keep_freed_memory", "__version__",
 ]

@@ -51,3 +51,41 @@ def test_python_dash_m(tmp_path, capsys):
                            "--max-iter", "0", "-o", str(out), "-q"], capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert out.exists()
+
+
+def test_keep_freed_memory_applies_on_linux_glibc_and_changes_no_result():
+    # a fresh interpreter: the settings are process-wide. They must be in effect where they apply
+    # (this suite runs on Linux with glibc) and must not change a single digit of a result.
+    import subprocess
+    import sys
+
+    code = ("import helfrich, numpy as np\n"
+            "m = helfrich.irregular_icosphere(3, seed=1)\n"
+            "a = helfrich.energy_and_gradient(m, H0=0.3).gradient\n"
+            "ok = helfrich.keep_freed_memory()\n"
+            "b = helfrich.energy_and_gradient(m.with_vertices(m.vertices), H0=0.3).gradient\n"
+            "print(ok, helfrich.keep_freed_memory(), bool(np.array_equal(a, b)))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    glibc = sys.platform.startswith("linux") and __import__("platform").libc_ver()[0] == "glibc"
+    assert out == ([str(glibc)] * 2 + ["True"])
+
+
+def test_the_commands_keep_freed_memory_unless_disabled(monkeypatch):
+    import helfrich.allocator as alloc
+
+    calls = []
+    monkeypatch.setattr(alloc, "keep_freed_memory", lambda: calls.append(1) or True)
+    monkeypatch.setenv(alloc.ENV_VARIABLE, "0")
+    assert alloc.keep_freed_memory_unless_disabled() is False and calls == []
+    monkeypatch.setenv(alloc.ENV_VARIABLE, "1")
+    assert alloc.keep_freed_memory_unless_disabled() is True and calls == [1]
+
+
+def test_a_command_run_keeps_freed_memory(monkeypatch, tmp_path):
+    import helfrich.cli.common as common
+
+    calls = []
+    monkeypatch.setattr(common, "keep_freed_memory_unless_disabled", lambda: calls.append(1))
+    assert relax.main(["--generate", "icosphere", "--resolution", "1", "--max-iter", "0", "-o", str(tmp_path / "s.vtu"),
+                       "-q"]) == 0
+    assert calls == [1]

@@ -2,6 +2,8 @@
 policy (library errors and bad input are one line on stderr and exit code 2; Ctrl-C is 130).
 
 The commands parse, call the library, report and return an exit code; the library never exits.
+They also let glibc keep freed memory for reuse (:mod:`helfrich.allocator`; off with
+``HELFRICH_KEEP_FREED_MEMORY=0``).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import math
 import sys
 
 from .._version import __version__
+from ..allocator import keep_freed_memory_unless_disabled
 from ..errors import HelfrichError
 
 __all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_INTERRUPTED", "add_common_arguments", "finite",
@@ -60,6 +63,9 @@ def run_command(prog: str, parser: argparse.ArgumentParser, run, argv=None) -> i
     """Parse ``argv``, set up logging and call ``run(args) -> exit code`` under the error policy."""
     args = parser.parse_args(argv)
     configure_logging(getattr(args, "verbose", False), getattr(args, "quiet", False))
+    # a batch run reuses freed memory instead of page-faulting every temporary anew (about 1.2-2x
+    # faster energy + gradient on large meshes; helfrich.allocator)
+    keep_freed_memory_unless_disabled()
     try:
         return run(args)
     except (HelfrichError, ValueError, OSError, ImportError) as exc:  # ImportError: a missing extra
