@@ -2,7 +2,7 @@
 topology), then mean curvature, then bending energy (the state is solved once: the second call
 reuses it). Against libigl doing its part of the same job from the same arrays, in the same run.
 
-    python benchmarks/end_to_end.py [--levels 7,8] [--repeat 3] [--out benchmarks/results]
+    python benchmarks/end_to_end.py [--levels 7,8] [--repeat 3] [--out benchmarks/results] [--keep-freed-memory]
 
 Rows: structured and irregular icospheres (level 8: 1.3M faces), and the irregular one with its
 vertices renumbered at random ("scrambled": what a mesh from another tool often looks like, with
@@ -39,8 +39,11 @@ def main(argv=None):
     ap.add_argument("--levels", default="7,8")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--kinds", default="icosphere,irregular,scrambled")
+    ap.add_argument("--keep-freed-memory", action="store_true",
+                    help="call helfrich.keep_freed_memory() first, as the command-line tools do")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
+    kept = helfrich.keep_freed_memory() if args.keep_freed_memory else False
     igl_here = have_igl()
     rows = []
     with threadpool_limits(1):
@@ -63,7 +66,7 @@ def main(argv=None):
                 print(row, flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "end_to_end.json").write_text(json.dumps({"meta": machine(repeat=args.repeat), "rows": rows}, indent=1))
+    (out / "end_to_end.json").write_text(json.dumps({"meta": machine(keep_freed_memory=kept, repeat=args.repeat), "rows": rows}, indent=1))
     print()
     print("| mesh | faces | Mesh() s | regularized end to end s | lumped end to end s | peak MiB |"
           + (" libigl s | regularized / libigl | lumped / libigl |" if igl_here else ""))

@@ -1,6 +1,6 @@
 """Cost of the shape gradient: energy alone against energy + gradient, 10^4 to >10^6 faces.
 
-    python benchmarks/gradient_speed.py [--max-faces 1400000] [--repeat 3] [--method regularized]
+    python benchmarks/gradient_speed.py [--max-faces 1400000] [--repeat 3] [--method regularized] [--keep-freed-memory]
 
 BLAS limited to one thread for the run. Medians of ``--repeat``; the ratio is per size in
 the same run. Prints a Markdown table and writes gradient_speed.json.
@@ -25,8 +25,11 @@ def main(argv=None):
     ap.add_argument("--max-faces", type=int, default=1_400_000)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--method", default="regularized")
+    ap.add_argument("--keep-freed-memory", action="store_true",
+                    help="call helfrich.keep_freed_memory() first, as the command-line tools do")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
+    kept = helfrich.keep_freed_memory() if args.keep_freed_memory else False
     kw = dict(H0=0.3, area=13.0, volume=4.0, c_A=1.0, c_V=1.0, method=args.method)
     rows = []
     with threadpool_limits(1):
@@ -43,7 +46,7 @@ def main(argv=None):
             print(rows[-1], flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    meta = machine(repeat=args.repeat, method=args.method)
+    meta = machine(keep_freed_memory=kept, repeat=args.repeat, method=args.method)
     (out / f"gradient_speed_{args.method}.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"\nmethod {args.method}, irregular icospheres\n")
     print("| faces | energy s | energy + gradient s | ratio | (energy + gradient) s per 1M faces |")
