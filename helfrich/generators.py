@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from .mesh import Mesh
+from .validate import finite_number
 
 __all__ = [
     "icosphere",
@@ -95,6 +96,7 @@ def icosphere(subdivisions: int = 4, radius: float = 1.0) -> Mesh:
     >>> helfrich.icosphere(1).n_vertices
     42
     """
+    radius = finite_number("radius", radius, positive=True)
     V, F = _unit_icosphere(subdivisions)
     return Mesh(radius * V, F)
 
@@ -102,8 +104,14 @@ def icosphere(subdivisions: int = 4, radius: float = 1.0) -> Mesh:
 def ellipsoid(a: float = 1.0, b: float = 1.5, c: float = 0.8, resolution: int = 4) -> Mesh:
     """Ellipsoid x^2/a^2 + y^2/b^2 + z^2/c^2 = 1: an icosphere of level ``resolution``
     stretched along the axes (a structured mesh, vertices on the exact surface)."""
+    axes = _semi_axes(a, b, c)
     V, F = _unit_icosphere(resolution)
-    return Mesh(V * np.array([a, b, c], dtype=np.float64), F)
+    return Mesh(V * axes, F)
+
+
+def _semi_axes(a, b, c) -> np.ndarray:
+    """The semi-axes as a (3,) array, each a finite positive number (``ValueError`` naming it)."""
+    return np.array([finite_number(name, x, positive=True) for name, x in zip("abc", (a, b, c))])
 
 
 def _torus_grid(nu: int, nv: int) -> np.ndarray:
@@ -137,6 +145,7 @@ def torus(R: float = 3.0, r: float = 1.0, resolution=32) -> Mesh:
     ``round(resolution R / r)``), or a pair (n_ring, n_tube). Quads on the (u, v)
     parameter grid are split along one diagonal.
     """
+    R, r = finite_number("R", R), finite_number("r", r)
     if not 0 < r < R:
         raise ValueError(f"torus needs 0 < r < R, got R={R}, r={r}")
     nu, nv = _torus_sizes(R, r, resolution)
@@ -180,6 +189,7 @@ def _random_directions(rng, n, dim):
 def irregular_icosphere(subdivisions: int = 4, radius: float = 1.0, jitter: float = 0.3, seed: int = 0) -> Mesh:
     """Icosphere with every vertex slid on the sphere by ``jitter`` x its mean edge length
     in a random tangent direction (seeded; fold-free)."""
+    radius = finite_number("radius", radius, positive=True)
     return irregular_ellipsoid(radius, radius, radius, subdivisions, jitter=jitter, seed=seed)
 
 
@@ -192,9 +202,10 @@ def irregular_ellipsoid(
     mean incident edge length *measured on the ellipsoid*, so they stay on the exact
     surface and the local jitter-to-edge ratio is as asked.
     """
+    axes = _semi_axes(a, b, c)
+    jitter = finite_number("jitter", jitter, nonnegative=True)
     rng = np.random.default_rng(seed)
     S, F = _unit_icosphere(resolution)
-    axes = np.array([a, b, c], dtype=np.float64)
     X0 = S * axes
     h = _mean_incident_edge(X0, F)
     d = _random_directions(rng, S.shape[0], 3)
@@ -217,8 +228,10 @@ def irregular_ellipsoid(
 def irregular_torus(R: float = 3.0, r: float = 1.0, resolution=32, jitter: float = 0.3, seed: int = 0) -> Mesh:
     """Structured torus with every vertex slid on the exact torus by ``jitter`` x its mean
     edge length in a random direction (seeded; fold-free)."""
+    R, r = finite_number("R", R), finite_number("r", r)
     if not 0 < r < R:
         raise ValueError(f"torus needs 0 < r < R, got R={R}, r={r}")
+    jitter = finite_number("jitter", jitter, nonnegative=True)
     rng = np.random.default_rng(seed)
     nu, nv = _torus_sizes(R, r, resolution)
     u, v = np.meshgrid(2 * np.pi * np.arange(nu) / nu, 2 * np.pi * np.arange(nv) / nv, indexing="ij")

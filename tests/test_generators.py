@@ -92,3 +92,19 @@ def test_branch_start():
     assert np.ptp(p.vertices[:, 2]) > np.ptp(p.vertices[:, 0]) > np.ptp(o.vertices[:, 2])
     with pytest.raises(ValueError, match="unknown shape family 'cube'"):
         helfrich.generators.branch_start("cube", 0.8)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: helfrich.icosphere(2, radius=-1.0), "radius must be > 0"),
+    (lambda: helfrich.icosphere(2, radius="x"), "radius must be a number"),
+    (lambda: helfrich.ellipsoid((1, 1, 2)), "a must be a number"),
+    (lambda: helfrich.ellipsoid(1, 0, 2), "b must be > 0"),
+    (lambda: helfrich.irregular_ellipsoid((1, 1, 2)), "a must be a number"),
+    (lambda: helfrich.irregular_icosphere(2, jitter=-0.5), "jitter must be >= 0"),
+    (lambda: helfrich.torus((3, 1)), "R must be a number"),
+    (lambda: helfrich.irregular_torus(3, float("nan")), "r must be finite"),
+])
+def test_generators_name_the_bad_parameter(make, message):
+    # what a user mistypes (axes as one tuple, a negative radius) is named, not a NumPy stack trace
+    with pytest.raises(ValueError, match=message):
+        make()
