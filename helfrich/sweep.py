@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .allocator import keep_freed_memory_unless_disabled
 from ._version import __version__
 from .branches import classify_shape
 from .charts import area_difference_chart, phase_diagram_chart
@@ -189,12 +190,14 @@ def _validate(reduced_volumes, H0s, kappa_bs, shapes, area_differences, area_dif
 
 def _worker_setup() -> None:
     """In each local worker: leave Ctrl-C to the parent (which stops the workers itself, without
-    a traceback from each), and on Linux die with the parent, so that a killed sweep (even by
-    SIGKILL) does not leave workers computing for minutes."""
+    a traceback from each), reuse freed memory (:func:`helfrich.keep_freed_memory`, unless
+    ``HELFRICH_KEEP_FREED_MEMORY=0``), and on Linux die with the parent, so that a killed sweep
+    (even by SIGKILL) does not leave workers computing for minutes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # a forked worker inherits the parent's SIGTERM handler, which raises inside the task: the
     # executor would report that as the task's exception and the worker would carry on
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    keep_freed_memory_unless_disabled()  # a worker is a batch process of ours (helfrich.allocator)
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
