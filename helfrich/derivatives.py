@@ -38,11 +38,11 @@ __all__ = ["Scatter", "face_area_derivatives", "add_face_area_terms", "add_edge_
 
 class Scatter:
     """Accumulates derivative contributions per face corner, per edge stencil (i, j, k, l)
-    and per vertex; ``result`` scatters them to the vertices with two sparse products."""
+    and per vertex; ``result`` scatters them to the vertices with sparse products."""
 
     def __init__(self, topo):
         self.topo = topo
-        # slot-major layouts: every update below touches contiguous (m, 3) or (ne, 3) blocks
+        # per corner: component-major (3, 3, m); per edge stencil: (4, ne, 3), the reference kernels'
         self._corner = None
         self._edge = None
         self.vertex = np.zeros((topo.n_vertices, 3))

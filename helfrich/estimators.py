@@ -247,8 +247,7 @@ class Consistent:
     def bending_gradient(self, mesh, st, kappa_b, H0, D):
         km = st.kappa - H0
         sigma = 4.0 * kappa_b * km
-        c = corner_values(mesh.topology, np.stack([km, sigma, st.kappa], axis=1))  # (3, m, 3)
-        kmc, sc, kc = c[..., 0], c[..., 1], c[..., 2]
+        kmc, sc, kc = (corner_values(mesh.topology, u) for u in (km, sigma, st.kappa))
         w_face = mass_form_weights([(2.0 * kappa_b, kmc, kmc), (-1.0, sc, kc)])
         return _jump_terms(mesh, st, Scatter(mesh.topology), D, w_face, sigma), Adjoint(sigma)
 
@@ -297,9 +296,8 @@ class Regularized:
         # measured slower)
         sigma2 = st.solver.solve(8.0 * kappa_b * a * Kk2)
         sigma = st.solver.solve(M @ (4.0 * kappa_b * (k1 - H0) + sigma2), x0=4.0 * kappa_b * (k2 - H0) + sigma2)
-        # the four fields at the face corners in one gather of (n, 4) rows
-        c = corner_values(mesh.topology, np.stack([k1, k2, sigma, sigma2], axis=1))
-        c1, c2, cs, cs2 = c[..., 0], c[..., 1], c[..., 2], c[..., 3]
+        # the four fields at the face corners, each a contiguous (3, m) gather shared by both forms
+        c1, c2, cs, cs2 = (corner_values(mesh.topology, u) for u in (k1, k2, sigma, sigma2))
         cm = c1 - H0
         w_face = mass_form_weights([(2.0 * kappa_b, cm, cm), (-1.0, cs, c1), (1.0, cs2, c1), (-1.0, cs2, c2)])
         w_corner = stiffness_form_weights([(4.0 * kappa_b * a, c2, c2), (-a, cs, c1), (-a, cs2, c2)], F.shape[0])

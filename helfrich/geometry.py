@@ -63,9 +63,9 @@ def cross_t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def dot_t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Dot product of component-major vectors (3, ...) -> (...), summed in the order numpy's
-    ``einsum("ij,ij->i")`` sums a row of three ((p0 + p2) + p1), so that both forms give the
-    same digits."""
+    """Dot product of component-major vectors (3, ...) -> (...), summed in the order in which
+    NumPy's ``einsum("ij,ij->i")`` sums a C-ordered row of three, (p0 + p2) + p1 (checked with
+    NumPy 1.24 and 2.4), so that both forms give the same digits."""
     out = a[0] * b[0]
     out += a[2] * b[2]
     out += a[1] * b[1]
