@@ -167,6 +167,10 @@ class RelaxResult:
     """When the run ended ``converged`` or ``max_iterations`` on a state above an earlier one of the
     same connectivity at the targets, that earlier, lower state is returned and this is its
     iteration (the history goes on to the last one); None when the last iterate is returned."""
+    polished_from: int | None = None
+    """When an adaptive run went back to its lowest state at the targets after converging above
+    it, and descended from there with the scheduled redistributions off (docs/relax.md item 3),
+    that state's iteration; None otherwise."""
     neck: dict | None = None
     """Of a ``budded`` run: ``radius``, ``centre``, ``axis``, ``compartments`` (area, volume and
     reduced volume of each side; 1 for a sphere), ``limit_e`` (two spheres with the same area and volume, e = sum of (1 - H0 R)^2)
@@ -1010,6 +1014,7 @@ class Relaxation:
             sigma=self.current.sigma, H=self.current.state.kappa, e_check=e_check,
             stability=self.stability, escapes=list(self.escapes), neck=self.neck,
             returned_iteration=self.returned_iteration,
+            polished_from=self.polished_from,
             # an interrupted run is not at an equilibrium: the estimators' disagreement says nothing there
             warnings=self.notes + _result_warnings(terms.e, e_check if status != "interrupted" else math.nan, q,
                                                    crossings, adaptive=o.adaptive), options=o)

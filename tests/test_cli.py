@@ -61,6 +61,7 @@ def test_fit_curvature_point_data(tmp_path, capsys):
                  "--no-stability", "-o", str(relaxed), "--fit-curvature", "3", "-q"]) in (0, 1)
     s, back = json.loads(relaxed.with_suffix(".json").read_text()), helfrich.read(relaxed)
     assert s["fitted_curvature"]["degree"] == 3
+    assert "polished_from" in s and s["polished_from"] is None  # a fixed mesh never polishes
     np.testing.assert_allclose(back.point_data["H_fit"], helfrich.fit_curvature(back, 3).mean, rtol=1e-12)
 
 

@@ -630,3 +630,16 @@ def test_an_adaptive_run_polishes_from_a_lower_less_stationary_state_once(adapti
     # no scheduled redistribution while polishing (the triangles are fine: none is forced)
     every = opts.redistribute_every
     assert rel.remesh(every * (it // every + 1)) is None and rel.mesh is best_mesh
+
+
+def test_the_result_and_its_summary_say_where_a_polish_started():
+    """RelaxResult.polished_from carries the iteration of the state a polish went back to (None
+    without one), and the command's JSON summary writes it."""
+    from helfrich.optimize import Relaxation, RelaxOptions
+
+    opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, max_iter=5)
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    rel = Relaxation(start, opts, opts.targets(start))
+    assert rel.run().polished_from is None
+    rel.polished_from = 3
+    assert rel.result("converged", "x").polished_from == 3

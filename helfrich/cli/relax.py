@@ -454,6 +454,7 @@ class _Run:
             "levels": res.levels, "warnings": res.warnings,
             "stability": res.stability_summary(), "escapes": res.escapes, "neck": res.neck,
             "returned_iteration": res.returned_iteration,
+            "polished_from": res.polished_from,
             "fitted_curvature": fit_summary,
         })
         write_json(self.summary_path, summary)
