@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .derivatives import face_area_derivatives
-from .geometry import (enclosed_volume, face_normals_and_areas, max_volume, reduced_area_difference,
+from .geometry import (enclosed_volume, face_normals_and_areas, face_normals_and_areas_t, max_volume, reduced_area_difference,
                        total_mean_curvature, total_mean_curvature_for, volume_for_reduced_volume)
 from .geometry import reduced_volume as reduced_volume_of
 from .gradient import area_gradient, total_mean_curvature_gradient, volume_gradient
@@ -96,10 +96,11 @@ def _constraint_values(mesh, X, n: int, normals=None, areas=None) -> np.ndarray:
     return np.array(c)
 
 
-def _constraint_gradients(m, n: int, normals, areas) -> np.ndarray:
-    """The constraints' gradients as columns (3 n_vertices, n), from the faces' normals and areas."""
-    D = face_area_derivatives(np.ascontiguousarray(normals.T), m.sides)
-    G = [area_gradient(m, D).ravel(), volume_gradient(m, normals, areas).ravel()]
+def _constraint_gradients(m, n: int, normals_t, areas) -> np.ndarray:
+    """The constraints' gradients as columns (3 n_vertices, n), from the faces' normals (3, m,
+    from ``m.sides``) and areas."""
+    D = face_area_derivatives(normals_t, m.sides)
+    G = [area_gradient(m, D).ravel(), volume_gradient(m, normals_t.T, areas).ravel()]
     if n == 3:
         G.append(total_mean_curvature_gradient(m).ravel())
     return np.stack(G, axis=1)
@@ -136,12 +137,12 @@ def retract(mesh, area: float, volume: float, *, total_mean_curvature: float | N
         raise ValueError(f"retract: {D.shape[1]} correction directions for {k} constraints")
     for _ in range(max_iter):
         m = mesh.with_vertices(X)
-        normals, areas = face_normals_and_areas(X, mesh.faces)  # once per step, for values and gradients
-        c = _constraint_values(mesh, X, k, normals, areas) - target
+        normals_t, areas = face_normals_and_areas_t(m.sides)  # once per step, for values and gradients
+        c = _constraint_values(mesh, X, k, normals_t.T, areas) - target
         res = float(np.max(np.abs(c) / scale))
         if res <= tol:
             return m, res
-        G = _constraint_gradients(m, k, normals, areas)
+        G = _constraint_gradients(m, k, normals_t, areas)
         Dk = G if D is None else D
         try:
             lam = np.linalg.solve(G.T @ Dk, -c)

@@ -92,19 +92,19 @@ def face_sides(V: np.ndarray, F: np.ndarray, corner_vertices: np.ndarray | None 
     return out
 
 
+def _cross_sides(sides: np.ndarray) -> np.ndarray:
+    """(x1 - x0) x (x2 - x0) per face, component-major (3, m): twice the area vector."""
+    # = e_2 x (-e_1) = e_1 x e_2: the same products and differences as the gathered form
+    return cross_t(sides[:, 1], sides[:, 2])
+
+
 def face_normals_and_areas_t(sides: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Outward unit normals, component-major (3, m), and areas (m,) of the faces, from
     :func:`face_sides`."""
-    # (x1 - x0) x (x2 - x0) = e_2 x (-e_1) = e_1 x e_2: the same products and differences
-    c = cross_t(sides[:, 1], sides[:, 2])
+    c = _cross_sides(sides)
     two_area = np.sqrt(dot_t(c, c))
     c /= two_area
     return c, 0.5 * two_area
-
-
-def _cross_sides(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    x0 = rows(V, F[:, 0])
-    return cross(rows(V, F[:, 1]) - x0, rows(V, F[:, 2]) - x0)
 
 
 def face_normals_and_areas(V: np.ndarray, F: np.ndarray, sides: np.ndarray | None = None
@@ -117,8 +117,8 @@ def face_normals_and_areas(V: np.ndarray, F: np.ndarray, sides: np.ndarray | Non
 
 def face_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Face areas (m,)."""
-    c = _cross_sides(V, F)
-    return 0.5 * np.sqrt(np.einsum("ij,ij->i", c, c))
+    c = _cross_sides(face_sides(V, F))
+    return 0.5 * np.sqrt(dot_t(c, c))
 
 
 def face_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -181,23 +181,13 @@ def corner_cotangents(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = N
                       sides: np.ndarray | None = None) -> np.ndarray:
     """cot of the interior angle at every corner: (m, 3), corner k of face f; ``sides`` from
     :func:`face_sides` if already at hand."""
+    if sides is None:
+        sides = face_sides(V, F)
     if areas is None:
-        areas = face_areas(V, F) if sides is None else face_normals_and_areas(V, F, sides)[1]
-    two_area = 2.0 * areas
-    if sides is not None:
-        # at corner k the sides leaving it are e_{k+2} and -e_{k+1}
-        dots = np.stack([dot_t(sides[:, (k + 2) % 3], sides[:, (k + 1) % 3]) for k in range(3)], axis=1)
-        return dots / -two_area[:, None]
-    x0, x1, x2 = rows(V, F[:, 0]), rows(V, F[:, 1]), rows(V, F[:, 2])
-    dots = np.stack(
-        [
-            np.einsum("ij,ij->i", x1 - x0, x2 - x0),
-            np.einsum("ij,ij->i", x2 - x1, x0 - x1),
-            np.einsum("ij,ij->i", x0 - x2, x1 - x2),
-        ],
-        axis=1,
-    )
-    return dots / two_area[:, None]
+        areas = face_normals_and_areas_t(sides)[1]
+    # at corner k the sides leaving it are e_{k+2} and -e_{k+1}
+    dots = np.stack([dot_t(sides[:, (k + 2) % 3], sides[:, (k + 1) % 3]) for k in range(3)], axis=1)
+    return dots / (-2.0 * areas)[:, None]
 
 
 def corner_angles(V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -284,7 +274,7 @@ def sum_at_vertices(F: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
 
 def vertex_normal_sums(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """N_i = sum over faces at i of (x_b - x_a) x (x_c - x_a) (twice the area-weighted normal): (n, 3)."""
-    return sum_at_vertices(F, _cross_sides(V, F), V.shape[0])
+    return sum_at_vertices(F, np.ascontiguousarray(_cross_sides(face_sides(V, F)).T), V.shape[0])
 
 
 def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:

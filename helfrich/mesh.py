@@ -545,7 +545,7 @@ class Mesh:
             self._vertices.flags.writeable = False
             return
         f = _as_faces(faces, v.shape[0])
-        face_volume = _check_faces(v, f)
+        face_volume, corner_vertices = _check_faces(v, f)
         try:
             topo = Topology.build(f, v.shape[0])
         except MeshError:
@@ -562,6 +562,8 @@ class Mesh:
         self._topology = topo
         self._vertices.flags.writeable = False
         self._orient_outwards(fix_orientation, face_volume)
+        if self._topology is topo:  # not rebuilt with flipped faces: the checks' f.T is its corner_vertices
+            topo.__dict__["corner_vertices"] = corner_vertices
 
     def _orient_outwards(self, fix: bool, face_volume: np.ndarray) -> None:
         """Flip inward components; ``face_volume`` (m,) signed volumes of any translate and
@@ -688,9 +690,10 @@ def _face_keys(sorted_faces: np.ndarray, n: int) -> np.ndarray:
     return ab.ravel() * np.int64(n) + c
 
 
-def _check_faces(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+def _check_faces(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Repeated indices and zero-area faces (MeshError); returns the per-face signed volumes
-    (m,) of the mesh in normalized coordinates (for the orientation check)."""
+    (m,) of the mesh in normalized coordinates (for the orientation check) and ``f.T`` as a
+    C-contiguous (3, m) array (the topology's ``corner_vertices``)."""
     repeated = np.flatnonzero((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0]))
     if repeated.size:
         raise MeshError(
@@ -732,7 +735,7 @@ def _check_faces(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     vol += y[0] * cy
     vol += z[0] * cz
     vol /= 6.0
-    return vol
+    return vol, ft
 
 
 def _check_duplicate_faces(f: np.ndarray, n: int) -> None:

@@ -160,6 +160,14 @@ def test_kernels_give_the_same_digits_from_the_shared_sides():
     np.testing.assert_array_equal(a0, a1)
     np.testing.assert_array_equal(corner_cotangents(V, F, a0), corner_cotangents(V, F, a0, S))
     np.testing.assert_array_equal(corner_cotangents(V, F), corner_cotangents(V, F, sides=S))
+    # against the gathered-row formulas the kernels replaced
+    x0, x1, x2 = (np.ascontiguousarray(V[F[:, k]]) for k in range(3))
+    c_rows = helfrich.geometry.cross(x1 - x0, x2 - x0)
+    np.testing.assert_array_equal(a0, 0.5 * np.sqrt(np.einsum("ij,ij->i", c_rows, c_rows)))
+    np.testing.assert_array_equal(helfrich.geometry.face_areas(V, F), a0)
+    dots = np.stack([np.einsum("ij,ij->i", x1 - x0, x2 - x0), np.einsum("ij,ij->i", x2 - x1, x0 - x1),
+                     np.einsum("ij,ij->i", x0 - x2, x1 - x2)], axis=1)
+    np.testing.assert_array_equal(corner_cotangents(V, F, a0), dots / (2.0 * a0)[:, None])
     e = edge_vectors_from_sides(S, t)  # (3, ne)
     np.testing.assert_array_equal(e.T, edge_vectors(V, t.edges))
     L = np.sqrt(helfrich.geometry.dot_t(e, e))
@@ -184,3 +192,11 @@ def test_corner_vertices_and_edge_sides_index_the_left_face():
     np.testing.assert_array_equal(f, t.edge_faces[:, 0])
     np.testing.assert_array_equal(t.faces[f, (k + 1) % 3], t.edges[:, 0])
     np.testing.assert_array_equal(t.faces[f, (k + 2) % 3], t.edges[:, 1])
+    # Mesh() keeps its checks' f.T as corner_vertices, unless it flipped an inward mesh's faces
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", helfrich.MeshOrientationWarning)
+        flipped = helfrich.Mesh(m.vertices, m.faces[:, ::-1])
+    np.testing.assert_array_equal(flipped.topology.corner_vertices, flipped.faces.T)
+    np.testing.assert_array_equal(helfrich.Mesh(m.vertices, m.faces).topology.corner_vertices, m.faces.T)
