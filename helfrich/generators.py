@@ -29,7 +29,9 @@ __all__ = [
     "branch_start",
     "surface_of_revolution",
     "stomatocyte",
+    "stomatocyte_profile",
     "budded_pear",
+    "budded_pear_profile",
     "reference_surface",
 ]
 
@@ -342,16 +344,9 @@ def _profile(pieces):
     return np.maximum(r, 0.0), z
 
 
-def stomatocyte(reduced_volume: float = 0.55, edge: float = 0.08, neck: float = 0.15, lip: float = 0.08) -> Mesh:
-    """A cup: a unit sphere with a spherical invagination open to the outside through a neck at
-    the top (a stomatocyte start), meshed by :func:`surface_of_revolution`.
-
-    The profile is three circle arcs, tangent where they meet: the outer sphere (radius 1), a lip
-    of radius ``lip`` whose innermost point is at radius ``neck`` from the axis, and the inner
-    sphere (radius r_i) hanging from the lip. r_i is chosen so that the two nested spheres alone
-    have the requested reduced volume, (1 - r_i^3) / (1 + r_i^2)^(3/2) = v; the lip moves v by
-    about 0.01, which a relaxation's volume homotopy absorbs. Needs 0.2 <= v <= 0.85.
-    """
+def stomatocyte_profile(reduced_volume: float = 0.55, neck: float = 0.15, lip: float = 0.08):
+    """The profile (r, z) of :func:`stomatocyte`, from the bottom pole (r = 0, z = -1) over the
+    lip to the inner sphere's pole, sampled densely (4498 points); see :func:`stomatocyte`."""
     v = float(reduced_volume)
     if not 0.2 <= v <= 0.85:
         raise ValueError(f"a stomatocyte start needs 0.2 <= reduced_volume <= 0.85, got {reduced_volume}")
@@ -365,15 +360,26 @@ def stomatocyte(reduced_volume: float = 0.55, edge: float = 0.08, neck: float = 
     outer = _arc((0.0, 0.0), 1.0, -0.5 * np.pi, a_out, n)
     lip_arc = _arc((x, cz), rho, a_out, a_in + np.pi, n)  # over the top and down into the cup
     inner = _arc((0.0, zc), ri, a_in, -0.5 * np.pi, n)
-    r, z = _profile([outer, lip_arc, inner])
+    return _profile([outer, lip_arc, inner])
+
+
+def stomatocyte(reduced_volume: float = 0.55, edge: float = 0.08, neck: float = 0.15, lip: float = 0.08) -> Mesh:
+    """A cup: a unit sphere with a spherical invagination open to the outside through a neck at
+    the top (a stomatocyte start), meshed by :func:`surface_of_revolution`.
+
+    The profile is three circle arcs, tangent where they meet: the outer sphere (radius 1), a lip
+    of radius ``lip`` whose innermost point is at radius ``neck`` from the axis, and the inner
+    sphere (radius r_i) hanging from the lip. r_i is chosen so that the two nested spheres alone
+    have the requested reduced volume, (1 - r_i^3) / (1 + r_i^2)^(3/2) = v; the lip moves v by
+    about 0.01, which a relaxation's volume homotopy absorbs. Needs 0.2 <= v <= 0.85.
+    """
+    r, z = stomatocyte_profile(reduced_volume, neck, lip)
     return surface_of_revolution(r, z, edge)
 
 
-def budded_pear(reduced_volume: float = 0.75, edge: float = 0.08, neck: float = 0.2, lip: float = 0.1) -> Mesh:
-    """Two spheres, radius 1 and r_2 <= 1, joined by a neck of radius ``neck`` (a concave lip of
-    radius ``lip`` tangent to both): a pear or budded start, meshed by
-    :func:`surface_of_revolution`. r_2 is chosen so that the two spheres alone have the
-    requested reduced volume, (1 + r_2^3) / (1 + r_2^2)^(3/2) = v; needs 0.71 <= v <= 0.99."""
+def budded_pear_profile(reduced_volume: float = 0.75, neck: float = 0.2, lip: float = 0.1):
+    """The profile (r, z) of :func:`budded_pear`, from the big sphere's bottom pole (r = 0,
+    z = -1) to the small sphere's top pole, sampled densely (4498 points); see :func:`budded_pear`."""
     v = float(reduced_volume)
     if not 0.71 <= v <= 0.99:
         raise ValueError(f"a budded-pear start needs 0.71 <= reduced_volume <= 0.99 (two equal spheres have "
@@ -388,7 +394,15 @@ def budded_pear(reduced_volume: float = 0.75, edge: float = 0.08, neck: float = 
     big = _arc((0.0, 0.0), 1.0, -0.5 * np.pi, a1, n)
     lip_arc = _arc((x, cz), rho, a1 + np.pi, a2 + np.pi, n)  # the concave side: facing the axis
     small = _arc((0.0, z2), r2, a2, 0.5 * np.pi, n)
-    r, z = _profile([big, lip_arc, small])
+    return _profile([big, lip_arc, small])
+
+
+def budded_pear(reduced_volume: float = 0.75, edge: float = 0.08, neck: float = 0.2, lip: float = 0.1) -> Mesh:
+    """Two spheres, radius 1 and r_2 <= 1, joined by a neck of radius ``neck`` (a concave lip of
+    radius ``lip`` tangent to both): a pear or budded start, meshed by
+    :func:`surface_of_revolution`. r_2 is chosen so that the two spheres alone have the
+    requested reduced volume, (1 + r_2^3) / (1 + r_2^2)^(3/2) = v; needs 0.71 <= v <= 0.99."""
+    r, z = budded_pear_profile(reduced_volume, neck, lip)
     return surface_of_revolution(r, z, edge)
 
 

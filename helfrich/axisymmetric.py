@@ -1,0 +1,515 @@
+"""Axisymmetric vesicles by a spectral Ritz method: reference energies and shapes that share no
+code with the triangle-mesh discretization.
+
+Seifert, Berndl and Lipowsky (Phys. Rev. A 44, 1182, 1991) computed their phase diagrams of
+the spontaneous-curvature (SC) and bilayer-coupling (BC) models from the axisymmetric problem:
+every branch they draw (prolates, oblates and discocytes, pears, stomatocytes) is a surface of
+revolution. This module solves the same problem by minimizing the energy over a spectral
+representation of the generating curve, so that mesh results can be compared with a converged
+one-dimensional computation at any (v, H0), (v, Δa) or ADE parameters.
+
+The curve
+---------
+The generating curve runs from the top pole to the bottom pole, parametrized by normalized arc
+length ``t`` in [0, 1] and its length ``L``. Its tangent angle is
+
+    psi(t) = pi t + sum_k a_k sin(k pi t),   k = 1 .. K,
+
+so that ``psi(0) = 0`` and ``psi(1) = pi`` (smooth poles: psi is odd about both ends), and
+
+    dr/dt = L cos psi,   dz/dt = -L sin psi.
+
+The meridian curvature is ``psi'(t) / L`` and the parallel one ``sin psi / r``; with the
+project's convention (outward normal, H = 1/R on a sphere), ``H = (psi'/L + sin psi / r) / 2``.
+A cup (stomatocyte) is the curve whose angle goes past ``3 pi / 2`` at its neck and comes back
+to ``pi`` at the inner pole; a cup open at the top would end at ``-pi`` and is represented by its
+mirror image.
+
+Integrals are Fejér quadratures on Chebyshev nodes of the first kind (no node at a pole), and
+``r(t)`` is the spectral antiderivative of ``L cos psi`` with its closure error spread linearly,
+``r(t) = L (int_0^t cos psi - t int_0^1 cos psi)``, so that ``r`` vanishes at both poles while the
+optimizer has not yet enforced ``int_0^1 cos psi = 0`` (a constraint). All quantities are scaled
+to ``A = 4 pi`` (R0 = 1); ``H0`` is in units of 1/R0.
+
+Energies (normalized by 8 pi kappa_b, as everywhere in helfrich):
+
+    e_bend = W / (8 pi kappa_b) = (1/2) int_0^1 (H - H0)^2 r L dt,
+    e_ADE  = pi (kbar / kappa_b) (Δa - Δa0)^2          (= 8 pi^2 kbar (Δa - Δa0)^2 / (8 pi kappa_b)),
+
+with ``Δa = M / (4 pi R0)`` and ``M = int H dA = pi int_0^1 (psi' r + L sin psi) dt``.
+
+The minimization is a feasible Newton method on the constraint manifold (closure, area, volume
+and, for the BC model, M): exact gradients (checked by Taylor tests), the Hessian of the
+Lagrangian by central differences of them, saddle-free steps (see ``_solve``), and a homotopy in
+v and Δa from the start. Up-down symmetric branches (prolates, oblates, discocytes) are by
+default followed in the even modes only.
+
+What it is for: reference energies (Seifert et al.'s c0 = 0, 2.4 and 3.0 values are met to
+their read-off accuracy, tests/test_axisymmetric.py), the bilayer-coupling phase diagram
+(benchmarks/bc_axisymmetric.py), and starts: :meth:`AxisymmetricShape.mesh` meshes the shape
+for :func:`helfrich.relax`. It knows only surfaces of revolution of genus 0: a
+non-axisymmetric branch (a triaxial ellipsoid, a starfish) is not in it.
+
+Examples
+--------
+>>> from helfrich.axisymmetric import axisymmetric_shape
+>>> s = axisymmetric_shape(0.85, "prolate")
+>>> s.branch, round(s.energy, 4)
+('prolate', 1.2857)
+>>> round(axisymmetric_shape(0.85, "oblate").energy, 4)
+1.3335
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.polynomial import chebyshev as cheb
+
+from .validate import finite_number
+
+__all__ = ["AxisymmetricShape", "axisymmetric_shape", "profile_coefficients", "STARTS"]
+
+STARTS = ("sphere", "prolate", "oblate", "pear", "stomatocyte")
+"""Named starts of :func:`axisymmetric_shape` (the same families as
+:func:`helfrich.generators.branch_start`)."""
+
+
+class _Basis:
+    """Fejér quadrature and spectral integration on ``n`` Chebyshev nodes of [0, 1], and the
+    sine modes of psi at those nodes.
+
+    Attributes: ``t`` (n,), ``w`` (n,) quadrature weights (sum 1), ``Q`` (n, n) with
+    ``(Q f)_j = int_0^{t_j} f dt`` for f sampled at the nodes, ``S`` (n, K) = sin(k pi t),
+    ``C`` (n, K) = k pi cos(k pi t), the derivative of S in t.
+    """
+
+    def __init__(self, modes: int, nodes: int):
+        j = np.arange(nodes)
+        x = -np.cos((2 * j + 1) * np.pi / (2 * nodes))  # increasing in (-1, 1)
+        vander = cheb.chebvander(x, nodes - 1)
+        # columns of the antiderivative of each Chebyshev polynomial, integrated from x = -1
+        integ = np.stack([cheb.chebval(x, cheb.chebint(np.eye(nodes)[k], lbnd=-1)) for k in range(nodes)], axis=1)
+        self.Q = 0.5 * integ @ np.linalg.inv(vander)  # dt = dx / 2
+        self.w = 0.5 * np.array([cheb.chebval(1.0, cheb.chebint(np.eye(nodes)[k], lbnd=-1)) for k in range(nodes)]) \
+            @ np.linalg.inv(vander)
+        self.t = 0.5 * (x + 1.0)
+        k = np.arange(1, modes + 1)
+        self.S = np.sin(np.pi * np.outer(self.t, k))
+        self.C = np.pi * k * np.cos(np.pi * np.outer(self.t, k))
+        self.modes = modes
+
+
+def _quantities(x: np.ndarray, B: _Basis, H0: float):
+    """Values and gradients in x = (L, a_1 .. a_K) of e_bend, A, V, M, the closure integral and
+    r at the nodes.
+
+    Returns a dict name -> (value, gradient): gradients (K + 1,), r's (n, K + 1).
+    """
+    L, a = x[0], x[1:]
+    psi = np.pi * B.t + B.S @ a
+    dpsi = np.pi + B.C @ a  # d psi / dt
+    c, s = np.cos(psi), np.sin(psi)
+    closure = B.w @ c
+    r = L * (B.Q @ c - B.t * closure)
+    P = -s[:, None] * B.S  # d cos(psi) / d a
+    R = B.Q @ P - np.outer(B.t, B.w @ P)  # d r / d a, divided by L
+    w = B.w
+    q = s / r
+    g = 0.5 * (dpsi / L + q) - H0
+    f = r * g * g
+    e = 0.5 * L * (w @ f)
+    de_a = 0.5 * L * (w @ ((g * g - g * q)[:, None] * (L * R) + (g * r / L)[:, None] * B.C + (g * c)[:, None] * B.S))
+    de_L = 0.5 * (w @ f) + 0.5 * L * (w @ ((g * g - g * q) * r / L - g * r * dpsi / L**2))
+    A = 2 * np.pi * L * (w @ r)
+    dA_a = 2 * np.pi * L * (w @ (L * R))
+    V = np.pi * L * (w @ (r * r * s))
+    dV_a = np.pi * L * (w @ ((2 * r * s)[:, None] * (L * R) + (r * r * c)[:, None] * B.S))
+    M = np.pi * (w @ (dpsi * r + L * s))
+    dM_a = np.pi * (w @ (dpsi[:, None] * (L * R) + r[:, None] * B.C + (L * c)[:, None] * B.S))
+    out = {
+        "e": (e, np.concatenate([[de_L], de_a])),
+        "A": (A, np.concatenate([[2 * A / L], dA_a])),
+        "V": (V, np.concatenate([[3 * V / L], dV_a])),
+        "M": (M, np.concatenate([[M / L], dM_a])),
+        "closure": (closure, np.concatenate([[0.0], w @ P])),
+        "r": (r, np.concatenate([(r / L)[:, None], L * R], axis=1)),
+    }
+    return out
+
+
+def profile_coefficients(r, z, modes: int = 48):
+    """The curve's length and sine coefficients (x = (L, a_1 .. a_K)) fitted to a dense profile.
+
+    Parameters
+    ----------
+    r, z : (k,) array_like
+        A closed profile from one pole (r = 0) to the other, as for
+        :func:`helfrich.generators.surface_of_revolution`, in either direction of z. It is
+        scaled to area 4 pi and, if it starts at its lower pole, mirrored in z.
+    modes : int
+        Number of sine modes K.
+
+    Returns
+    -------
+    x : (K + 1,) ndarray
+        ``L`` then ``a_1 .. a_K``: the least-squares fit of ``psi(t) - pi t``.
+    """
+    r, z = np.asarray(r, dtype=float), np.asarray(z, dtype=float)
+    if r.ndim != 1 or r.shape != z.shape or r.size < 8:
+        raise ValueError("the profile must be two 1-D arrays of the same length (at least 8 samples)")
+    dr, dz = np.diff(r), np.diff(z)
+    ds = np.hypot(dr, dz)
+    area = np.pi * np.sum((r[1:] + r[:-1]) * ds)
+    scale = math.sqrt(4 * math.pi / area)
+    if dz[: max(len(dz) // 50, 1)].sum() > 0:  # starts upwards from its lower pole: mirror
+        dz = -dz
+    psi = np.unwrap(np.arctan2(-dz, dr))
+    if abs(psi[0]) > 0.5:
+        raise ValueError("the profile must leave its first pole along +r (r increasing)")
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    t = 0.5 * (s[1:] + s[:-1]) / s[-1]
+    k = np.arange(1, modes + 1)
+    S = np.sin(np.pi * np.outer(t, k))
+    a, *_ = np.linalg.lstsq(S * np.sqrt(ds)[:, None], (psi - np.pi * t) * np.sqrt(ds), rcond=None)
+    return np.concatenate([[s[-1] * scale], a])
+
+
+def _spheroid(c: float, n: int = 4000):
+    th = np.linspace(0.0, np.pi, n)
+    return np.sin(th), c * np.cos(th)
+
+
+def _start_profile(start: str, v: float):
+    from . import generators
+
+    if start == "sphere":
+        return _spheroid(1.0)
+    if start == "prolate":  # the aspect ratios of branch_start's mesh starts
+        return _spheroid(1.0 + 1.3 * max(1 - v, 0.05) / 0.2)
+    if start == "oblate":
+        return _spheroid(max(0.3, v - 0.35))
+    if start == "pear":
+        r, z = _spheroid(1.0 + 1.3 * max(1 - v, 0.05) / 0.2)
+        return r, np.where(z > 0, 1.4 * z, z)
+    if start == "stomatocyte":
+        return generators.stomatocyte_profile(min(max(v, 0.2), 0.85))
+    raise ValueError(f"unknown start {start!r}; use one of {', '.join(STARTS)} or an AxisymmetricShape")
+
+
+@dataclass
+class AxisymmetricShape:
+    """An axisymmetric equilibrium (or the last point reached, see ``success``), scaled to A = 4 pi.
+
+    Attributes
+    ----------
+    energy : float
+        e = (W_bend + W_ADE) / (8 pi kappa_b).
+    bending_energy : float
+        W_bend / (8 pi kappa_b), the Helfrich term alone.
+    reduced_volume, reduced_area_difference : float
+        v = 6 sqrt(pi) V / A^(3/2) and Δa = M / (4 pi R0) of the shape.
+    H0 : float
+        Spontaneous curvature, in units of 1/R0.
+    coefficients : (K + 1,) ndarray
+        ``L`` then the sine coefficients ``a_k`` of psi.
+    success : bool
+        The reduced gradient fell below 1e-10 and the constraints hold to 1e-8.
+    message : str
+    branch : str
+        "sphere", "prolate", "oblate", "pear" or "stomatocyte", classified from the curve:
+        stomatocyte when psi passes 5 pi / 4 (an invagination); pear when the odd modes (the
+        up-down asymmetric part) exceed 1e-3 of the coefficients; sphere when every mode is below
+        1e-4; otherwise prolate or oblate by height against width.
+    """
+
+    energy: float
+    bending_energy: float
+    reduced_volume: float
+    reduced_area_difference: float
+    H0: float
+    coefficients: np.ndarray = field(repr=False)
+    success: bool
+    message: str
+    branch: str
+
+    def profile(self, n: int = 2001):
+        """(r, z): n points of the generating curve from the top pole to the bottom pole."""
+        L, a = self.coefficients[0], self.coefficients[1:]
+        t = np.linspace(0.0, 1.0, n)
+        k = np.arange(1, a.size + 1)
+        psi = np.pi * t + np.sin(np.pi * np.outer(t, k)) @ a
+        c, s = np.cos(psi), np.sin(psi)
+        h = L / (n - 1)
+        r = np.concatenate([[0.0], np.cumsum(0.5 * h * (c[1:] + c[:-1]))])
+        z = -np.concatenate([[0.0], np.cumsum(0.5 * h * (s[1:] + s[:-1]))])
+        r -= np.linspace(0.0, r[-1], n)  # the trapezoid rule's closure error, as in the solve
+        r[0] = r[-1] = 0.0
+        return np.maximum(r, 0.0), z
+
+    def mesh(self, edge: float = 0.08):
+        """The surface of revolution as a :class:`helfrich.Mesh` (edges about ``edge``, R0 = 1)."""
+        from .generators import surface_of_revolution
+
+        r, z = self.profile(int(max(4 * self.coefficients[0] / edge, 2001)))
+        # the profile runs downwards; surface_of_revolution's faces point outwards for a
+        # profile that runs upwards from its first pole
+        return surface_of_revolution(r, -z, edge)
+
+    def to_dict(self) -> dict:
+        return {"energy": self.energy, "bending_energy": self.bending_energy, "reduced_volume": self.reduced_volume,
+                "reduced_area_difference": self.reduced_area_difference, "H0": self.H0, "branch": self.branch,
+                "success": self.success, "message": self.message, "coefficients": self.coefficients.tolist()}
+
+
+def _classify(x: np.ndarray, B: _Basis) -> str:
+    a = x[1:]
+    psi = np.pi * B.t + B.S @ a
+    if psi.max() > 1.25 * np.pi:
+        return "stomatocyte"
+    odd = np.linalg.norm(a[0::2])
+    if odd > 1e-3 * max(np.linalg.norm(a), 1e-300) and odd > 1e-6:
+        return "pear"
+    if np.abs(a).max() < 1e-4:
+        return "sphere"
+    L, c, s = x[0], np.cos(psi), np.sin(psi)
+    r = L * (B.Q @ c - B.t * (B.w @ c))
+    z = -L * (B.Q @ s)
+    height = z.max() - min(z.min(), -L * (B.w @ s))
+    return "prolate" if height > 2 * r.max() else "oblate"
+
+
+def _objective(x, B, H0, ratio, da0, cache=None):
+    qs = _quantities(x, B, H0) if cache is None else cache(x)
+    e, de = qs["e"]
+    if ratio > 0:
+        M, dM = qs["M"]
+        A, dA = qs["A"]
+        rA = 2 * math.sqrt(math.pi * A)
+        d = M / rA - da0  # Δa = M / (4 pi R0), R0 = sqrt(A / 4 pi)
+        dd = dM / rA - 0.5 * (M / rA) * dA / A
+        e, de = e + math.pi * ratio * d * d, de + 2 * math.pi * ratio * d * dd
+    return e, de
+
+
+def _constraints(qs, V0, da):
+    rows = [qs["closure"], (qs["A"][0] / (4 * math.pi) - 1, qs["A"][1] / (4 * math.pi)),
+            (qs["V"][0] / V0 - 1, qs["V"][1] / V0)]
+    if da is not None:
+        rows.append((qs["M"][0] / (4 * math.pi) - da, qs["M"][1] / (4 * math.pi)))
+    return rows
+
+
+class _Result:
+    def __init__(self, x, success, message, iterations):
+        self.x, self.success, self.message, self.nit = x, success, message, iterations
+
+
+def _solve(x0, B, H0, v, da, ratio, da0, max_iter, symmetric=False, gtol=1e-10):
+    """Minimize at targets (v, Δa) from x0; returns (x, result, largest constraint violation).
+
+    A feasible Newton method on the constraint manifold: each step is the saddle-free Newton
+    step (the reduced Hessian's eigenvalues taken in absolute value, so that a saddle is left
+    downhill and a minimum is reached quadratically) in the tangent space of the constraints,
+    followed by Gauss-Newton projection back onto them and backtracking on e. The Hessian of the
+    Lagrangian is a central difference of its exact gradient. ``symmetric``: only L and the even
+    modes move (up-down symmetric curves).
+    """
+    V0 = v * 4 * math.pi / 3
+    free = np.arange(x0.size) if not symmetric else np.concatenate([[0], np.arange(2, x0.size, 2)])
+    x_full = x0.copy()
+    if symmetric:
+        x_full[1::2] = 0.0
+    # the energy's Hessian grows like k^2 in a_k (it is about sum k^2 a_k^2); in y = (L, k a_k)
+    # it is about uniform, which keeps the finite differences and the step limit meaningful
+    D = np.concatenate([[1.0], np.arange(1.0, x0.size)])[free]
+    # a symmetric curve closes by itself (cos psi(1 - t) = -cos psi(t)): no closure row
+    first = 1 if symmetric else 0
+
+    def full(y):
+        x = x_full.copy()
+        x[free] = y / D
+        return x
+
+    def evaluate(y):
+        qs = _quantities(full(y), B, H0)
+        e, de = _objective(None, B, H0, ratio, da0, lambda _: qs)
+        rows = _constraints(qs, V0, da)[first:]
+        c = np.array([r[0] for r in rows])
+        J = np.array([r[1][free] for r in rows]) / D
+        ok = bool(np.all(qs["r"][0] > 0) and np.isfinite(e))
+        return e, de[free] / D, c, J, ok
+
+    def project(y, c, J, ok):
+        for _ in range(20):
+            if not ok:
+                return y, None
+            if np.abs(c).max() < 1e-13:
+                return y, (c, J)
+            y = y - J.T @ np.linalg.solve(J @ J.T, c)
+            _, _, c, J, ok = evaluate(y)
+        return y, ((c, J) if ok and np.abs(c).max() < 1e-11 else None)
+
+    y = x_full[free] * D
+    e, g, c, J, ok = evaluate(y)
+    if not ok:
+        return x0, _Result(x0, False, "the start has r <= 0 between its poles", 0), float("inf")
+    y, cj = project(y, c, J, ok)
+    if cj is None:
+        return x0, _Result(x0, False, "the constraints could not be reached from the start (a homotopy step too "
+                           "long, or no such shape on this branch)", 0), float("inf")
+    e, g, c, J, ok = evaluate(y)
+    n, h = y.size, 1e-5
+    message, success, it = "iteration limit reached", False, 0
+    for it in range(1, int(max_iter) + 1):
+        lam = np.linalg.lstsq(J.T, g, rcond=None)[0]
+        Q, _ = np.linalg.qr(J.T, mode="complete")
+        Z = Q[:, J.shape[0]:]
+        gz = Z.T @ g
+        if np.abs(gz).max() < gtol:
+            message, success = "converged", True
+            break
+        H = np.empty((n, n))
+        for j in range(n):  # n ~ 25-100 gradient evaluations of ~1 ms each
+            yp, ym = y.copy(), y.copy()
+            yp[j] += h
+            ym[j] -= h
+            _, gp, _, Jp, _ = evaluate(yp)
+            _, gm, _, Jm, _ = evaluate(ym)
+            H[:, j] = ((gp - Jp.T @ lam) - (gm - Jm.T @ lam)) / (2 * h)
+        Hz = Z.T @ (0.5 * (H + H.T)) @ Z
+        mu, U = np.linalg.eigh(Hz)
+        mu = np.maximum(np.abs(mu), 1e-8 * max(np.abs(mu).max(), 1e-300))
+        step = Z @ (U @ ((U.T @ -gz) / mu))
+        norm = np.linalg.norm(step)
+        if norm > 1.0:  # a limit on the step in y: about a radian of tangent angle
+            step *= 1.0 / norm
+        alpha, accepted = 1.0, False
+        for _ in range(40):
+            yt, cj = project(y + alpha * step, *evaluate(y + alpha * step)[2:])
+            if cj is not None:
+                et, gt, ct, Jt, okt = evaluate(yt)
+                if okt and et <= e + 1e-4 * alpha * (g @ step) + 1e-14 * abs(e):
+                    accepted = True
+                    break
+            alpha *= 0.5
+        if not accepted:
+            message = "no step lowers the energy (line search failed)"
+            break
+        y, e, g, c, J = yt, et, gt, ct, Jt
+    x = full(y)
+    qs = _quantities(x, B, H0)
+    violation = max(abs(r[0]) for r in _constraints(qs, V0, da))
+    return x, _Result(x, success, message, it), violation
+
+def axisymmetric_shape(reduced_volume: float, start="prolate", H0: float = 0.0,
+                       reduced_area_difference: float | None = None, ade_modulus: float = 0.0,
+                       reduced_area_difference0: float | None = None, kappa_b: float = 1.0,
+                       modes: int = 48, nodes: int | None = None, max_iter: int = 1000,
+                       symmetric: bool | None = None) -> AxisymmetricShape:
+    """Minimize the energy of an axisymmetric vesicle at fixed area (4 pi), volume and, in the
+    bilayer-coupling model, total mean curvature.
+
+    Parameters
+    ----------
+    reduced_volume : float
+        Target v in (0, 1].
+    start : str or AxisymmetricShape
+        One of :data:`STARTS`, or a previous result (continuation: its coefficients, padded or
+        cut to ``modes``).
+    H0 : float
+        Spontaneous curvature (1/R0; the SC model). ``c0 = 2 H0 R0`` in Seifert's notation.
+    reduced_area_difference : float, optional
+        Δa held exactly (the BC model).
+    ade_modulus, reduced_area_difference0 : float, optional
+        The ADE term ``(2 pi kbar / A)(M - M0)^2``: kbar in the units of ``kappa_b`` and Δa0.
+    modes, nodes : int
+        Sine modes K of psi and quadrature nodes (default 4 K + 64). A smooth prolate or
+        discocyte converges to 1e-8 in e with 32 modes; necks need more (see the tests).
+    max_iter : int
+        Newton iterations per homotopy step.
+    symmetric : bool, optional
+        Keep the curve up-down symmetric (only the even modes move). By default True for the
+        sphere, prolate and oblate starts and for a previous result on those branches: their
+        branches are then followed where they are saddles of the asymmetric modes (as Seifert
+        et al. follow them), instead of sliding onto a pear by rounding.
+
+    Returns
+    -------
+    AxisymmetricShape
+
+    Examples
+    --------
+    >>> s = axisymmetric_shape(0.9, "prolate")
+    >>> s.branch, round(s.energy, 4), round(s.reduced_area_difference, 4)
+    ('prolate', 1.1896, 1.0504)
+    >>> bc = axisymmetric_shape(0.9, s, reduced_area_difference=1.06)  # BC: continued from s
+    >>> bc.branch, round(bc.energy, 4)
+    ('prolate', 1.3132)
+    """
+    v = finite_number("reduced_volume", reduced_volume, positive=True)
+    if v > 1.0:
+        raise ValueError(f"reduced_volume must be at most 1 (a sphere), got {v}")
+    H0 = finite_number("H0", H0)
+    kappa_b = finite_number("kappa_b", kappa_b, positive=True)
+    kbar = finite_number("ade_modulus", ade_modulus, nonnegative=True)
+    if (kbar > 0) != (reduced_area_difference0 is not None):
+        raise ValueError("the ADE term needs both ade_modulus > 0 and reduced_area_difference0")
+    da0 = None if reduced_area_difference0 is None else finite_number("reduced_area_difference0", reduced_area_difference0)
+    da = None if reduced_area_difference is None else finite_number("reduced_area_difference", reduced_area_difference)
+    modes = int(modes)
+    if modes < 4:
+        raise ValueError(f"modes must be at least 4, got {modes}")
+    B = _Basis(modes, int(nodes) if nodes is not None else 4 * modes + 64)
+    if symmetric is None:
+        family = start.branch if isinstance(start, AxisymmetricShape) else start
+        symmetric = family in ("sphere", "prolate", "oblate")
+    if isinstance(start, AxisymmetricShape):
+        x0 = np.zeros(modes + 1)
+        k = min(modes + 1, start.coefficients.size)
+        x0[:k] = start.coefficients[:k]
+    else:
+        x0 = profile_coefficients(*_start_profile(start, v), modes=modes)
+    q0 = _quantities(x0, B, H0)
+    v_start = float(6 * math.sqrt(math.pi) * q0["V"][0] / q0["A"][0] ** 1.5)
+    da_start = float(q0["M"][0] / (2 * math.sqrt(math.pi * q0["A"][0])))
+    # a homotopy, as in relax: from a start far from the targets the projection onto the
+    # constraints leaves the region where their linearization describes the curve. The targets
+    # move in steps of at most 0.03 in v and 0.02 in Δa; a step whose projection fails is halved
+    # (down to 1/4096 of the way) and the next one grows again by 1.5. Near the SC line Δa is
+    # nearly fixed by A and V (see the module notes), so steps there are short.
+    df = 1.0 / max(1, int(math.ceil(abs(v - v_start) / 0.03)),
+                   int(math.ceil(abs(da - da_start) / 0.02)) if da is not None else 1)
+    x, f, steps = x0, 0.0, 0
+    res, violation = _Result(x0, False, "no step taken", 0), float("inf")
+    while f < 1.0:
+        ft = min(1.0, f + df)
+        xt, rt, vt = _solve(x, B, H0, v_start + ft * (v - v_start),
+                            None if da is None else da_start + ft * (da - da_start),
+                            kbar / kappa_b, da0, max_iter, symmetric)
+        if vt == float("inf"):  # the projection failed: shorter step
+            if df < 1.0 / 4096:
+                res, violation = rt, vt
+                break
+            df *= 0.5
+            continue
+        x, f, res, violation, steps = xt, ft, rt, vt, steps + 1
+        df *= 1.5
+    qs = _quantities(x, B, H0)
+    e_bend = float(qs["e"][0])
+    e = float(_objective(x, B, H0, kbar / kappa_b, da0)[0])
+    A = qs["A"][0]
+    ok = bool(res.success and violation < 1e-8 and np.isfinite(e))
+    msg = res.message if violation < 1e-8 else f"{res.message}; constraint violation {violation:.1e}"
+    if f < 1.0:
+        msg = f"{msg}; the homotopy stopped {f:.0%} of the way from the start to the targets"
+    if steps > 1:
+        msg = f"{msg} (after a homotopy in {steps} steps from v = {v_start:.3f}" + \
+            (f", Δa = {da_start:.3f})" if da is not None else ")")
+    return AxisymmetricShape(
+        energy=e, bending_energy=e_bend,
+        reduced_volume=float(6 * math.sqrt(math.pi) * qs["V"][0] / A**1.5),
+        reduced_area_difference=float(qs["M"][0] / (2 * math.sqrt(math.pi * A))), H0=H0,
+        coefficients=x, success=ok, message=str(msg), branch=_classify(x, B))

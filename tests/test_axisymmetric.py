@@ -1,0 +1,166 @@
+"""The axisymmetric reference solver: exact gradients, exact spheres, spectral convergence,
+Seifert et al.'s published energies, the SC-BC identity, the ADE limits, and agreement with the
+mesh discretization on its own meshes."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+import helfrich
+from helfrich import axisymmetric as ax
+from helfrich.reference_data import SEIFERT_OBLATE, SEIFERT_PROLATE
+
+
+@pytest.fixture(scope="module")
+def prolate90():
+    return ax.axisymmetric_shape(0.9, "prolate")
+
+
+@pytest.mark.parametrize("name", ["e", "A", "V", "M", "closure", "r"])
+def test_gradients_are_exact(name):
+    B = ax._Basis(12, 96)
+    rng = np.random.default_rng(3)
+    x = np.concatenate([[3.3], 0.2 * rng.standard_normal(12) / np.arange(1, 13)])
+    d = rng.standard_normal(13)
+    value, grad = ax._quantities(x, B, 0.7)[name]
+    slope = grad @ d
+    errors = []
+    for h in (1e-3, 1e-4):
+        fp = ax._quantities(x + h * d, B, 0.7)[name][0]
+        fm = ax._quantities(x - h * d, B, 0.7)[name][0]
+        errors.append(np.max(np.abs((fp - fm) / (2 * h) - slope)))
+    # central differences of an exact gradient: error O(h^2), 100x smaller per decade of h
+    assert errors[1] < 0.02 * errors[0] or errors[1] < 1e-9 * max(np.max(np.abs(slope)), 1.0)
+
+
+@pytest.mark.parametrize("H0", [0.0, 0.5, -1.0])
+def test_round_sphere_is_exact(H0):
+    B = ax._Basis(8, 96)
+    x = np.concatenate([[np.pi], np.zeros(8)])  # psi = pi t, length pi: the unit sphere
+    q = ax._quantities(x, B, H0)
+    assert q["A"][0] == pytest.approx(4 * np.pi, rel=1e-13)
+    assert q["V"][0] == pytest.approx(4 * np.pi / 3, rel=1e-13)
+    assert q["M"][0] == pytest.approx(4 * np.pi, rel=1e-13)
+    assert q["e"][0] == pytest.approx((1 - H0) ** 2, rel=1e-12, abs=1e-14)  # e = (1 - H0 R)^2
+
+
+def test_spectral_convergence():
+    # a smooth prolate: the sine series converges geometrically, 16 modes already give 1e-9
+    e = [ax.axisymmetric_shape(0.8, "prolate", modes=k).energy for k in (8, 16, 32)]
+    assert abs(e[1] - e[2]) < 1e-9
+    assert abs(e[0] - e[2]) > 10 * abs(e[1] - e[2])
+
+
+@pytest.mark.parametrize("v", [0.95, 0.85, 0.75, 0.65, 0.55])
+def test_seifert_c0_zero(v):
+    # Seifert, Berndl and Lipowsky 1991, read off their figure to about +-0.01-0.02
+    p = ax.axisymmetric_shape(v, "prolate", modes=24)
+    o = ax.axisymmetric_shape(v, "oblate", modes=24)
+    assert p.success and o.success
+    assert (p.branch, o.branch) == ("prolate", "oblate")
+    assert abs(p.energy - SEIFERT_PROLATE[v]) < 0.01
+    assert abs(o.energy - SEIFERT_OBLATE[v]) < 0.01
+    assert p.reduced_volume == pytest.approx(v, abs=1e-9)
+
+
+@pytest.mark.parametrize("H0, v, e_seifert", [(1.2, 0.75, 0.109), (1.2, 0.8, 0.123), (1.2, 0.9, 0.109),
+                                              (1.5, 0.75, 0.211), (1.5, 0.8, 0.259), (1.5, 0.85, 0.283)])
+def test_seifert_spontaneous_curvature_prolates(H0, v, e_seifert):
+    s = ax.axisymmetric_shape(v, "prolate", H0=H0, modes=24)
+    assert s.success and s.branch == "prolate"
+    assert abs(s.energy - e_seifert) < 0.005  # read off their c0 = 2.4 and 3.0 diagrams
+
+
+def test_sc_equilibrium_is_a_bc_equilibrium(prolate90):
+    # W(H0) = W(0) - 4 kappa_b H0 M + 2 kappa_b H0^2 A: e(H0) = e(0) - 2 H0 Δa + H0^2 at A = 4 pi
+    H0 = 0.4
+    sc = ax.axisymmetric_shape(0.85, "prolate", H0=H0)
+    bc = ax.axisymmetric_shape(0.85, "prolate", reduced_area_difference=sc.reduced_area_difference)
+    assert sc.success and bc.success
+    assert bc.energy == pytest.approx(sc.energy + 2 * H0 * sc.reduced_area_difference - H0**2, abs=1e-8)
+
+
+def test_bc_continuation_and_constraint(prolate90):
+    s = ax.axisymmetric_shape(0.9, prolate90, reduced_area_difference=1.06)
+    assert s.success and s.branch == "prolate"
+    assert s.reduced_area_difference == pytest.approx(1.06, abs=1e-9)
+    assert s.reduced_volume == pytest.approx(0.9, abs=1e-9)
+    assert s.energy > prolate90.energy  # the SC shape is the lowest at its v
+
+
+def test_ade_limits(prolate90):
+    da0 = 1.06
+    bc = ax.axisymmetric_shape(0.9, prolate90, reduced_area_difference=da0)
+    # kbar -> infinity: e_ADE -> e_BC(da0) from below, the gap ~ e_BC'(da0)^2 / (4 pi kbar)
+    gaps = []
+    for kbar in (1e4, 1e5):
+        s = ax.axisymmetric_shape(0.9, bc, ade_modulus=kbar, reduced_area_difference0=da0)
+        assert s.success
+        gaps.append(bc.energy - s.energy)
+    assert gaps[0] > 0 and gaps[1] > 0
+    assert 7 < gaps[0] / gaps[1] < 13  # first order in 1 / kbar
+    # kbar -> 0: e_ADE -> e_SC + pi kbar (Δa_SC - da0)^2, first order in kbar
+    rises = []
+    for kbar in (1e-3, 1e-4):
+        s = ax.axisymmetric_shape(0.9, prolate90, ade_modulus=kbar, reduced_area_difference0=da0)
+        rises.append(s.energy - prolate90.energy)
+    predicted = np.pi * 1e-3 * (prolate90.reduced_area_difference - da0) ** 2
+    assert rises[0] == pytest.approx(predicted, rel=1e-2)
+    assert 9 < rises[0] / rises[1] < 11
+
+
+def test_mesh_of_the_shape_converges_to_its_energy(prolate90):
+    # the project's own discretization on meshes of the converged profile: area, Δa and e
+    # converge to the spectral values at second order in the edge length
+    errs = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the mesh comes out oriented outwards
+        for edge in (0.16, 0.08, 0.04):
+            m = prolate90.mesh(edge)
+            errs.append([abs(m.area / (4 * np.pi) - 1), abs(m.reduced_area_difference - prolate90.reduced_area_difference),
+                         abs(helfrich.bending_energy(m) / (8 * np.pi) - prolate90.energy)])
+    errs = np.array(errs)
+    rates = np.log2(errs[:-1] / errs[1:])
+    assert np.all(rates > 1.6), rates
+    assert errs[-1, 2] < 5e-4
+
+
+def test_stomatocyte():
+    s = ax.axisymmetric_shape(0.55, "stomatocyte", modes=64)
+    assert s.success and s.branch == "stomatocyte"
+    assert abs(s.energy - 1.98) < 0.01  # Seifert: the stomatocyte branch ~1.98
+    finer = ax.axisymmetric_shape(0.55, s, modes=96)
+    assert abs(finer.energy - s.energy) < 1e-4  # the neck needs modes: 64 are within 1e-4
+
+
+def test_pear_below_prolate_at_high_spontaneous_curvature():
+    # c0 = 3, v = 0.75: Seifert's pear/dumbbell branch lies far below the prolate (0.211)
+    pear = ax.axisymmetric_shape(0.75, "pear", H0=1.5, modes=32)
+    assert pear.success and pear.branch == "pear"
+    assert pear.energy < 0.15
+
+
+def test_profile_roundtrip():
+    r, z = helfrich.generators.budded_pear_profile(0.8)
+    x = ax.profile_coefficients(r, z, modes=64)
+    s = ax.AxisymmetricShape(0, 0, 0, 0, 0, x, False, "", "")
+    rr, zz = s.profile(4001)
+    # the same curve scaled to area 4 pi and mirrored: heights and widths agree to the fit
+    scale = x[0] / np.sum(np.hypot(np.diff(r), np.diff(z)))
+    assert (zz.max() - zz.min()) == pytest.approx(scale * (z.max() - z.min()), rel=1e-2)
+    assert rr.max() == pytest.approx(scale * r.max(), rel=1e-2)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"reduced_volume": 1.2}, "at most 1"),
+    ({"reduced_volume": -0.5}, "reduced_volume"),
+    ({"reduced_volume": 0.8, "start": "banana"}, "unknown start"),
+    ({"reduced_volume": 0.8, "ade_modulus": 1.0}, "needs both"),
+    ({"reduced_volume": 0.8, "modes": 2}, "modes"),
+    ({"reduced_volume": 0.8, "H0": float("nan")}, "H0"),
+])
+def test_bad_input(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ax.axisymmetric_shape(**kwargs)
