@@ -220,9 +220,10 @@ class AxisymmetricShape:
     message : str
     branch : str
         "sphere", "prolate", "oblate", "pear" or "stomatocyte", classified from the curve:
-        stomatocyte when psi passes 5 pi / 4 (an invagination); pear when the odd modes (the
-        up-down asymmetric part) exceed 1e-3 of the coefficients; sphere when every mode is below
-        1e-4; otherwise prolate or oblate by height against width.
+        stomatocyte when psi passes 5 pi / 4 (an invagination); up-down asymmetric when the odd
+        modes exceed 1e-3 of the coefficients: a pear if taller than wide, else a cup
+        (stomatocyte); sphere when every mode is below 1e-4; otherwise prolate or oblate by height
+        against width.
     """
 
     energy: float
@@ -270,15 +271,17 @@ def _classify(x: np.ndarray, B: _Basis) -> str:
     if psi.max() > 1.25 * np.pi:
         return "stomatocyte"
     odd = np.linalg.norm(a[0::2])
-    if odd > 1e-3 * max(np.linalg.norm(a), 1e-300) and odd > 1e-6:
-        return "pear"
-    if np.abs(a).max() < 1e-4:
+    asymmetric = odd > 1e-3 * max(np.linalg.norm(a), 1e-300) and odd > 1e-6
+    if not asymmetric and np.abs(a).max() < 1e-4:
         return "sphere"
     L, c, s = x[0], np.cos(psi), np.sin(psi)
     r = L * (B.Q @ c - B.t * (B.w @ c))
     z = -L * (B.Q @ s)
-    height = z.max() - min(z.min(), -L * (B.w @ s))
-    return "prolate" if height > 2 * r.max() else "oblate"
+    height = max(z.max(), 0.0) - min(z.min(), -L * (B.w @ s))
+    elongated = height > 2 * r.max()
+    if asymmetric:  # a pear, or a cup not yet folded past the vertical
+        return "pear" if elongated else "stomatocyte"
+    return "prolate" if elongated else "oblate"
 
 
 def _objective(x, B, H0, ratio, da0, cache=None):

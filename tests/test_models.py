@@ -180,3 +180,45 @@ def test_unreachable_area_difference_says_so():
     r = helfrich.relax(helfrich.icosphere(2), reduced_volume=0.95, reduced_area_difference=0.6, max_iter=200)
     assert r.status == "mesh_degenerate" and not r.converged
     assert "reduced area difference 1.00" in r.message and "on the way to 0.6000" in r.message
+
+
+@pytest.mark.slow  # two Newton relaxations (642 and 2562 vertices) and one axisymmetric solve, about 10 s
+def test_bc_pear_converges_to_the_axisymmetric_reference():
+    """A BC pear (v = 0.9, Δa = 1.08) against the converged surface of revolution of
+    helfrich.axisymmetric, which shares no code with the mesh: the error falls at second order
+    (measured 5.2e-3 at 642 vertices, 1.3e-3 at 2562, 3.4e-4 at 10242: ratios 4.1 and 3.8)."""
+    from helfrich.axisymmetric import axisymmetric_shape
+
+    ref = axisymmetric_shape(0.9, "pear", reduced_area_difference=1.08)
+    assert ref.success and ref.branch == "pear"
+    errors = []
+    for level in (3, 4):
+        r = helfrich.relax(branch_start("pear", 0.9, level), reduced_volume=0.9, reduced_area_difference=1.08,
+                           optimizer="newton", max_iter=300, stability=False)
+        assert r.converged and r.branch == "pear", r.message
+        errors.append(r.e - ref.energy)
+    assert errors[0] > 0 and errors[1] > 0  # the discrete energy lies above the smooth one here
+    assert errors[0] / errors[1] > 3.0
+    assert errors[1] < 2e-3
+
+
+def test_bc_between_the_sc_lines_is_not_axisymmetric():
+    """At v = 0.9 the SC oblate has Δa = 1.0217 and the SC prolate 1.0504. In between, a surface
+    of revolution pays dearly for Δa (helfrich.axisymmetric: 1.497 on the oblate branch and 1.584
+    on the prolate one at Δa = 1.03), and the BC equilibrium is a triaxial ellipsoid-like shape
+    instead (Heinrich, Svetina and Žekš, Phys. Rev. E 48, 3112, 1993): measured e = 1.2083 at
+    642 vertices, principal axes 0.51, 0.62, 0.94. It lies above the SC prolate (1.1896, the
+    lowest energy at v = 0.9) and far below both axisymmetric branches."""
+    from helfrich.axisymmetric import axisymmetric_shape
+
+    r = helfrich.relax(branch_start("prolate", 0.9, 3), reduced_volume=0.9, reduced_area_difference=1.03,
+                       optimizer="newton", max_iter=300, stability=False)
+    assert r.converged, r.message
+    X = r.mesh.vertices - r.mesh.vertices.mean(axis=0)
+    a = np.sqrt(np.linalg.eigvalsh(X.T @ X / len(X)))
+    assert a[1] / a[0] > 1.1 and a[2] / a[1] > 1.2  # three distinct axes: no axis of revolution
+    sc = axisymmetric_shape(0.9, "prolate", modes=24)
+    bc_oblate = axisymmetric_shape(0.9, axisymmetric_shape(0.9, "oblate", modes=24), reduced_area_difference=1.03)
+    bc_prolate = axisymmetric_shape(0.9, sc, reduced_area_difference=1.03)
+    assert bc_oblate.success and bc_prolate.success
+    assert sc.energy - 0.01 < r.e < min(bc_oblate.energy, bc_prolate.energy) - 0.2

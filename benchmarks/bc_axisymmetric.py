@@ -1,0 +1,212 @@
+"""The bilayer-coupling phase diagram from axisymmetric branches: Seifert, Berndl and Lipowsky's
+method (their diagram is made of surfaces of revolution), computed with
+:mod:`helfrich.axisymmetric`, which shares no code with the mesh discretization.
+
+    python benchmarks/bc_axisymmetric.py [--volumes 0.75,0.8,0.85,0.9,0.95]
+                                         [--area-differences 0.98:1.20:0.01] [--modes 48]
+                                         [--workers 2] [--mesh-report bc_phase_newton_diagram.md]
+                                         [--name bc_axisymmetric] [--out benchmarks/results]
+
+For each v, every branch is anchored at one equilibrium and continued along Δa through the
+grid, each point from the previous one (up and down from the anchor), until the continuation
+fails or the shape leaves the branch:
+- prolate and oblate: the SC (H0 = 0) equilibrium at v, up-down symmetric (even modes);
+- pear: the BC equilibrium from the pear start at Δa = (prolate anchor) + 0.03, all modes;
+- stomatocyte (v <= 0.85): the SC equilibrium from the cup start, all modes.
+The ground state at a grid point is the branch of lowest e there. ``--mesh-report`` names a
+mesh sweep's report (benchmarks/bc_phase_diagram.py) whose ground states are compared point by
+point. Writes NAME.json, NAME.md and NAME.png (regions over the exact two-sphere limit
+lines L_ves and L_sto).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from helfrich.axisymmetric import axisymmetric_shape
+from helfrich.reference_data import two_sphere_limit
+from common import machine
+
+BRANCHES = ("prolate", "oblate", "pear", "stomatocyte")
+
+
+def _grid(spec: str) -> list[float]:
+    if ":" in spec:
+        lo, hi, step = (float(x) for x in spec.split(":"))
+        return [round(x, 6) for x in np.arange(lo, hi + 0.5 * step, step)]
+    return [float(x) for x in spec.split(",")]
+
+
+def _anchor(branch, v, modes, prolate_da):
+    if branch in ("prolate", "oblate"):
+        return axisymmetric_shape(v, branch, modes=modes)
+    if branch == "pear":
+        return axisymmetric_shape(v, "pear", reduced_area_difference=prolate_da + 0.03, modes=modes)
+    return axisymmetric_shape(v, "stomatocyte", modes=modes)
+
+
+def follow(job) -> list[dict]:
+    """Every grid point of one branch at one v, by continuation from its anchor."""
+    v, branch, grid, modes = job
+    rows = []
+    t = time.perf_counter()
+    with threadpool_limits(1):
+        prolate_da = axisymmetric_shape(v, "prolate", modes=modes).reduced_area_difference
+        if branch == "stomatocyte" and v > 0.85:
+            return rows
+        anchor = _anchor(branch, v, modes, prolate_da)
+        if not (anchor.success and anchor.branch == branch):
+            return [{"v": v, "branch": branch, "anchor_failed": anchor.message, "anchor_branch": anchor.branch}]
+        da0 = anchor.reduced_area_difference
+        up = [d for d in grid if d >= da0]
+        down = [d for d in reversed(grid) if d < da0]
+        for side in (up, down):
+            cur = anchor
+            for da in side:
+                s = axisymmetric_shape(v, cur, reduced_area_difference=da, modes=modes)
+                if not s.success or s.branch != branch:
+                    rows.append({"v": v, "da": da, "branch": branch, "found": s.branch, "success": s.success,
+                                 "e": s.energy, "message": s.message, "end": True})
+                    break
+                rows.append({"v": v, "da": da, "branch": branch, "found": s.branch, "success": True, "e": s.energy})
+                cur = s
+    for r in rows:
+        r["seconds_branch"] = round(time.perf_counter() - t, 1)
+    return rows
+
+
+def ground_states(rows):
+    best = {}
+    for r in rows:
+        if not r.get("success") or r.get("found") != r["branch"]:
+            continue
+        key = (r["v"], r["da"])
+        best.setdefault(key, []).append((r["e"], r["branch"]))
+    return {k: sorted(v) for k, v in best.items()}
+
+
+def mesh_ground_states(report: Path):
+    """(v, Δa) -> (branch, e) of the lowest point of a mesh sweep's report
+    (benchmarks/bc_phase_diagram.py's NAME_diagram.md) that converged, is stable and whose
+    cross-check energy (another estimator) agrees to 1 %: faceted results fail that check."""
+    out = {}
+    if not report.exists():
+        return out
+    for line in report.read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) < 12 or cells[0] in ("start", "---"):
+            continue
+        try:
+            v, da, e, e_check = float(cells[3]), float(cells[4]), float(cells[8]), float(cells[9])
+        except ValueError:
+            continue
+        if cells[5] != "converged" or cells[6] != "stable" or abs(e_check / e - 1) > 0.01:
+            continue
+        key = (round(v, 3), round(da, 3))
+        if key not in out or e < out[key][1]:
+            out[key] = (cells[7], e)
+    return out
+
+
+def chart(rows, gs, path, mesh=None):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from helfrich.charts import COLORS, MARKERS
+
+    fig, axx = plt.subplots(figsize=(7, 5.2))
+    x = np.linspace(1e-3, 1.0, 300)
+    for inside, name, style in ((False, "limit shapes L_ves (bud outside)", "-"),
+                                (True, "limit shapes L_sto (sphere inside)", "--")):
+        lv, lda = two_sphere_limit(x, inside)
+        axx.plot(lv, lda, style, color="0.4", lw=1.2, label=name)
+    seen = set()
+    for (v, da), entries in sorted(gs.items()):
+        e, b = entries[0]
+        axx.plot(v, da, MARKERS.get(b, "D"), color=COLORS.get(b, "k"), ms=6, alpha=0.85,
+                 label=f"axisymmetric ground state: {b}" if b not in seen else None)
+        seen.add(b)
+    for b in BRANCHES:  # the SC (H0 = 0) line of each symmetric branch: where its anchor sits
+        pts = sorted({(r["v"], r["anchor_da"]) for r in rows if r.get("anchor_da") and r["branch"] == b})
+        if pts and b in ("prolate", "oblate"):
+            axx.plot(*zip(*pts), ":", color=COLORS[b], lw=1.5, label=f"SC (H0 = 0) {b}s")
+    if mesh:
+        seen = set()
+        for (v, da), (b, e) in mesh.items():
+            axx.plot(v + 0.006, da, MARKERS.get(b, "D"), mfc="none", color=COLORS.get(b, "k"), ms=9, mew=1.5,
+                     label=f"mesh sweep (642 vertices): {b}" if b not in seen else None)
+            seen.add(b)
+    vs = [k[0] for k in gs]
+    das = [k[1] for k in gs]
+    if vs:
+        axx.set_xlim(min(vs) - 0.04, 1.01)
+        axx.set_ylim(min(das) - 0.02, max(das) + 0.04)
+    axx.set(xlabel="reduced volume v", ylabel="reduced area difference Δa = M / (4π R0)",
+            title="bilayer-coupling phase diagram (axisymmetric branches)")
+    axx.grid(alpha=0.3)
+    axx.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def report(rows, gs, mesh, cmd) -> str:
+    lines = [f"`{cmd}`", "", "| v | Δa | ground state | e | next branch, gap | mesh sweep ground state (e) |",
+             "|---|---|---|---|---|---|"]
+    for (v, da), entries in sorted(gs.items(), key=lambda kv: (-kv[0][0], kv[0][1])):
+        e, b = entries[0]
+        nxt = f"{entries[1][1]}, +{entries[1][0] - e:.4f}" if len(entries) > 1 else "—"
+        m = mesh.get((round(v, 3), round(da, 3))) if mesh else None
+        mtxt = f"{m[0]} ({m[1]:.4f})" if m else "—"
+        lines.append(f"| {v} | {da:.2f} | {b} | {e:.4f} | {nxt} | {mtxt} |")
+    ends = [r for r in rows if r.get("end")]
+    lines += ["", "Where each branch's continuation ended (the next grid point failed or left the branch):", ""]
+    for r in sorted(ends, key=lambda r: (r["v"], r["branch"], r["da"])):
+        lines.append(f"- v = {r['v']}, {r['branch']}: at Δa = {r['da']:.2f} ({'became ' + r['found'] if r['success'] else r['message']})")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--volumes", default="0.75,0.8,0.85,0.9,0.95")
+    ap.add_argument("--area-differences", default="0.98:1.20:0.01", help="list a,b,c or range lo:hi:step")
+    ap.add_argument("--modes", type=int, default=48)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--mesh-report", default="bc_phase_newton_diagram.md",
+                    help="a bc_phase_diagram.py report (in --out) to compare with; '' for none")
+    ap.add_argument("--name", default="bc_axisymmetric")
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    vs, grid = _grid(args.volumes), _grid(args.area_differences)
+    jobs = [(v, b, grid, args.modes) for v in vs for b in BRANCHES]
+    t = time.perf_counter()
+    with mp.get_context("spawn").Pool(args.workers) as pool:
+        rows = [r for part in pool.map(follow, jobs, chunksize=1) for r in part]
+    wall = time.perf_counter() - t
+    for v in vs:  # the SC anchors, for the chart's SC lines
+        for b in ("prolate", "oblate"):
+            s = axisymmetric_shape(v, b, modes=args.modes)
+            rows.append({"v": v, "branch": b, "anchor_da": s.reduced_area_difference, "anchor_e": s.energy})
+    gs = ground_states(rows)
+    mesh = mesh_ground_states(out / args.mesh_report) if args.mesh_report else {}
+    cmd = "python benchmarks/bc_axisymmetric.py " + " ".join(argv if argv is not None else __import__("sys").argv[1:])
+    text = report(rows, gs, mesh, cmd.strip())
+    (out / f"{args.name}.md").write_text(text)
+    (out / f"{args.name}.json").write_text(json.dumps({"machine": machine(), "wall_s": wall, "rows": rows}, indent=1))
+    chart(rows, gs, out / f"{args.name}.png", mesh)
+    print(text)
+    print(f"wall time {wall:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
