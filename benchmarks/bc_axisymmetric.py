@@ -12,7 +12,10 @@ grid, each point from the previous one (up and down from the anchor), until the 
 fails or the shape leaves the branch:
 - prolate and oblate: the SC (H0 = 0) equilibrium at v, up-down symmetric (even modes);
 - pear: the BC equilibrium from the pear start at Δa = (prolate anchor) + 0.03, all modes;
-- stomatocyte (v <= 0.85): the SC equilibrium from the cup start, all modes.
+- prolate, free and oblate, free: the same anchors kicked up-down asymmetric, all modes (they
+  leave a symmetric branch where it is a saddle: onto pears, or onto cups);
+- stomatocyte: the SC equilibrium from the cup start (at v <= 0.85, continued in v above), all
+  modes.
 The ground state at a grid point is the branch of lowest e there. ``--mesh-report`` names a
 mesh sweep's report (benchmarks/bc_phase_diagram.py) whose ground states are compared point by
 point. Writes NAME.json, NAME.md and NAME.png (regions over the exact two-sphere limit
@@ -36,6 +39,10 @@ from helfrich.reference_data import two_sphere_limit
 from common import machine
 
 BRANCHES = ("prolate", "oblate", "pear", "stomatocyte")
+FOLLOWED = ("prolate", "oblate", "prolate, free", "oblate, free", "pear", "stomatocyte")
+"""The continuations per v. "prolate" and "oblate" keep up-down symmetry; the "free" ones start
+from the same SC anchors with a small up-down asymmetric kick (a_1 = 1e-3) and all modes, so
+that where the symmetric branch is a saddle they leave it downhill (onto pears, or cups)."""
 
 
 def _grid(spec: str) -> list[float]:
@@ -45,38 +52,46 @@ def _grid(spec: str) -> list[float]:
     return [float(x) for x in spec.split(",")]
 
 
-def _anchor(branch, v, modes, prolate_da):
-    if branch in ("prolate", "oblate"):
-        return axisymmetric_shape(v, branch, modes=modes)
-    if branch == "pear":
+def _anchor(followed, v, modes, prolate_da):
+    if followed in ("prolate", "oblate"):
+        return axisymmetric_shape(v, followed, modes=modes)
+    if followed in ("prolate, free", "oblate, free"):
+        s = axisymmetric_shape(v, followed.split(",")[0], modes=modes)
+        s.coefficients = s.coefficients.copy()
+        s.coefficients[1] += 1e-3
+        return axisymmetric_shape(v, s, modes=modes, symmetric=False)
+    if followed == "pear":
         return axisymmetric_shape(v, "pear", reduced_area_difference=prolate_da + 0.03, modes=modes)
     return axisymmetric_shape(v, "stomatocyte", modes=modes)
 
 
 def follow(job) -> list[dict]:
-    """Every grid point of one branch at one v, by continuation from its anchor."""
-    v, branch, grid, modes = job
+    """Every grid point of one continuation at one v, from its anchor up and down in Δa."""
+    v, followed, grid, modes = job
     rows = []
     t = time.perf_counter()
+    free = followed.endswith("free") or followed in ("pear", "stomatocyte")
     with threadpool_limits(1):
         prolate_da = axisymmetric_shape(v, "prolate", modes=modes).reduced_area_difference
-        if branch == "stomatocyte" and v > 0.85:
-            return rows
-        anchor = _anchor(branch, v, modes, prolate_da)
-        if not (anchor.success and anchor.branch == branch):
-            return [{"v": v, "branch": branch, "anchor_failed": anchor.message, "anchor_branch": anchor.branch}]
+        anchor = _anchor(followed, v, modes, prolate_da)
+        if not anchor.success or (followed in BRANCHES and anchor.branch != followed):
+            return [{"v": v, "followed": followed, "anchor_failed": anchor.message, "anchor_branch": anchor.branch}]
         da0 = anchor.reduced_area_difference
         up = [d for d in grid if d >= da0]
         down = [d for d in reversed(grid) if d < da0]
         for side in (up, down):
             cur = anchor
             for da in side:
-                s = axisymmetric_shape(v, cur, reduced_area_difference=da, modes=modes)
-                if not s.success or s.branch != branch:
-                    rows.append({"v": v, "da": da, "branch": branch, "found": s.branch, "success": s.success,
-                                 "e": s.energy, "message": s.message, "end": True})
+                s = axisymmetric_shape(v, cur, reduced_area_difference=da, modes=modes,
+                                       symmetric=False if free else None)
+                row = {"v": v, "da": da, "followed": followed, "found": s.branch, "success": s.success, "e": s.energy,
+                       "neck_radius": s.neck_radius}
+                # a symmetric continuation ends where its shape leaves the branch, a free one
+                # only where a step fails
+                if not s.success or (not free and s.branch != followed):
+                    rows.append({**row, "message": s.message, "end": True})
                     break
-                rows.append({"v": v, "da": da, "branch": branch, "found": s.branch, "success": True, "e": s.energy})
+                rows.append(row)
                 cur = s
     for r in rows:
         r["seconds_branch"] = round(time.perf_counter() - t, 1)
@@ -86,17 +101,21 @@ def follow(job) -> list[dict]:
 def ground_states(rows):
     best = {}
     for r in rows:
-        if not r.get("success") or r.get("found") != r["branch"]:
+        if not r.get("success") or r.get("end"):
             continue
         key = (r["v"], r["da"])
-        best.setdefault(key, []).append((r["e"], r["branch"]))
-    return {k: sorted(v) for k, v in best.items()}
+        best.setdefault(key, {})
+        b = r["found"]
+        best[key][b] = min(best[key].get(b, np.inf), r["e"])  # one entry per branch found
+    return {k: sorted((e, b) for b, e in v.items()) for k, v in best.items()}
 
 
-def mesh_ground_states(report: Path):
+def mesh_ground_states(report: Path, e_floor):
     """(v, Δa) -> (branch, e) of the lowest point of a mesh sweep's report
-    (benchmarks/bc_phase_diagram.py's NAME_diagram.md) that converged, is stable and whose
-    cross-check energy (another estimator) agrees to 1 %: faceted results fail that check."""
+    (benchmarks/bc_phase_diagram.py's NAME_diagram.md) that converged, is stable, whose
+    cross-check energy (another estimator) agrees to 1 %, and whose e is not below
+    ``e_floor(v) - 0.01``, the SC (H0 = 0) minimum at that v, which no smooth shape undercuts:
+    faceted results fail one of these checks."""
     out = {}
     if not report.exists():
         return out
@@ -109,6 +128,8 @@ def mesh_ground_states(report: Path):
         except ValueError:
             continue
         if cells[5] != "converged" or cells[6] != "stable" or abs(e_check / e - 1) > 0.01:
+            continue
+        if e < e_floor(v) - 0.01:
             continue
         key = (round(v, 3), round(da, 3))
         if key not in out or e < out[key][1]:
@@ -123,7 +144,7 @@ def chart(rows, gs, path, mesh=None):
     import matplotlib.pyplot as plt
     from helfrich.charts import COLORS, MARKERS
 
-    fig, axx = plt.subplots(figsize=(7, 5.2))
+    fig, axx = plt.subplots(figsize=(8, 7.6))
     x = np.linspace(1e-3, 1.0, 300)
     for inside, name, style in ((False, "limit shapes L_ves (bud outside)", "-"),
                                 (True, "limit shapes L_sto (sphere inside)", "--")):
@@ -136,14 +157,19 @@ def chart(rows, gs, path, mesh=None):
                  label=f"axisymmetric ground state: {b}" if b not in seen else None)
         seen.add(b)
     for b in BRANCHES:  # the SC (H0 = 0) line of each symmetric branch: where its anchor sits
-        pts = sorted({(r["v"], r["anchor_da"]) for r in rows if r.get("anchor_da") and r["branch"] == b})
+        pts = sorted({(r["v"], r["anchor_da"]) for r in rows if r.get("anchor_da") and r["followed"] == b})
         if pts and b in ("prolate", "oblate"):
             axx.plot(*zip(*pts), ":", color=COLORS[b], lw=1.5, label=f"SC (H0 = 0) {b}s")
     if mesh:
         seen = set()
         for (v, da), (b, e) in mesh.items():
-            axx.plot(v + 0.006, da, MARKERS.get(b, "D"), mfc="none", color=COLORS.get(b, "k"), ms=9, mew=1.5,
-                     label=f"mesh sweep (642 vertices): {b}" if b not in seen else None)
+            ref = gs.get((v, da))
+            if ref and e < ref[0][0] * 0.99:  # below every surface of revolution found there
+                b = "below every axisymmetric branch (not a surface of revolution)"
+                style = dict(marker="o", mfc="none", color="k", ms=13, mew=2.0)
+            else:
+                style = dict(marker=MARKERS.get(b, "D"), mfc="none", color=COLORS.get(b, "k"), ms=9, mew=1.5)
+            axx.plot(v + 0.006, da, ls="none", label=f"mesh sweep (642 vertices): {b}" if b not in seen else None, **style)
             seen.add(b)
     vs = [k[0] for k in gs]
     das = [k[1] for k in gs]
@@ -153,7 +179,7 @@ def chart(rows, gs, path, mesh=None):
     axx.set(xlabel="reduced volume v", ylabel="reduced area difference Δa = M / (4π R0)",
             title="bilayer-coupling phase diagram (axisymmetric branches)")
     axx.grid(alpha=0.3)
-    axx.legend(fontsize=7, loc="upper left")
+    axx.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
@@ -167,11 +193,16 @@ def report(rows, gs, mesh, cmd) -> str:
         nxt = f"{entries[1][1]}, +{entries[1][0] - e:.4f}" if len(entries) > 1 else "—"
         m = mesh.get((round(v, 3), round(da, 3))) if mesh else None
         mtxt = f"{m[0]} ({m[1]:.4f})" if m else "—"
+        if m and m[1] < e * 0.99:
+            mtxt += ", below every axisymmetric branch"
+        elif m:
+            mtxt += f", {m[1] / e - 1:+.1%}"
         lines.append(f"| {v} | {da:.2f} | {b} | {e:.4f} | {nxt} | {mtxt} |")
     ends = [r for r in rows if r.get("end")]
     lines += ["", "Where each branch's continuation ended (the next grid point failed or left the branch):", ""]
-    for r in sorted(ends, key=lambda r: (r["v"], r["branch"], r["da"])):
-        lines.append(f"- v = {r['v']}, {r['branch']}: at Δa = {r['da']:.2f} ({'became ' + r['found'] if r['success'] else r['message']})")
+    for r in sorted(ends, key=lambda r: (r["v"], r["followed"], r["da"])):
+        lines.append(f"- v = {r['v']}, {r['followed']}: at Δa = {r['da']:.2f} "
+                     f"({'became ' + r['found'] if r['success'] else r['message']})")
     return "\n".join(lines) + "\n"
 
 
@@ -184,25 +215,41 @@ def main(argv=None):
     ap.add_argument("--mesh-report", default="bc_phase_newton_diagram.md",
                     help="a bc_phase_diagram.py report (in --out) to compare with; '' for none")
     ap.add_argument("--name", default="bc_axisymmetric")
+    ap.add_argument("--replot", action="store_true", help="redraw the report and chart from NAME.json")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     out = Path(args.out)
     vs, grid = _grid(args.volumes), _grid(args.area_differences)
-    jobs = [(v, b, grid, args.modes) for v in vs for b in BRANCHES]
-    t = time.perf_counter()
-    with mp.get_context("spawn").Pool(args.workers) as pool:
-        rows = [r for part in pool.map(follow, jobs, chunksize=1) for r in part]
-    wall = time.perf_counter() - t
-    for v in vs:  # the SC anchors, for the chart's SC lines
-        for b in ("prolate", "oblate"):
-            s = axisymmetric_shape(v, b, modes=args.modes)
-            rows.append({"v": v, "branch": b, "anchor_da": s.reduced_area_difference, "anchor_e": s.energy})
+    if args.replot:
+        saved = json.loads((out / f"{args.name}.json").read_text())
+        rows, wall = saved["rows"], saved["wall_s"]
+    else:
+        jobs = [(v, b, grid, args.modes) for v in vs for b in FOLLOWED]
+        t = time.perf_counter()
+        with mp.get_context("spawn").Pool(args.workers) as pool:
+            rows = [r for part in pool.map(follow, jobs, chunksize=1) for r in part]
+        wall = time.perf_counter() - t
+        for v in vs:  # the SC anchors, for the chart's SC lines
+            for b in ("prolate", "oblate"):
+                s = axisymmetric_shape(v, b, modes=args.modes)
+                rows.append({"v": v, "followed": b, "anchor_da": s.reduced_area_difference, "anchor_e": s.energy})
     gs = ground_states(rows)
-    mesh = mesh_ground_states(out / args.mesh_report) if args.mesh_report else {}
+    floor = {r["v"]: r["anchor_e"] for r in rows if r.get("anchor_e") is not None and r["followed"] == "prolate"}
+    floor_o = {r["v"]: r["anchor_e"] for r in rows if r.get("anchor_e") is not None and r["followed"] == "oblate"}
+
+    def e_floor(v):  # the lower of the SC prolate and oblate at v (interpolated between grid v)
+        vs_ = sorted(floor)
+        return float(np.interp(v, vs_, [min(floor[x], floor_o[x]) for x in vs_]))
+
+    mesh = mesh_ground_states(out / args.mesh_report, e_floor) if args.mesh_report else {}
     cmd = "python benchmarks/bc_axisymmetric.py " + " ".join(argv if argv is not None else __import__("sys").argv[1:])
+    if args.replot:
+        cmd = saved.get("command", "python benchmarks/bc_axisymmetric.py")
     text = report(rows, gs, mesh, cmd.strip())
     (out / f"{args.name}.md").write_text(text)
-    (out / f"{args.name}.json").write_text(json.dumps({"machine": machine(), "wall_s": wall, "rows": rows}, indent=1))
+    if not args.replot:
+        (out / f"{args.name}.json").write_text(json.dumps({"machine": machine(), "command": cmd.strip(), "wall_s": wall,
+                                                                  "rows": rows}, indent=1))
     chart(rows, gs, out / f"{args.name}.png", mesh)
     print(text)
     print(f"wall time {wall:.0f} s")

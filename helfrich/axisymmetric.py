@@ -250,6 +250,15 @@ class AxisymmetricShape:
         r[0] = r[-1] = 0.0
         return np.maximum(r, 0.0), z
 
+    @property
+    def neck_radius(self) -> float | None:
+        """The narrowest waist between the poles: the smallest interior local minimum of r along
+        the curve (R0 = 1), or None for a curve without one (a prolate, an oblate). For a
+        stomatocyte it is the neck that opens the cup, for a pear the waist above its bulb."""
+        r, _ = self.profile(8001)
+        i = np.flatnonzero((r[1:-1] < r[:-2]) & (r[1:-1] <= r[2:])) + 1
+        return float(r[i].min()) if i.size else None
+
     def mesh(self, edge: float = 0.08):
         """The surface of revolution as a :class:`helfrich.Mesh` (edges about ``edge``, R0 = 1)."""
         from .generators import surface_of_revolution
@@ -262,7 +271,8 @@ class AxisymmetricShape:
     def to_dict(self) -> dict:
         return {"energy": self.energy, "bending_energy": self.bending_energy, "reduced_volume": self.reduced_volume,
                 "reduced_area_difference": self.reduced_area_difference, "H0": self.H0, "branch": self.branch,
-                "success": self.success, "message": self.message, "coefficients": self.coefficients.tolist()}
+                "neck_radius": self.neck_radius, "success": self.success, "message": self.message,
+                "coefficients": self.coefficients.tolist()}
 
 
 def _classify(x: np.ndarray, B: _Basis) -> str:
