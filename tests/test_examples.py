@@ -74,3 +74,16 @@ def test_necks(tmp_path, capsys):
     assert all((tmp_path / f"{name}.vtu").exists() for name in ("stomatocyte", "budded", "dumbbell"))
     text = capsys.readouterr().out
     assert "two-sphere limit" in text and "dumbbell: " in text
+
+
+def test_bc_shapes(tmp_path, capsys):
+    """At 642 vertices: the pear within 0.5 % of its surface of revolution (measured +0.38 %),
+    the shape at Δa = 1.03 triaxial and far below both surfaces of revolution there."""
+    runs, refs = load("bc_shapes").main(tmp_path, resolution=3)
+    pear, tri = runs["bc_pear"], runs["bc_triaxial"]
+    assert pear.converged and tri.converged
+    assert abs(pear.e / refs["pear"].energy - 1) < 5e-3
+    a = load("bc_shapes").principal_axes(tri.mesh)
+    assert a[1] / a[0] > 1.1
+    assert tri.e < min(refs["oblate"].energy, refs["prolate"].energy) - 0.1
+    assert (tmp_path / "bc_triaxial.vtu").exists() and "surfaces of revolution there" in capsys.readouterr().out
