@@ -98,6 +98,46 @@ def follow(job) -> list[dict]:
     return rows
 
 
+def _asymmetric(s) -> bool:
+    a = s.coefficients[1:]
+    return bool(np.linalg.norm(a[0::2]) > 1e-3 * np.linalg.norm(a))
+
+
+def pear_transition(job) -> dict:
+    """Where the prolate of revolution turns into a pear as Δa rises above the SC prolate line
+    (Seifert's continuous transition C_pear): the up-down-free prolate, kicked by a_1 = 1e-3, is
+    continued in Δa steps doubling from 1e-4; the first asymmetric result is bracketed and
+    bisected six times."""
+    v, modes = job
+    with threadpool_limits(1):
+        sc = axisymmetric_shape(v, "prolate", modes=modes)
+        kicked = axisymmetric_shape(v, "prolate", modes=modes)
+        kicked.coefficients = kicked.coefficients.copy()
+        kicked.coefficients[1] += 1e-3
+        cur = axisymmetric_shape(v, kicked, modes=modes, symmetric=False)
+        da0, lo, hi, last = sc.reduced_area_difference, 0.0, None, cur
+        d = 1e-4
+        while d < 0.2:
+            s = axisymmetric_shape(v, last, reduced_area_difference=da0 + d, modes=modes, symmetric=False)
+            if not s.success:
+                return {"v": v, "da_sc": da0, "failed": s.message}
+            if _asymmetric(s):
+                hi = d
+                break
+            lo, last, d = d, s, 2 * d
+        if hi is None:
+            return {"v": v, "da_sc": da0, "da_pear": None}
+        for _ in range(6):
+            mid = 0.5 * (lo + hi)
+            s = axisymmetric_shape(v, last, reduced_area_difference=da0 + mid, modes=modes, symmetric=False)
+            if s.success and not _asymmetric(s):
+                lo, last = mid, s
+            else:
+                hi = mid
+    return {"v": v, "da_sc": da0, "da_pear": da0 + 0.5 * (lo + hi), "bracket": [da0 + lo, da0 + hi],
+            "e_sc": sc.energy}
+
+
 def ground_states(rows):
     best = {}
     for r in rows:
@@ -160,6 +200,10 @@ def chart(rows, gs, path, mesh=None):
         pts = sorted({(r["v"], r["anchor_da"]) for r in rows if r.get("anchor_da") and r["followed"] == b})
         if pts and b in ("prolate", "oblate"):
             axx.plot(*zip(*pts), ":", color=COLORS[b], lw=1.5, label=f"SC (H0 = 0) {b}s")
+    cp = sorted((r["v"], r["da_pear"]) for r in rows if r.get("followed") == "pear transition" and r.get("da_pear"))
+    if cp:
+        axx.plot(*zip(*cp), "-", color=COLORS["pear"], lw=1.5,
+                 label="prolate → pear (C_pear): the prolates of revolution lie between it and the SC line")
     if mesh:
         seen = set()
         for (v, da), (b, e) in mesh.items():
@@ -198,6 +242,17 @@ def report(rows, gs, mesh, cmd) -> str:
         elif m:
             mtxt += f", {m[1] / e - 1:+.1%}"
         lines.append(f"| {v} | {da:.2f} | {b} | {e:.4f} | {nxt} | {mtxt} |")
+    tr = sorted((r for r in rows if r.get("followed") == "pear transition"), key=lambda r: -r["v"])
+    if tr:
+        lines += ["", "The prolate strip: the SC prolate line and, above it, where the prolate of revolution turns "
+                  "into a pear (C_pear; bisected to the bracket shown):", "",
+                  "| v | SC prolate Δa | C_pear Δa | width |", "|---|---|---|---|"]
+        for r in tr:
+            if r.get("da_pear"):
+                lines.append(f"| {r['v']} | {r['da_sc']:.5f} | {r['da_pear']:.5f} "
+                             f"([{r['bracket'][0]:.5f}, {r['bracket'][1]:.5f}]) | {r['da_pear'] - r['da_sc']:.5f} |")
+            else:
+                lines.append(f"| {r['v']} | {r['da_sc']:.5f} | {r.get('failed', 'not found below +0.2')} | |")
     ends = [r for r in rows if r.get("end")]
     lines += ["", "Where each branch's continuation ended (the next grid point failed or left the branch):", ""]
     for r in sorted(ends, key=lambda r: (r["v"], r["followed"], r["da"])):
@@ -228,7 +283,9 @@ def main(argv=None):
         t = time.perf_counter()
         with mp.get_context("spawn").Pool(args.workers) as pool:
             rows = [r for part in pool.map(follow, jobs, chunksize=1) for r in part]
+            transitions = pool.map(pear_transition, [(v, args.modes) for v in vs], chunksize=1)
         wall = time.perf_counter() - t
+        rows += [{"followed": "pear transition", **tr} for tr in transitions]
         for v in vs:  # the SC anchors, for the chart's SC lines
             for b in ("prolate", "oblate"):
                 s = axisymmetric_shape(v, b, modes=args.modes)

@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from numpy.polynomial import chebyshev as cheb
@@ -89,17 +90,21 @@ class _Basis:
     def __init__(self, modes: int, nodes: int):
         j = np.arange(nodes)
         x = -np.cos((2 * j + 1) * np.pi / (2 * nodes))  # increasing in (-1, 1)
-        vander = cheb.chebvander(x, nodes - 1)
-        # columns of the antiderivative of each Chebyshev polynomial, integrated from x = -1
-        integ = np.stack([cheb.chebval(x, cheb.chebint(np.eye(nodes)[k], lbnd=-1)) for k in range(nodes)], axis=1)
-        self.Q = 0.5 * integ @ np.linalg.inv(vander)  # dt = dx / 2
-        self.w = 0.5 * np.array([cheb.chebval(1.0, cheb.chebint(np.eye(nodes)[k], lbnd=-1)) for k in range(nodes)]) \
-            @ np.linalg.inv(vander)
+        to_coefficients = np.linalg.inv(cheb.chebvander(x, nodes - 1))  # values at x -> Chebyshev series
+        antiderivatives = cheb.chebint(np.eye(nodes), lbnd=-1, axis=0)  # of each T_k, from x = -1
+        self.Q = 0.5 * cheb.chebval(x, antiderivatives).T @ to_coefficients  # dt = dx / 2
+        self.w = 0.5 * cheb.chebval(1.0, antiderivatives) @ to_coefficients
         self.t = 0.5 * (x + 1.0)
         k = np.arange(1, modes + 1)
         self.S = np.sin(np.pi * np.outer(self.t, k))
         self.C = np.pi * k * np.cos(np.pi * np.outer(self.t, k))
         self.modes = modes
+
+
+@lru_cache(maxsize=8)
+def _basis(modes: int, nodes: int) -> _Basis:
+    """One basis per (modes, nodes): a continuation calls the solver hundreds of times."""
+    return _Basis(modes, nodes)
 
 
 def _quantities(x: np.ndarray, B: _Basis, H0: float):
@@ -475,7 +480,7 @@ def axisymmetric_shape(reduced_volume: float, start="prolate", H0: float = 0.0,
     modes = int(modes)
     if modes < 4:
         raise ValueError(f"modes must be at least 4, got {modes}")
-    B = _Basis(modes, int(nodes) if nodes is not None else 4 * modes + 64)
+    B = _basis(modes, int(nodes) if nodes is not None else 4 * modes + 64)
     if symmetric is None:
         family = start.branch if isinstance(start, AxisymmetricShape) else start
         symmetric = family in ("sphere", "prolate", "oblate")

@@ -264,6 +264,16 @@ def test_adaptive_stomatocyte_converges_to_the_extrapolated_energy():
     assert neck is not None and neck.segments >= 20
     assert abs(r.e / STOMATOCYTE_E_06 - 1) < 0.005 and abs(r.e / 1.98 - 1) < 0.01
     assert r.quality["min_angle_deg"] > 5
+    # the surface of revolution, computed without meshes, confirms the extrapolated reference
+    # (measured 1.977381 at 96 and 128 modes: 5.5e-5 apart) and the neck (0.124 against 0.091-0.129
+    # on the adaptive meshes, along which e is flat)
+    from helfrich.axisymmetric import axisymmetric_shape
+
+    ref = axisymmetric_shape(0.6, axisymmetric_shape(0.6, "stomatocyte", modes=64), modes=96)
+    assert ref.success and ref.branch == "stomatocyte"
+    assert abs(STOMATOCYTE_E_06 / ref.energy - 1) < 1e-4
+    assert abs(r.e / ref.energy - 1) < 0.005
+    assert 0.11 < ref.neck_radius < 0.14
 
 
 def test_delaunay_flips_keep_vertices_and_surface():
