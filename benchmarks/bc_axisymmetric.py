@@ -5,6 +5,7 @@ method (their diagram is made of surfaces of revolution), computed with
     python benchmarks/bc_axisymmetric.py [--volumes 0.75,0.8,0.85,0.9,0.95]
                                          [--area-differences 0.98:1.20:0.01] [--modes 48]
                                          [--workers 2] [--mesh-report bc_phase_newton_diagram.md]
+                                         [--mesh-label "mesh sweep (642 vertices)"] [--replot]
                                          [--name bc_axisymmetric] [--out benchmarks/results]
 
 For each v, every branch is anchored at one equilibrium and continued along Δa through the
@@ -26,8 +27,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import multiprocessing as mp
+import re
 import time
 from pathlib import Path
 
@@ -153,13 +154,20 @@ def ground_states(rows):
 def mesh_ground_states(report: Path, e_floor):
     """(v, Δa) -> (branch, e) of the lowest point of a mesh sweep's report
     (benchmarks/bc_phase_diagram.py's NAME_diagram.md) that converged, is stable, whose
-    cross-check energy (another estimator) agrees to 1 %, and whose e is not below
-    ``e_floor(v) - 0.01``, the SC (H0 = 0) minimum at that v, which no smooth shape undercuts:
-    faceted results fail one of these checks."""
+    cross-check energy (another estimator) agrees to 1 %, that the report does not list as
+    faceted, and whose e is not below ``e_floor(v) - 0.01``, the SC (H0 = 0) minimum at that v,
+    which no smooth shape undercuts."""
     out = {}
     if not report.exists():
         return out
-    for line in report.read_text().splitlines():
+    text = report.read_text()
+    faceted = set()  # (start, v, Δa) the report lists as faceted
+    for line in text.splitlines():
+        if line.startswith("faceted"):
+            start = re.search(r": (\w+) start at", line)
+            for v, da in re.findall(r"v = ([0-9.]+), da = ([0-9.]+)", line):
+                faceted.add((start.group(1) if start else None, round(float(v), 3), round(float(da), 3)))
+    for line in text.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) < 12 or cells[0] in ("start", "---"):
             continue
@@ -169,7 +177,7 @@ def mesh_ground_states(report: Path, e_floor):
             continue
         if cells[5] != "converged" or cells[6] != "stable" or abs(e_check / e - 1) > 0.01:
             continue
-        if e < e_floor(v) - 0.01:
+        if e < e_floor(v) - 0.01 or (cells[0], round(v, 3), round(da, 3)) in faceted:
             continue
         key = (round(v, 3), round(da, 3))
         if key not in out or e < out[key][1]:
@@ -177,7 +185,7 @@ def mesh_ground_states(report: Path, e_floor):
     return out
 
 
-def chart(rows, gs, path, mesh=None):
+def chart(rows, gs, path, mesh=None, mesh_label="mesh sweep"):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -203,7 +211,7 @@ def chart(rows, gs, path, mesh=None):
     cp = sorted((r["v"], r["da_pear"]) for r in rows if r.get("followed") == "pear transition" and r.get("da_pear"))
     if cp:
         axx.plot(*zip(*cp), "-", color=COLORS["pear"], lw=1.5,
-                 label="prolate → pear (C_pear): the prolates of revolution lie between it and the SC line")
+                 label="C_pear: above it the prolate of revolution is unstable to pears")
     if mesh:
         seen = set()
         for (v, da), (b, e) in mesh.items():
@@ -213,7 +221,7 @@ def chart(rows, gs, path, mesh=None):
                 style = dict(marker="o", mfc="none", color="k", ms=13, mew=2.0)
             else:
                 style = dict(marker=MARKERS.get(b, "D"), mfc="none", color=COLORS.get(b, "k"), ms=9, mew=1.5)
-            axx.plot(v + 0.006, da, ls="none", label=f"mesh sweep (642 vertices): {b}" if b not in seen else None, **style)
+            axx.plot(v + 0.006, da, ls="none", label=f"{mesh_label}: {b}" if b not in seen else None, **style)
             seen.add(b)
     vs = [k[0] for k in gs]
     das = [k[1] for k in gs]
@@ -240,7 +248,7 @@ def report(rows, gs, mesh, cmd) -> str:
         if m and m[1] < e * 0.99:
             mtxt += ", below every axisymmetric branch"
         elif m:
-            mtxt += f", {m[1] / e - 1:+.1%}"
+            mtxt += f", {m[1] / e - 1:+.2%}"
         lines.append(f"| {v} | {da:.2f} | {b} | {e:.4f} | {nxt} | {mtxt} |")
     tr = sorted((r for r in rows if r.get("followed") == "pear transition"), key=lambda r: -r["v"])
     if tr:
@@ -269,6 +277,7 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--mesh-report", default="bc_phase_newton_diagram.md",
                     help="a bc_phase_diagram.py report (in --out) to compare with; '' for none")
+    ap.add_argument("--mesh-label", default="mesh sweep (642 vertices)", help="the mesh sweep's name on the chart")
     ap.add_argument("--name", default="bc_axisymmetric")
     ap.add_argument("--replot", action="store_true", help="redraw the report and chart from NAME.json")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
@@ -307,7 +316,7 @@ def main(argv=None):
     if not args.replot:
         (out / f"{args.name}.json").write_text(json.dumps({"machine": machine(), "command": cmd.strip(), "wall_s": wall,
                                                                   "rows": rows}, indent=1))
-    chart(rows, gs, out / f"{args.name}.png", mesh)
+    chart(rows, gs, out / f"{args.name}.png", mesh, args.mesh_label)
     print(text)
     print(f"wall time {wall:.0f} s")
 
