@@ -40,7 +40,7 @@ with ``Δa = M / (4 pi R0)`` and ``M = int H dA = pi int_0^1 (psi' r + L sin psi
 
 The minimization is a feasible Newton method on the constraint manifold (closure, area, volume
 and, for the BC model, M): exact gradients (checked by Taylor tests), the Hessian of the
-Lagrangian by central differences of them, saddle-free steps (see ``_solve``), and a homotopy in
+Lagrangian by central differences of them, saddle-free steps (see ``_ConstrainedNewton``), and a homotopy in
 v and Δa from the start. Up-down symmetric branches (prolates, oblates, discocytes) are by
 default followed in the even modes only.
 
@@ -299,8 +299,8 @@ def _classify(x: np.ndarray, B: _Basis) -> str:
     return "prolate" if elongated else "oblate"
 
 
-def _objective(x, B, H0, ratio, da0, cache=None):
-    qs = _quantities(x, B, H0) if cache is None else cache(x)
+def _total_energy(qs, ratio, da0):
+    """e_bend (+ e_ADE when ``ratio`` = kbar / kappa_b > 0) and its gradient, from quantities."""
     e, de = qs["e"]
     if ratio > 0:
         M, dM = qs["M"]
@@ -313,6 +313,7 @@ def _objective(x, B, H0, ratio, da0, cache=None):
 
 
 def _constraints(qs, V0, da):
+    """Rows (value, gradient): closure, A / 4 pi - 1, V / V0 - 1 and, for BC, M / 4 pi - Δa."""
     rows = [qs["closure"], (qs["A"][0] / (4 * math.pi) - 1, qs["A"][1] / (4 * math.pi)),
             (qs["V"][0] / V0 - 1, qs["V"][1] / V0)]
     if da is not None:
@@ -320,107 +321,132 @@ def _constraints(qs, V0, da):
     return rows
 
 
+@dataclass
 class _Result:
-    def __init__(self, x, success, message, iterations):
-        self.x, self.success, self.message, self.nit = x, success, message, iterations
+    x: np.ndarray
+    success: bool
+    message: str
+    violation: float
+    """Largest constraint residual at ``x``; infinite when the start could not be projected."""
 
 
-def _solve(x0, B, H0, v, da, ratio, da0, max_iter, symmetric=False, gtol=1e-10):
-    """Minimize at targets (v, Δa) from x0; returns (x, result, largest constraint violation).
+class _ConstrainedNewton:
+    """Minimize the energy at targets (v, Δa): a feasible Newton method on the constraint manifold.
 
-    A feasible Newton method on the constraint manifold: each step is the saddle-free Newton
-    step (the reduced Hessian's eigenvalues taken in absolute value, so that a saddle is left
-    downhill and a minimum is reached quadratically) in the tangent space of the constraints,
-    followed by Gauss-Newton projection back onto them and backtracking on e. The Hessian of the
-    Lagrangian is a central difference of its exact gradient. ``symmetric``: only L and the even
-    modes move (up-down symmetric curves).
+    Each step is the saddle-free Newton step in the tangent space of the constraints (the
+    reduced Hessian's eigenvalues taken in absolute value, so that a saddle is left downhill and
+    a minimum is reached quadratically), then a Gauss-Newton projection back onto them and
+    backtracking on e. The Hessian of the Lagrangian is a central difference of its exact
+    gradient. With ``symmetric`` only L and the even modes move (up-down symmetric curves).
+
+    The unknowns are y = (L, k a_k) over the free modes: the energy's Hessian grows like k^2 in
+    a_k (it is about sum k^2 a_k^2) and is about uniform in y, which keeps the finite
+    differences and the step limit meaningful.
     """
-    V0 = v * 4 * math.pi / 3
-    free = np.arange(x0.size) if not symmetric else np.concatenate([[0], np.arange(2, x0.size, 2)])
-    x_full = x0.copy()
-    if symmetric:
-        x_full[1::2] = 0.0
-    # the energy's Hessian grows like k^2 in a_k (it is about sum k^2 a_k^2); in y = (L, k a_k)
-    # it is about uniform, which keeps the finite differences and the step limit meaningful
-    D = np.concatenate([[1.0], np.arange(1.0, x0.size)])[free]
-    # a symmetric curve closes by itself (cos psi(1 - t) = -cos psi(t)): no closure row
-    first = 1 if symmetric else 0
 
-    def full(y):
-        x = x_full.copy()
-        x[free] = y / D
+    def __init__(self, B, H0, v, da, ratio, da0, symmetric=False, gtol=1e-10):
+        self.B, self.H0, self.da, self.ratio, self.da0, self.gtol = B, H0, da, ratio, da0, gtol
+        self.V0 = v * 4 * math.pi / 3
+        n = B.modes + 1
+        self.free = np.arange(n) if not symmetric else np.concatenate([[0], np.arange(2, n, 2)])
+        self.D = np.concatenate([[1.0], np.arange(1.0, n)])[self.free]
+        # a symmetric curve closes by itself (cos psi(1 - t) = -cos psi(t)): no closure row
+        self.first = 1 if symmetric else 0
+        self.symmetric = symmetric
+
+    def full(self, y):
+        x = self.template.copy()
+        x[self.free] = y / self.D
         return x
 
-    def evaluate(y):
-        qs = _quantities(full(y), B, H0)
-        e, de = _objective(None, B, H0, ratio, da0, lambda _: qs)
-        rows = _constraints(qs, V0, da)[first:]
+    def evaluate(self, y):
+        """(e, its gradient in y, constraint residuals, their Jacobian in y, r > 0 everywhere)."""
+        qs = _quantities(self.full(y), self.B, self.H0)
+        e, de = _total_energy(qs, self.ratio, self.da0)
+        rows = _constraints(qs, self.V0, self.da)[self.first:]
         c = np.array([r[0] for r in rows])
-        J = np.array([r[1][free] for r in rows]) / D
-        ok = bool(np.all(qs["r"][0] > 0) and np.isfinite(e))
-        return e, de[free] / D, c, J, ok
+        J = np.array([r[1][self.free] for r in rows]) / self.D
+        return e, de[self.free] / self.D, c, J, bool(np.all(qs["r"][0] > 0) and np.isfinite(e))
 
-    def project(y, c, J, ok):
+    def project(self, y):
+        """Gauss-Newton onto the constraints: (y, None) when it fails or leaves r > 0."""
+        _, _, c, J, ok = self.evaluate(y)
         for _ in range(20):
             if not ok:
                 return y, None
             if np.abs(c).max() < 1e-13:
-                return y, (c, J)
+                return y, c
             y = y - J.T @ np.linalg.solve(J @ J.T, c)
-            _, _, c, J, ok = evaluate(y)
-        return y, ((c, J) if ok and np.abs(c).max() < 1e-11 else None)
+            _, _, c, J, ok = self.evaluate(y)
+        return y, (c if ok and np.abs(c).max() < 1e-11 else None)
 
-    y = x_full[free] * D
-    e, g, c, J, ok = evaluate(y)
-    if not ok:
-        return x0, _Result(x0, False, "the start has r <= 0 between its poles", 0), float("inf")
-    y, cj = project(y, c, J, ok)
-    if cj is None:
-        return x0, _Result(x0, False, "the constraints could not be reached from the start (a homotopy step too "
-                           "long, or no such shape on this branch)", 0), float("inf")
-    e, g, c, J, ok = evaluate(y)
-    n, h = y.size, 1e-5
-    message, success, it = "iteration limit reached", False, 0
-    for it in range(1, int(max_iter) + 1):
-        lam = np.linalg.lstsq(J.T, g, rcond=None)[0]
-        Q, _ = np.linalg.qr(J.T, mode="complete")
-        Z = Q[:, J.shape[0]:]
-        gz = Z.T @ g
-        if np.abs(gz).max() < gtol:
-            message, success = "converged", True
-            break
+    def lagrangian_hessian(self, y, lam, h=1e-5):
+        n = y.size
         H = np.empty((n, n))
         for j in range(n):  # n ~ 25-100 gradient evaluations of ~1 ms each
             yp, ym = y.copy(), y.copy()
             yp[j] += h
             ym[j] -= h
-            _, gp, _, Jp, _ = evaluate(yp)
-            _, gm, _, Jm, _ = evaluate(ym)
+            _, gp, _, Jp, _ = self.evaluate(yp)
+            _, gm, _, Jm, _ = self.evaluate(ym)
             H[:, j] = ((gp - Jp.T @ lam) - (gm - Jm.T @ lam)) / (2 * h)
-        Hz = Z.T @ (0.5 * (H + H.T)) @ Z
-        mu, U = np.linalg.eigh(Hz)
+        return 0.5 * (H + H.T)
+
+    def step(self, y, g, J):
+        """The saddle-free Newton direction in the tangent space, at most 1 long in y (about a
+        radian of tangent angle); None once the reduced gradient is below gtol."""
+        lam = np.linalg.lstsq(J.T, g, rcond=None)[0]
+        Q, _ = np.linalg.qr(J.T, mode="complete")
+        Z = Q[:, J.shape[0]:]
+        gz = Z.T @ g
+        if np.abs(gz).max() < self.gtol:
+            return None
+        mu, U = np.linalg.eigh(Z.T @ self.lagrangian_hessian(y, lam) @ Z)
         mu = np.maximum(np.abs(mu), 1e-8 * max(np.abs(mu).max(), 1e-300))
-        step = Z @ (U @ ((U.T @ -gz) / mu))
-        norm = np.linalg.norm(step)
-        if norm > 1.0:  # a limit on the step in y: about a radian of tangent angle
-            step *= 1.0 / norm
-        alpha, accepted = 1.0, False
+        d = Z @ (U @ ((U.T @ -gz) / mu))
+        return d / max(1.0, np.linalg.norm(d))
+
+    def line_search(self, y, e, g, d):
+        """Backtracking on e along d, each trial projected: (y, e, g, J) or None."""
+        alpha = 1.0
         for _ in range(40):
-            yt, cj = project(y + alpha * step, *evaluate(y + alpha * step)[2:])
-            if cj is not None:
-                et, gt, ct, Jt, okt = evaluate(yt)
-                if okt and et <= e + 1e-4 * alpha * (g @ step) + 1e-14 * abs(e):
-                    accepted = True
-                    break
+            yt, c = self.project(y + alpha * d)
+            if c is not None:
+                et, gt, _, Jt, ok = self.evaluate(yt)
+                if ok and et <= e + 1e-4 * alpha * (g @ d) + 1e-14 * abs(e):
+                    return yt, et, gt, Jt
             alpha *= 0.5
-        if not accepted:
-            message = "no step lowers the energy (line search failed)"
-            break
-        y, e, g, c, J = yt, et, gt, ct, Jt
-    x = full(y)
-    qs = _quantities(x, B, H0)
-    violation = max(abs(r[0]) for r in _constraints(qs, V0, da))
-    return x, _Result(x, success, message, it), violation
+        return None
+
+    def violation(self, x):
+        return max(abs(r[0]) for r in _constraints(_quantities(x, self.B, self.H0), self.V0, self.da))
+
+    def run(self, x0, max_iter) -> _Result:
+        self.template = x0.copy()
+        if self.symmetric:
+            self.template[1::2] = 0.0
+        y = self.template[self.free] * self.D
+        if not self.evaluate(y)[4]:
+            return _Result(x0, False, "the start has r <= 0 between its poles", float("inf"))
+        y, c = self.project(y)
+        if c is None:
+            return _Result(x0, False, "the constraints could not be reached from the start (a homotopy step "
+                           "too long, or no such shape on this branch)", float("inf"))
+        e, g, _, J, _ = self.evaluate(y)
+        message, success = "iteration limit reached", False
+        for _ in range(int(max_iter)):
+            d = self.step(y, g, J)
+            if d is None:
+                message, success = "converged", True
+                break
+            found = self.line_search(y, e, g, d)
+            if found is None:
+                message = "no step lowers the energy (line search failed)"
+                break
+            y, e, g, J = found
+        x = self.full(y)
+        return _Result(x, success, message, self.violation(x))
+
 
 def axisymmetric_shape(reduced_volume: float, start="prolate", H0: float = 0.0,
                        reduced_area_difference: float | None = None, ade_modulus: float = 0.0,
@@ -501,26 +527,27 @@ def axisymmetric_shape(reduced_volume: float, start="prolate", H0: float = 0.0,
     df = 1.0 / max(1, int(math.ceil(abs(v - v_start) / 0.03)),
                    int(math.ceil(abs(da - da_start) / 0.02)) if da is not None else 1)
     x, f, steps = x0, 0.0, 0
-    res, violation = _Result(x0, False, "no step taken", 0), float("inf")
+    res = _Result(x0, False, "no step taken", float("inf"))
     while f < 1.0:
         ft = min(1.0, f + df)
-        xt, rt, vt = _solve(x, B, H0, v_start + ft * (v - v_start),
-                            None if da is None else da_start + ft * (da - da_start),
-                            kbar / kappa_b, da0, max_iter, symmetric)
-        if vt == float("inf"):  # the projection failed: shorter step
+        solver = _ConstrainedNewton(B, H0, v_start + ft * (v - v_start),
+                                    None if da is None else da_start + ft * (da - da_start),
+                                    kbar / kappa_b, da0, symmetric)
+        rt = solver.run(x, max_iter)
+        if rt.violation == float("inf"):  # the projection failed: shorter step
             if df < 1.0 / 4096:
-                res, violation = rt, vt
+                res = rt
                 break
             df *= 0.5
             continue
-        x, f, res, violation, steps = xt, ft, rt, vt, steps + 1
+        x, f, res, steps = rt.x, ft, rt, steps + 1
         df *= 1.5
     qs = _quantities(x, B, H0)
     e_bend = float(qs["e"][0])
-    e = float(_objective(x, B, H0, kbar / kappa_b, da0)[0])
+    e = float(_total_energy(qs, kbar / kappa_b, da0)[0])
     A = qs["A"][0]
-    ok = bool(res.success and violation < 1e-8 and np.isfinite(e))
-    msg = res.message if violation < 1e-8 else f"{res.message}; constraint violation {violation:.1e}"
+    ok = bool(res.success and res.violation < 1e-8 and np.isfinite(e))
+    msg = res.message if res.violation < 1e-8 else f"{res.message}; constraint violation {res.violation:.1e}"
     if f < 1.0:
         msg = f"{msg}; the homotopy stopped {f:.0%} of the way from the start to the targets"
     if steps > 1:
