@@ -40,9 +40,9 @@ with ``Δa = M / (4 pi R0)`` and ``M = int H dA = pi int_0^1 (psi' r + L sin psi
 
 The minimization is a feasible Newton method on the constraint manifold (closure, area, volume
 and, for the BC model, M): exact gradients (checked by Taylor tests), the Hessian of the
-Lagrangian by central differences of them, saddle-free steps (see ``_ConstrainedNewton``), and a homotopy in
-v and Δa from the start. Up-down symmetric branches (prolates, oblates, discocytes) are by
-default followed in the even modes only.
+Lagrangian by central differences of them, saddle-free steps (see ``_ConstrainedNewton``), and
+a homotopy in v and Δa from the start. Up-down symmetric branches (prolates, oblates,
+discocytes) are by default followed in the even modes only.
 
 What it is for: reference energies (Seifert et al.'s c0 = 0, 2.4 and 3.0 values are met to
 their read-off accuracy, tests/test_axisymmetric.py), the bilayer-coupling phase diagram
