@@ -73,9 +73,10 @@ from .validate import finite_number
 
 __all__ = ["AxisymmetricShape", "axisymmetric_shape", "profile_coefficients", "STARTS"]
 
-STARTS = ("sphere", "prolate", "oblate", "pear", "stomatocyte")
-"""Named starts of :func:`axisymmetric_shape` (the same families as
-:func:`helfrich.generators.branch_start`)."""
+STARTS = ("sphere", "prolate", "oblate", "pear", "stomatocyte", "budded")
+"""Named starts of :func:`axisymmetric_shape`: the families of
+:func:`helfrich.generators.branch_start`, and "budded", the two spheres joined by a neck of
+:func:`helfrich.generators.budded_pear`."""
 
 
 class _Basis:
@@ -201,6 +202,8 @@ def _start_profile(start: str, v: float):
         return r, np.where(z > 0, 1.4 * z, z)
     if start == "stomatocyte":
         return generators.stomatocyte_profile(min(max(v, 0.2), 0.85))
+    if start == "budded":
+        return generators.budded_pear_profile(min(max(v, 0.71), 0.99))
     raise ValueError(f"unknown start {start!r}; use one of {', '.join(STARTS)} or an AxisymmetricShape")
 
 

@@ -164,3 +164,15 @@ def test_profile_roundtrip():
 def test_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ax.axisymmetric_shape(**kwargs)
+
+
+def test_open_neck_pear_of_the_method_papers_example():
+    # H0 = 1.2 (c0 = 2.4), v = 0.8, from two spheres joined by a neck: a pear whose neck stays
+    # open (radius 0.114 at 64 and 128 modes, e 0.19553 at both), above the prolate (0.12301);
+    # the adaptive mesh from the same start gave 0.1964 (benchmarks/pears.py)
+    s = ax.axisymmetric_shape(0.8, "budded", H0=1.2, modes=48)
+    assert s.success and s.branch == "pear"
+    finer = ax.axisymmetric_shape(0.8, s, H0=1.2, modes=64)
+    assert abs(finer.energy - s.energy) < 2e-4
+    assert 0.1 < finer.neck_radius < 0.13
+    assert finer.energy > ax.axisymmetric_shape(0.8, "prolate", H0=1.2, modes=24).energy + 0.05
