@@ -99,39 +99,33 @@ def follow(job) -> list[dict]:
     return rows
 
 
-def _asymmetric(s) -> bool:
-    a = s.coefficients[1:]
-    return bool(np.linalg.norm(a[0::2]) > 1e-3 * np.linalg.norm(a))
-
-
 def pear_transition(job) -> dict:
-    """Where the prolate of revolution turns into a pear as Δa rises above the SC prolate line
-    (Seifert's continuous transition C_pear): the up-down-free prolate, kicked by a_1 = 1e-3, is
-    continued in Δa steps doubling from 1e-4; the first asymmetric result is bracketed and
-    bisected six times."""
+    """Where the prolate of revolution becomes unstable as Δa rises above the SC prolate line
+    (Seifert's C_pear): the symmetric BC prolate is continued in Δa steps doubling from 1e-5 until
+    the lowest eigenvalue of its second variation within surfaces of revolution (all modes; the
+    unstable mode is the odd, pear-like one) turns negative, and the sign change is bisected
+    eight times."""
     v, modes = job
     with threadpool_limits(1):
-        sc = axisymmetric_shape(v, "prolate", modes=modes)
-        kicked = axisymmetric_shape(v, "prolate", modes=modes)
-        kicked.coefficients = kicked.coefficients.copy()
-        kicked.coefficients[1] += 1e-3
-        cur = axisymmetric_shape(v, kicked, modes=modes, symmetric=False)
-        da0, lo, hi, last = sc.reduced_area_difference, 0.0, None, cur
-        d = 1e-4
+        sc = axisymmetric_shape(v, "prolate", modes=modes, eigenvalues=1)
+        da0, lo, hi, last = sc.reduced_area_difference, 0.0, None, sc
+        if sc.eigenvalues[0] < 0:
+            return {"v": v, "da_sc": da0, "failed": "the SC prolate itself is unstable"}
+        d = 1e-5
         while d < 0.2:
-            s = axisymmetric_shape(v, last, reduced_area_difference=da0 + d, modes=modes, symmetric=False)
+            s = axisymmetric_shape(v, last, reduced_area_difference=da0 + d, modes=modes, eigenvalues=1)
             if not s.success:
                 return {"v": v, "da_sc": da0, "failed": s.message}
-            if _asymmetric(s):
+            if s.eigenvalues[0] < 0:
                 hi = d
                 break
             lo, last, d = d, s, 2 * d
         if hi is None:
             return {"v": v, "da_sc": da0, "da_pear": None}
-        for _ in range(6):
+        for _ in range(8):
             mid = 0.5 * (lo + hi)
-            s = axisymmetric_shape(v, last, reduced_area_difference=da0 + mid, modes=modes, symmetric=False)
-            if s.success and not _asymmetric(s):
+            s = axisymmetric_shape(v, last, reduced_area_difference=da0 + mid, modes=modes, eigenvalues=1)
+            if s.success and s.eigenvalues[0] >= 0:
                 lo, last = mid, s
             else:
                 hi = mid
@@ -252,8 +246,8 @@ def report(rows, gs, mesh, cmd) -> str:
         lines.append(f"| {v} | {da:.2f} | {b} | {e:.4f} | {nxt} | {mtxt} |")
     tr = sorted((r for r in rows if r.get("followed") == "pear transition"), key=lambda r: -r["v"])
     if tr:
-        lines += ["", "The prolate strip: the SC prolate line and, above it, where the prolate of revolution turns "
-                  "into a pear (C_pear; bisected to the bracket shown):", "",
+        lines += ["", "The prolate strip: the SC prolate line and, above it, where the prolate of revolution becomes "
+                  "unstable to pears (C_pear: its lowest eigenvalue changes sign, bisected to the bracket shown):", "",
                   "| v | SC prolate Δa | C_pear Δa | width |", "|---|---|---|---|"]
         for r in tr:
             if r.get("da_pear"):

@@ -44,6 +44,10 @@ Lagrangian by central differences of them, saddle-free steps (see ``_Constrained
 a homotopy in v and Δa from the start. Up-down symmetric branches (prolates, oblates,
 discocytes) are by default followed in the even modes only.
 
+``eigenvalues=k`` also returns the k lowest eigenvalues of the constrained second variation
+within surfaces of revolution: whether a result is a minimum or a saddle there (a symmetric
+prolate past its pear instability is a saddle).
+
 What it is for: reference energies (Seifert et al.'s c0 = 0, 2.4 and 3.0 values are met to
 their read-off accuracy, tests/test_axisymmetric.py), the bilayer-coupling phase diagram
 (benchmarks/bc_axisymmetric.py), and starts: :meth:`AxisymmetricShape.mesh` meshes the shape
@@ -243,6 +247,11 @@ class AxisymmetricShape:
     success: bool
     message: str
     branch: str
+    eigenvalues: np.ndarray | None = field(default=None, repr=False)
+    """With ``eigenvalues=k``: the k lowest eigenvalues of the constrained second variation
+    within surfaces of revolution, over all modes (also for a symmetric solve), in the solver's
+    scaled unknowns. Their signs are those of the second variation: a negative one means a
+    saddle, e.g. a symmetric prolate past its pear instability."""
 
     def profile(self, n: int = 2001):
         """(r, z): n points of the generating curve from the top pole to the bottom pole."""
@@ -421,6 +430,17 @@ class _ConstrainedNewton:
             alpha *= 0.5
         return None
 
+    def lowest_eigenvalues(self, x, count):
+        """The ``count`` lowest eigenvalues of the reduced Hessian of the Lagrangian at a
+        stationary x (in y; congruent to the second variation, so the signs are its signs)."""
+        self.template = x.copy()
+        y = x[self.free] * self.D
+        _, g, _, J, _ = self.evaluate(y)
+        lam = np.linalg.lstsq(J.T, g, rcond=None)[0]
+        Q, _ = np.linalg.qr(J.T, mode="complete")
+        Z = Q[:, J.shape[0]:]
+        return np.linalg.eigvalsh(Z.T @ self.lagrangian_hessian(y, lam) @ Z)[:count]
+
     def violation(self, x):
         return max(abs(r[0]) for r in _constraints(_quantities(x, self.B, self.H0), self.V0, self.da))
 
@@ -455,7 +475,7 @@ def axisymmetric_shape(reduced_volume: float, start="prolate", H0: float = 0.0,
                        reduced_area_difference: float | None = None, ade_modulus: float = 0.0,
                        reduced_area_difference0: float | None = None, kappa_b: float = 1.0,
                        modes: int = 48, nodes: int | None = None, max_iter: int = 1000,
-                       symmetric: bool | None = None) -> AxisymmetricShape:
+                       symmetric: bool | None = None, eigenvalues: int = 0) -> AxisymmetricShape:
     """Minimize the energy of an axisymmetric vesicle at fixed area (4 pi), volume and, in the
     bilayer-coupling model, total mean curvature.
 
@@ -482,6 +502,10 @@ def axisymmetric_shape(reduced_volume: float, start="prolate", H0: float = 0.0,
         sphere, prolate and oblate starts and for a previous result on those branches: their
         branches are then followed where they are saddles of the asymmetric modes (as Seifert
         et al. follow them), instead of sliding onto a pear by rounding.
+    eigenvalues : int
+        Also compute this many lowest eigenvalues of the constrained second variation at the
+        result, over all modes (:attr:`AxisymmetricShape.eigenvalues`): the stability within
+        surfaces of revolution.
 
     Returns
     -------
@@ -556,8 +580,11 @@ def axisymmetric_shape(reduced_volume: float, start="prolate", H0: float = 0.0,
     if steps > 1:
         msg = f"{msg} (after a homotopy in {steps} steps from v = {v_start:.3f}" + \
             (f", Δa = {da_start:.3f})" if da is not None else ")")
+    lowest = None
+    if eigenvalues and ok:
+        lowest = _ConstrainedNewton(B, H0, v, da, kbar / kappa_b, da0).lowest_eigenvalues(x, int(eigenvalues))
     return AxisymmetricShape(
         energy=e, bending_energy=e_bend,
         reduced_volume=float(6 * math.sqrt(math.pi) * qs["V"][0] / A**1.5),
         reduced_area_difference=float(qs["M"][0] / (2 * math.sqrt(math.pi * A))), H0=H0,
-        coefficients=x, success=ok, message=str(msg), branch=_classify(x, B))
+        coefficients=x, success=ok, message=str(msg), branch=_classify(x, B), eigenvalues=lowest)

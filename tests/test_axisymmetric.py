@@ -176,3 +176,19 @@ def test_open_neck_pear_of_the_method_papers_example():
     assert abs(finer.energy - s.energy) < 2e-4
     assert 0.1 < finer.neck_radius < 0.13
     assert finer.energy > ax.axisymmetric_shape(0.8, "prolate", H0=1.2, modes=24).energy + 0.05
+
+
+def test_eigenvalues_find_the_pear_instability(prolate90):
+    # the SC prolate at v = 0.9 is stable within surfaces of revolution; 3e-4 above its Δa the
+    # BC prolate is a saddle (the pear instability is at +9.4e-5, benchmarks/bc_axisymmetric.py),
+    # and descent from it along the asymmetric modes reaches a pear of lower energy
+    sc = ax.axisymmetric_shape(0.9, prolate90, eigenvalues=2)
+    assert sc.eigenvalues[0] > 0
+    da = sc.reduced_area_difference + 3e-4
+    saddle = ax.axisymmetric_shape(0.9, sc, reduced_area_difference=da, eigenvalues=2)
+    assert saddle.success and saddle.branch == "prolate" and saddle.eigenvalues[0] < 0 < saddle.eigenvalues[1]
+    kicked = ax.AxisymmetricShape(**{**saddle.__dict__, "coefficients": saddle.coefficients.copy()})
+    kicked.coefficients[1] += 1e-3
+    pear = ax.axisymmetric_shape(0.9, kicked, reduced_area_difference=da, symmetric=False, eigenvalues=1)
+    assert pear.success and pear.branch == "pear" and pear.eigenvalues[0] > 0
+    assert pear.energy < saddle.energy
