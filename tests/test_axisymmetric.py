@@ -192,3 +192,14 @@ def test_eigenvalues_find_the_pear_instability(prolate90):
     pear = ax.axisymmetric_shape(0.9, kicked, reduced_area_difference=da, symmetric=False, eigenvalues=1)
     assert pear.success and pear.branch == "pear" and pear.eigenvalues[0] > 0
     assert pear.energy < saddle.energy
+
+
+def test_sc_pear_instability_at_c0_three():
+    # Seifert et al.'s c0 = 2.4 prolate branch ends near v = 0.706 and the c0 = 3.0 one is near
+    # its end at v = 0.75 (the mesh's lowest eigenvalue there: 0.297 kappa_b / R0^4, against 5.75
+    # at c0 = 2.4, RESULTS.md "From prolate starts"): within surfaces of revolution the c0 = 2.4
+    # prolate at v = 0.75 is stable and the c0 = 3.0 one has just become unstable to a pear
+    stable = ax.axisymmetric_shape(0.75, "prolate", H0=1.2, modes=48, eigenvalues=1)
+    past = ax.axisymmetric_shape(0.75, "prolate", H0=1.5, modes=48, eigenvalues=1)
+    assert stable.eigenvalues[0] > 0 > past.eigenvalues[0]
+    assert abs(past.eigenvalues[0]) < 0.1 * stable.eigenvalues[0]  # only just past the threshold
