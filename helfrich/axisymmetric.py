@@ -75,7 +75,7 @@ from numpy.polynomial import chebyshev as cheb
 
 from .validate import finite_number
 
-__all__ = ["AxisymmetricShape", "axisymmetric_shape", "profile_coefficients", "STARTS"]
+__all__ = ["AxisymmetricShape", "axisymmetric_shape", "branch_energies", "profile_coefficients", "STARTS"]
 
 STARTS = ("sphere", "prolate", "oblate", "pear", "stomatocyte", "budded")
 """Named starts of :func:`axisymmetric_shape`: the families of
@@ -588,3 +588,40 @@ def axisymmetric_shape(reduced_volume: float, start="prolate", H0: float = 0.0,
         reduced_volume=float(6 * math.sqrt(math.pi) * qs["V"][0] / A**1.5),
         reduced_area_difference=float(qs["M"][0] / (2 * math.sqrt(math.pi * A))), H0=H0,
         coefficients=x, success=ok, message=str(msg), branch=_classify(x, B), eigenvalues=lowest)
+
+
+def branch_energies(volumes, branch: str = "prolate", H0: float = 0.0, modes: int = 24) -> dict:
+    """e on one branch at each reduced volume, by continuation in v from the sphere downwards.
+
+    Parameters
+    ----------
+    volumes : iterable of float
+        Reduced volumes; solved in decreasing order, each from the previous result.
+    branch : str
+        A start of :data:`STARTS` ("prolate" and "oblate" are followed up-down symmetric).
+    H0 : float
+        Spontaneous curvature (1/R0).
+    modes : int
+        Sine modes (24 give smooth prolates and discocytes to 1e-8).
+
+    Returns
+    -------
+    dict
+        v -> e for the volumes where the solve converged on that branch; the continuation
+        restarts from ``branch``'s own start after a volume where it did not.
+
+    Examples
+    --------
+    >>> e = branch_energies([0.9, 0.8], "oblate")
+    >>> round(e[0.9], 4), round(e[0.8], 4)
+    (1.2179, 1.4525)
+    """
+    out, prev = {}, None
+    for v in sorted((float(x) for x in volumes), reverse=True):
+        s = axisymmetric_shape(v, branch if prev is None else prev, H0=H0, modes=modes)
+        if s.success and s.branch == branch:
+            out[v] = s.energy
+            prev = s
+        else:
+            prev = None
+    return out

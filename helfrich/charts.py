@@ -7,6 +7,7 @@ raises ``ImportError`` with that one-line advice.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -127,17 +128,33 @@ def _plot_points(ax, points, markers, colors) -> None:
         ax.plot(*zip(*faceted), "x", color="0.35", ms=7, label=FACETED_LABEL)
 
 
+@lru_cache(maxsize=1)
+def _revolution_branches():
+    """The c0 = 0 prolate and oblate branches of surfaces of revolution, v = 0.99 ... 0.55
+    (helfrich.axisymmetric; about a second, once per process)."""
+    from .axisymmetric import branch_energies
+
+    volumes = np.round(np.arange(0.99, 0.545, -0.01), 3)
+    return {b: branch_energies(volumes, b) for b in ("prolate", "oblate")}
+
+
 def phase_diagram_chart(points, path, *, title: str | None = None, notes=()) -> Path:
     """e against reduced volume: computed points ``[(v, e, branch[, unstable[, faceted]]), ...]``
-    over Seifert's prolate and oblate branches (c0 = 0); unstable points (saddles) are drawn open,
-    faceted results as grey crosses outside every branch.
-    Seifert's stomatocyte level (~1.98) is drawn only where no stomatocyte was computed.
-    ``notes`` (lines of text, e.g. the requested branches not reached) are written on the chart."""
+    over the c0 = 0 prolate and oblate branches of surfaces of revolution
+    (:mod:`helfrich.axisymmetric`, lines) and Seifert's values read off their figure (small
+    crosses); unstable points (saddles) are drawn open, faceted results as grey crosses outside
+    every branch. Seifert's stomatocyte level (~1.98) is drawn only where no stomatocyte was
+    computed. ``notes`` (lines of text, e.g. the requested branches not reached) are written on
+    the chart."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
-    for ref, name, style in ((SEIFERT_PROLATE, "Seifert prolate", "-"), (SEIFERT_OBLATE, "Seifert oblate", "--")):
+    for b, style in (("prolate", "-"), ("oblate", "--")):
+        ref = _revolution_branches()[b]
         v = sorted(ref)
-        ax.plot(v, [ref[x] for x in v], style, color="0.4", lw=1.2, label=name)
+        ax.plot(v, [ref[x] for x in v], style, color="0.4", lw=1.2, label=f"{b}, surfaces of revolution")
+    for ref, name in ((SEIFERT_PROLATE, "prolate"), (SEIFERT_OBLATE, "oblate")):
+        v = sorted(ref)
+        ax.plot(v, [ref[x] for x in v], "x", color="0.55", ms=4, label=f"Seifert {name} (read off)")
     if not any(p[2] == "stomatocyte" for p in points):
         ax.plot([0.5, 0.59], [STOMATOCYTE_E] * 2, ":", color="0.4", lw=1.2, label="stomatocyte (~1.98, Seifert)")
     markers = {"prolate": "o", "oblate": "s", "discocyte": "s", "stomatocyte": "^"}

@@ -1,4 +1,5 @@
-"""Prolates and discocytes at several reduced volumes against Seifert's branches (c0 = 0).
+"""Prolates and discocytes at several reduced volumes against the c0 = 0 branches of surfaces of
+revolution (helfrich.axisymmetric) and Seifert's values.
 python docs/examples/phase_diagram.py [OUT_DIR]"""
 
 import sys
