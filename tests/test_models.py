@@ -222,3 +222,21 @@ def test_bc_between_the_sc_lines_is_not_axisymmetric():
     bc_prolate = axisymmetric_shape(0.9, sc, reduced_area_difference=1.03)
     assert bc_oblate.success and bc_prolate.success
     assert sc.energy - 0.01 < r.e < min(bc_oblate.energy, bc_prolate.energy) - 0.2
+
+
+def test_ade_prolate_converges_to_the_surface_of_revolution():
+    """ADE (kbar = 2 kappa_b, Δa0 = 1.12) at v = 0.85 from the prolate start, against the
+    axisymmetric ADE minimum (helfrich.axisymmetric: total e = 1.293463, bending 1.285676,
+    Δa = 1.084797). Measured total-energy errors -1.10e-3 at 642 vertices and -2.7e-4 at 2562:
+    second order."""
+    from helfrich.axisymmetric import axisymmetric_shape
+
+    ref = axisymmetric_shape(0.85, "prolate", ade_modulus=2.0, reduced_area_difference0=1.12)
+    assert ref.success and ref.branch == "prolate"
+    errors = []
+    for level in (3, 4):
+        r = helfrich.relax(branch_start("prolate", 0.85, level), reduced_volume=0.85, ade_modulus=2.0,
+                           reduced_area_difference0=1.12, optimizer="newton", max_iter=300, stability=False)
+        assert r.converged and r.branch == "prolate", r.message
+        errors.append(abs(r.terms.total / (8 * math.pi) - ref.energy))
+    assert errors[0] / errors[1] > 3.0 and errors[1] < 5e-4
