@@ -75,7 +75,8 @@ from numpy.polynomial import chebyshev as cheb
 
 from .validate import finite_number
 
-__all__ = ["AxisymmetricShape", "axisymmetric_shape", "branch_energies", "profile_coefficients", "STARTS"]
+__all__ = ["AxisymmetricShape", "axisymmetric_shape", "branch_shapes", "branch_energies", "profile_coefficients",
+           "STARTS"]
 
 STARTS = ("sphere", "prolate", "oblate", "pear", "stomatocyte", "budded")
 """Named starts of :func:`axisymmetric_shape`: the families of
@@ -590,6 +591,22 @@ def axisymmetric_shape(reduced_volume: float, start="prolate", H0: float = 0.0,
         coefficients=x, success=ok, message=str(msg), branch=_classify(x, B), eigenvalues=lowest)
 
 
+def branch_shapes(volumes, branch: str = "prolate", H0: float = 0.0, modes: int = 24) -> dict:
+    """The shapes of one branch at each reduced volume, by continuation in v from the sphere
+    downwards: v -> :class:`AxisymmetricShape`, for the volumes where the solve converged on that
+    branch (the continuation restarts from ``branch``'s own start after one where it did not).
+    Arguments as for :func:`branch_energies`."""
+    out, prev = {}, None
+    for v in sorted((float(x) for x in volumes), reverse=True):
+        s = axisymmetric_shape(v, branch if prev is None else prev, H0=H0, modes=modes)
+        if s.success and s.branch == branch:
+            out[v] = s
+            prev = s
+        else:
+            prev = None
+    return out
+
+
 def branch_energies(volumes, branch: str = "prolate", H0: float = 0.0, modes: int = 24) -> dict:
     """e on one branch at each reduced volume, by continuation in v from the sphere downwards.
 
@@ -616,12 +633,4 @@ def branch_energies(volumes, branch: str = "prolate", H0: float = 0.0, modes: in
     >>> round(e[0.9], 4), round(e[0.8], 4)
     (1.2179, 1.4525)
     """
-    out, prev = {}, None
-    for v in sorted((float(x) for x in volumes), reverse=True):
-        s = axisymmetric_shape(v, branch if prev is None else prev, H0=H0, modes=modes)
-        if s.success and s.branch == branch:
-            out[v] = s.energy
-            prev = s
-        else:
-            prev = None
-    return out
+    return {v: s.energy for v, s in branch_shapes(volumes, branch, H0, modes).items()}

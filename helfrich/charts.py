@@ -130,12 +130,13 @@ def _plot_points(ax, points, markers, colors) -> None:
 
 @lru_cache(maxsize=1)
 def _revolution_branches():
-    """The c0 = 0 prolate and oblate branches of surfaces of revolution, v = 0.99 ... 0.55
-    (helfrich.axisymmetric; about a second, once per process)."""
-    from .axisymmetric import branch_energies
+    """The c0 = 0 prolate and oblate branches of surfaces of revolution, v = 0.99 ... 0.55, as
+    v -> (e, Δa) (helfrich.axisymmetric; about a second, once per process)."""
+    from .axisymmetric import branch_shapes
 
     volumes = np.round(np.arange(0.99, 0.545, -0.01), 3)
-    return {b: branch_energies(volumes, b) for b in ("prolate", "oblate")}
+    return {b: {v: (s.energy, s.reduced_area_difference) for v, s in branch_shapes(volumes, b).items()}
+            for b in ("prolate", "oblate")}
 
 
 def phase_diagram_chart(points, path, *, title: str | None = None, notes=()) -> Path:
@@ -151,7 +152,7 @@ def phase_diagram_chart(points, path, *, title: str | None = None, notes=()) -> 
     for b, style in (("prolate", "-"), ("oblate", "--")):
         ref = _revolution_branches()[b]
         v = sorted(ref)
-        ax.plot(v, [ref[x] for x in v], style, color="0.4", lw=1.2, label=f"{b}, surfaces of revolution")
+        ax.plot(v, [ref[x][0] for x in v], style, color="0.4", lw=1.2, label=f"{b}, surfaces of revolution")
     for ref, name in ((SEIFERT_PROLATE, "prolate"), (SEIFERT_OBLATE, "oblate")):
         v = sorted(ref)
         ax.plot(v, [ref[x] for x in v], "x", color="0.55", ms=4, label=f"Seifert {name} (read off)")
@@ -175,8 +176,10 @@ COLORS = {"prolate": "tab:orange", "pear": "tab:green", "oblate": "tab:blue", "s
 
 def area_difference_chart(points, path, *, title: str | None = None) -> Path:
     """The bilayer-coupling phase diagram: computed points ``[(v, Delta a, branch[, unstable]), ...]``
-    (one per grid point: the branch of lowest energy; unstable ones drawn open) in the (v, Delta a) plane, over the exact limit
-    lines of two spheres joined by a neck (budding outside, L_ves; a sphere inside, L_sto)."""
+    (one per grid point: the branch of lowest energy; unstable ones drawn open) in the (v, Delta a)
+    plane, over the exact limit lines of two spheres joined by a neck (budding outside, L_ves; a
+    sphere inside, L_sto) and the Δa of the c0 = 0 SC prolates and oblates of revolution (dotted;
+    between them the BC equilibria are not surfaces of revolution, docs/models.md)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.8))
     x = np.linspace(1e-3, 1.0, 200)
@@ -184,6 +187,10 @@ def area_difference_chart(points, path, *, title: str | None = None) -> Path:
                                 (True, "limit shapes L_sto (sphere inside)", "--")):
         v, da = two_sphere_limit(x, inside)
         ax.plot(v, da, style, color="0.4", lw=1.2, label=name)
+    for b in ("prolate", "oblate"):
+        ref = _revolution_branches()[b]
+        v = sorted(ref)
+        ax.plot(v, [ref[x][1] for x in v], ":", color=COLORS[b], lw=1.5, label=f"SC {b}s (H0 = 0), surfaces of revolution")
     _plot_points(ax, points, MARKERS, COLORS)
     if points:  # the computed region, with the limit lines through it
         v, da = np.array([p[0] for p in points]), np.array([p[1] for p in points])
