@@ -139,3 +139,37 @@ def test_budded_says_when_the_compartments_are_not_round():
     # which the message says instead of quoting a limit energy of nan
     assert r.reduced_volume < 1 / math.sqrt(2) and math.isnan(r.neck["limit_e"])
     assert "no two spheres have this area and volume" in r.message and "nan" not in r.message
+
+
+@pytest.mark.xfail(strict=True, reason="classify_shape counts vertices: a mesh crowded into one cap is misread "
+                   "(benchmarks/RESULTS.md, 'Branch labels'); weighting by area needs new pear and cup criteria")
+def test_classification_weighs_the_surface_not_the_vertex_count():
+    """A prolate (1, 1, 1.6) ellipsoid whose vertices crowd towards one cap (as on an adaptive
+    mesh, or after a relaxation moved them there) is still a prolate. Counting vertices, the same
+    mesh has its two larger moments within 25 % of each other and its centroid shifted by a
+    third of the long semi-axis."""
+    m = helfrich.icosphere(4)
+    P = m.vertices.copy()
+    z = P[:, 2]
+    z_new = 2 * ((z + 1) / 2) ** 0.35 - 1  # points pulled towards z = +1 along meridians
+    rxy = np.linalg.norm(P[:, :2], axis=1)
+    scale = np.where(rxy > 0, np.sqrt(np.maximum(1 - z_new**2, 0)) / np.maximum(rxy, 1e-300), 0.0)
+    P = np.column_stack([P[:, 0] * scale, P[:, 1] * scale, 1.6 * z_new])
+    warped = helfrich.Mesh(P, m.faces)
+    counted = np.linalg.eigvalsh(np.cov(P.T))
+    assert counted[1] / counted[2] > 0.75**2 and abs(P[:, 2].mean()) > 1.6 / 3  # vertex counting is fooled
+    H = helfrich.mean_curvature(warped)
+    assert classify_shape(warped, H) == "prolate"
+
+
+@pytest.mark.parametrize("v, da", [(0.95, 1.05), (0.9, 1.08), (0.85, 1.12)])
+def test_classify_pears_of_revolution(v, da):
+    """BC pears (surfaces of revolution from helfrich.axisymmetric, meshed uniformly, so that
+    vertex counts and areas agree) are pears: their skewness along the long axis is 0.23, 0.35
+    and 0.40 by area, above PEAR_SKEW = 0.15."""
+    from helfrich.axisymmetric import axisymmetric_shape
+
+    s = axisymmetric_shape(v, "pear", reduced_area_difference=da, modes=32)
+    assert s.success and s.branch == "pear"
+    m = s.mesh(0.08)
+    assert classify_shape(m, helfrich.mean_curvature(m)) == "pear"
