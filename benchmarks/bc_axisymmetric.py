@@ -36,7 +36,6 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from helfrich.axisymmetric import axisymmetric_shape
-from helfrich.reference_data import two_sphere_limit
 from common import machine
 
 BRANCHES = ("prolate", "oblate", "pear", "stomatocyte")
@@ -53,7 +52,7 @@ def _grid(spec: str) -> list[float]:
     return [float(x) for x in spec.split(",")]
 
 
-def _anchor(followed, v, modes, prolate_da):
+def _anchor(followed, v, modes):
     if followed in ("prolate", "oblate"):
         return axisymmetric_shape(v, followed, modes=modes)
     if followed in ("prolate, free", "oblate, free"):
@@ -62,6 +61,7 @@ def _anchor(followed, v, modes, prolate_da):
         s.coefficients[1] += 1e-3
         return axisymmetric_shape(v, s, modes=modes, symmetric=False)
     if followed == "pear":
+        prolate_da = axisymmetric_shape(v, "prolate", modes=modes).reduced_area_difference
         return axisymmetric_shape(v, "pear", reduced_area_difference=prolate_da + 0.03, modes=modes)
     return axisymmetric_shape(v, "stomatocyte", modes=modes)
 
@@ -73,8 +73,7 @@ def follow(job) -> list[dict]:
     t = time.perf_counter()
     free = followed.endswith("free") or followed in ("pear", "stomatocyte")
     with threadpool_limits(1):
-        prolate_da = axisymmetric_shape(v, "prolate", modes=modes).reduced_area_difference
-        anchor = _anchor(followed, v, modes, prolate_da)
+        anchor = _anchor(followed, v, modes)
         if not anchor.success or (followed in BRANCHES and anchor.branch != followed):
             return [{"v": v, "followed": followed, "anchor_failed": anchor.message, "anchor_branch": anchor.branch}]
         da0 = anchor.reduced_area_difference
@@ -184,24 +183,16 @@ def chart(rows, gs, path, mesh=None, mesh_label="mesh sweep"):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from helfrich.charts import COLORS, MARKERS
+    from helfrich.charts import COLORS, MARKERS, area_difference_references
 
     fig, axx = plt.subplots(figsize=(8, 7.6))
-    x = np.linspace(1e-3, 1.0, 300)
-    for inside, name, style in ((False, "limit shapes L_ves (bud outside)", "-"),
-                                (True, "limit shapes L_sto (sphere inside)", "--")):
-        lv, lda = two_sphere_limit(x, inside)
-        axx.plot(lv, lda, style, color="0.4", lw=1.2, label=name)
+    area_difference_references(axx)
     seen = set()
     for (v, da), entries in sorted(gs.items()):
         e, b = entries[0]
         axx.plot(v, da, MARKERS.get(b, "D"), color=COLORS.get(b, "k"), ms=6, alpha=0.85,
                  label=f"axisymmetric ground state: {b}" if b not in seen else None)
         seen.add(b)
-    for b in BRANCHES:  # the SC (H0 = 0) line of each symmetric branch: where its anchor sits
-        pts = sorted({(r["v"], r["anchor_da"]) for r in rows if r.get("anchor_da") and r["followed"] == b})
-        if pts and b in ("prolate", "oblate"):
-            axx.plot(*zip(*pts), ":", color=COLORS[b], lw=1.5, label=f"SC (H0 = 0) {b}s")
     cp = sorted((r["v"], r["da_pear"]) for r in rows if r.get("followed") == "pear transition" and r.get("da_pear"))
     if cp:
         axx.plot(*zip(*cp), "-", color=COLORS["pear"], lw=1.5,

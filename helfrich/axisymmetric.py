@@ -198,13 +198,11 @@ def _start_profile(start: str, v: float):
 
     if start == "sphere":
         return _spheroid(1.0)
-    if start == "prolate":  # the aspect ratios of branch_start's mesh starts
-        return _spheroid(1.0 + 1.3 * max(1 - v, 0.05) / 0.2)
-    if start == "oblate":
-        return _spheroid(max(0.3, v - 0.35))
+    if start in ("prolate", "oblate"):  # the spheroids of branch_start's mesh starts
+        return _spheroid(generators.start_aspect(start, v))
     if start == "pear":
-        r, z = _spheroid(1.0 + 1.3 * max(1 - v, 0.05) / 0.2)
-        return r, np.where(z > 0, 1.4 * z, z)
+        r, z = _spheroid(generators.start_aspect("prolate", v))
+        return r, np.where(z > 0, generators.PEAR_STRETCH * z, z)
     if start == "stomatocyte":
         return generators.stomatocyte_profile(min(max(v, 0.2), 0.85))
     if start == "budded":

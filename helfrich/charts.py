@@ -15,7 +15,8 @@ import numpy as np
 from .io import atomic_path
 from .reference_data import SEIFERT_OBLATE, SEIFERT_PROLATE, STOMATOCYTE_E, two_sphere_limit
 
-__all__ = ["history_chart", "convergence_chart", "pareto_chart", "phase_diagram_chart", "area_difference_chart"]
+__all__ = ["history_chart", "convergence_chart", "pareto_chart", "phase_diagram_chart", "area_difference_chart",
+           "area_difference_references"]
 
 VIZ_HINT = "charts need matplotlib: pip install 'helfrich[viz]'"
 
@@ -174,14 +175,9 @@ COLORS = {"prolate": "tab:orange", "pear": "tab:green", "oblate": "tab:blue", "s
           "sphere": "tab:gray"}
 
 
-def area_difference_chart(points, path, *, title: str | None = None) -> Path:
-    """The bilayer-coupling phase diagram: computed points ``[(v, Delta a, branch[, unstable]), ...]``
-    (one per grid point: the branch of lowest energy; unstable ones drawn open) in the (v, Delta a)
-    plane, over the exact limit lines of two spheres joined by a neck (budding outside, L_ves; a
-    sphere inside, L_sto) and the Δa of the c0 = 0 SC prolates and oblates of revolution (dotted;
-    between them the BC equilibria are not surfaces of revolution, docs/models.md)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+def area_difference_references(ax) -> None:
+    """Draw on a (v, Delta a) axes the lines every BC diagram is read against: the exact limit
+    shapes L_ves and L_sto, and the Δa of the c0 = 0 SC prolates and oblates of revolution."""
     x = np.linspace(1e-3, 1.0, 200)
     for inside, name, style in ((False, "limit shapes L_ves (bud outside)", "-"),
                                 (True, "limit shapes L_sto (sphere inside)", "--")):
@@ -191,6 +187,17 @@ def area_difference_chart(points, path, *, title: str | None = None) -> Path:
         ref = _revolution_branches()[b]
         v = sorted(ref)
         ax.plot(v, [ref[x][1] for x in v], ":", color=COLORS[b], lw=1.5, label=f"SC {b}s (H0 = 0), surfaces of revolution")
+
+
+def area_difference_chart(points, path, *, title: str | None = None) -> Path:
+    """The bilayer-coupling phase diagram: computed points ``[(v, Delta a, branch[, unstable]), ...]``
+    (one per grid point: the branch of lowest energy; unstable ones drawn open) in the (v, Delta a)
+    plane, over the exact limit lines of two spheres joined by a neck (budding outside, L_ves; a
+    sphere inside, L_sto) and the Δa of the c0 = 0 SC prolates and oblates of revolution (dotted;
+    between them the BC equilibria are not surfaces of revolution, docs/models.md)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 4.8))
+    area_difference_references(ax)
     _plot_points(ax, points, MARKERS, COLORS)
     if points:  # the computed region, with the limit lines through it
         v, da = np.array([p[0] for p in points]), np.array([p[1] for p in points])

@@ -418,6 +418,19 @@ def _solve_monotone(f, lo, hi, iterations: int = 80) -> float:
     return 0.5 * (lo + hi)
 
 
+PEAR_STRETCH = 1.4
+"""The pear start's upper half is its prolate start stretched this much along the axis."""
+
+
+def start_aspect(family: str, reduced_volume: float) -> float:
+    """Polar over equatorial semi-axis of the spheroid that starts the "prolate" or "oblate"
+    branch at ``reduced_volume`` (:func:`branch_start`; also the starts of
+    :func:`helfrich.axisymmetric.axisymmetric_shape`)."""
+    if family == "prolate":
+        return 1.0 + 1.3 * max(1 - reduced_volume, 0.05) / 0.2
+    return max(0.3, reduced_volume - 0.35)
+
+
 def branch_start(family: str, reduced_volume: float, resolution: int = 3) -> Mesh:
     """A starting shape for relaxing to ``reduced_volume`` on a given branch.
 
@@ -431,16 +444,14 @@ def branch_start(family: str, reduced_volume: float, resolution: int = 3) -> Mes
     """
     if family == "sphere":
         return icosphere(resolution)
-    if family == "prolate":
-        return ellipsoid(1, 1, 1.0 + 1.3 * max(1 - reduced_volume, 0.05) / 0.2, resolution=resolution)
-    if family == "oblate":
-        return ellipsoid(1, 1, max(0.3, reduced_volume - 0.35), resolution=resolution)
+    if family in ("prolate", "oblate"):
+        return ellipsoid(1, 1, start_aspect(family, reduced_volume), resolution=resolution)
     if family == "stomatocyte":  # a cup at the target volume; edges 0.16 at resolution 3 (~650 vertices)
         return stomatocyte(min(max(reduced_volume, 0.2), 0.85), edge=0.08 * 2.0 ** (4 - resolution))
     if family == "pear":
         m = branch_start("prolate", reduced_volume, resolution)
         V = m.vertices.copy()
-        V[:, 2] *= np.where(V[:, 2] > 0, 1.4, 1.0)
+        V[:, 2] *= np.where(V[:, 2] > 0, PEAR_STRETCH, 1.0)
         return m.with_vertices(V)
     raise ValueError(f"unknown shape family {family!r}; use sphere, prolate, oblate, stomatocyte or pear")
 
