@@ -18,10 +18,13 @@ import numpy as np
 from .geometry import edge_lengths, face_normals_and_areas, reduced_volume, vertex_areas, vertex_normals
 
 __all__ = ["classify_shape", "BRANCHES", "Neck", "find_neck", "CupNeck", "cup_neck", "two_sphere_radii",
-           "limit_energy", "PEAR_SKEW", "BUDDED_NECK"]
+           "limit_energy", "PEAR_SKEW", "BUDDED_NECK", "INNER_SHEET", "CUP_ONE_SIDED", "TRIAXIAL"]
 
-BRANCHES = ("sphere", "prolate", "oblate", "stomatocyte", "pear", "budded", "other")
-PEAR_SKEW = 0.15  # |skewness| of the vertices along the long axis above which a prolate is a pear
+BRANCHES = ("sphere", "prolate", "oblate", "stomatocyte", "pear", "budded", "triaxial", "other")
+PEAR_SKEW = 0.04  # |skewness| of the surface along the long axis above which a prolate is a pear
+INNER_SHEET = 0.1  # area fraction of an inner sheet (H < 0, facing the centroid) that makes a closed cup
+TRIAXIAL = 0.1  # both gaps between the normalized principal axes above this: no axis of revolution
+CUP_ONE_SIDED = 0.9  # share of the H < 0 area on one side of an oblate that makes an open cup
 BUDDED_NECK = 0.1  # a neck narrower than this many R0 makes a shape "budded"
 
 
@@ -44,10 +47,32 @@ class Neck:
                 "compartments": self.compartments}
 
 
-def _principal_axes(X: np.ndarray):
-    c = X.mean(axis=0)
-    evals, evecs = np.linalg.eigh((X - c).T @ (X - c))
+def _surface_axes(mesh):
+    """Centroid (3,), principal moments (3,) ascending and axes (3, 3) (columns) of the surface
+    itself: exact integrals of 1, x and x x^T over the flat triangles, so that they do not
+    depend on where the vertices are (a mesh crowded into one cap has the moments of its shape)."""
+    X, F = mesh.vertices, mesh.faces
+    _, areas = face_normals_and_areas(X, F)
+    c = (areas[:, None] * X[F].mean(axis=1)).sum(axis=0) / areas.sum()
+    P = X[F] - c  # (m, 3, 3): corner, coordinate
+    s = P.sum(axis=1)
+    # mean of x x^T over a triangle: (sum_i p_i p_i^T + s s^T) / 12
+    second = np.einsum("f,fij,fik->jk", areas, P, P) + np.einsum("f,fj,fk->jk", areas, s, s)
+    evals, evecs = np.linalg.eigh(second / (12.0 * areas.sum()))
     return c, evals, evecs
+
+
+def _surface_skewness(mesh, c, axis) -> float:
+    """|skewness| of z = (x - c) . axis over the surface: |<z^3>| / <z^2>^(3/2), with the exact
+    means over flat triangles (<z^3> of a triangle is the complete symmetric cubic of its corner
+    values over 10, <z^2> the complete symmetric quadratic over 6)."""
+    X, F = mesh.vertices, mesh.faces
+    _, areas = face_normals_and_areas(X, F)
+    z = (X[F] - c) @ axis
+    s, p2, p3 = z.sum(axis=1), (z**2).sum(axis=1), (z**3).sum(axis=1)
+    m2 = areas @ ((s**2 + p2) / 12.0) / areas.sum()
+    m3 = areas @ ((s**3 + 3 * s * p2 + 2 * p3) / 60.0) / areas.sum()
+    return abs(m3) / max(m2**1.5, 1e-300)
 
 
 @dataclass
@@ -78,7 +103,7 @@ def cup_neck(mesh) -> CupNeck | None:
     triangles cut by the plane perpendicular to the axis a quarter edge past it, within 1.5
     local edges of the neck radius from the axis, are its segments."""
     X, F = mesh.vertices, mesh.faces
-    c, evals, evecs = _principal_axes(X)
+    c, evals, evecs = _surface_axes(mesh)
     k = int(np.argmax([abs(evals[i] - np.delete(evals, i).mean()) for i in range(3)]))
     axis = evecs[:, k]
     z = (X - c) @ axis
@@ -108,7 +133,7 @@ def find_neck(mesh, min_ratio: float = 2.0) -> Neck | None:
     widest bins on both sides. Vectorized (bincount over bins).
     """
     X = mesh.vertices
-    c, _, evecs = _principal_axes(X)
+    c, _, evecs = _surface_axes(mesh)
     axis = evecs[:, 2]
     z = (X - c) @ axis
     d = np.linalg.norm((X - c) - z[:, None] * axis, axis=1)
@@ -172,37 +197,56 @@ def limit_energy(area: float, volume: float, H0: float = 0.0) -> float:
 
 
 def classify_shape(mesh, H) -> str:
-    """Branch of a relaxed shape from its principal axes (a0 <= a1 <= a2 = 1), its neck and H,
-    in this order: "stomatocyte" (a region of negative H covering over 20 % of the area,
-    asymmetric along one principal axis: skewness above 0.15), "budded" (a neck narrower than
-    0.1 R0 along the long axis), "sphere", "pear" (prolate, asymmetric along its long axis: skewness above
-    0.15), "prolate" (two short axes alike) or "oblate" (two long axes alike).
+    """Branch of a relaxed shape, from the surface (areas, never vertex counts: an adaptive or
+    crowded mesh of a shape gets the label of the shape). With a0 <= a1 <= a2 = 1 the principal
+    axes of the surface's second moments, in this order:
+
+    - "stomatocyte": a closed cup, whose inner sheet faces the centroid. Over
+      ``INNER_SHEET`` (10 %) of the area has H < 0 and an outward normal more than 120 degrees
+      from the direction away from the centroid (a bud's neck lips: at most 2.4 % measured).
+      Or an open cup: oblate-like, with H < 0 on over 2 % of the area, and at least
+      ``CUP_ONE_SIDED`` (90 %) of that on one side of the mid-plane across the short axis (a
+      discocyte's two dimples split it evenly);
+    - "budded": a neck narrower than ``BUDDED_NECK`` R0 along the long axis (:func:`find_neck`);
+    - "sphere": a0 > 0.97;
+    - "triaxial": three distinct axes, each gap a1 - a0 and a2 - a1 above ``TRIAXIAL`` (0.1): no
+      axis of revolution (the BC equilibria between the SC oblate and prolate lines, after
+      Heinrich, Svetina and Zeks 1993, measure 0.57 / 0.78 / 1 at v = 0.9, Δa = 1.03);
+    - "pear": prolate (a1 - a0 < a2 - a1) and asymmetric along the long axis, the surface's
+      skewness there above ``PEAR_SKEW`` (0.04; symmetric prolates measure below 0.01 on
+      irregular and crowded meshes, the pear start 0.059, BC pears of revolution 0.2-0.4);
+    - "prolate" (two short axes alike), otherwise "oblate" (two long axes alike).
 
     Parameters
     ----------
     mesh : Mesh
     H : (n,) float64
-        Nodal mean curvature (sign convention of :mod:`helfrich`).
+        Nodal mean curvature (sign convention of :mod:`helfrich`: H > 0 on a sphere).
     """
-    c, evals, evecs = _principal_axes(mesh.vertices)
+    c, evals, evecs = _surface_axes(mesh)
+    a = np.sqrt(np.maximum(evals, 0.0) / evals.max())
     X = mesh.vertices - c
-    a = np.sqrt(evals / evals.max())
     A = vertex_areas(mesh.vertices, mesh.faces)
-
-    def skew(axis):
-        z = X @ evecs[:, axis]
-        return abs(np.mean(z**3)) / max(np.mean(z**2) ** 1.5, 1e-300)
-
-    # a cup is nearly round outside: its symmetry axis need not be the shortest principal axis.
-    # First: a cup's own neck can look like a bud's to find_neck (measured on a relaxed v = 0.5
-    # stomatocyte at 2.6k vertices), while a bud's negative H covers the neck only
-    if A[H < 0].sum() > 0.2 * A.sum() and max(skew(k) for k in range(3)) > PEAR_SKEW:
+    negative = np.asarray(H) < 0
+    # a cup is nearly round outside: its symmetry axis need not be the shortest principal axis,
+    # and its own neck can look like a bud's to find_neck (measured on a relaxed v = 0.5
+    # stomatocyte at 2.6k vertices), so cups are recognised first
+    facing = np.einsum("ij,ij->i", vertex_normals(mesh.vertices, mesh.faces), X)
+    inner = negative & (facing < -0.5 * np.linalg.norm(X, axis=1))
+    if A[inner].sum() > INNER_SHEET * A.sum():
         return "stomatocyte"
+    oblate_like = a[1] - a[0] >= a[2] - a[1]
+    if oblate_like and a[0] <= 0.97 and A[negative].sum() > 0.02 * A.sum():
+        up = (X @ evecs[:, 0]) > 0
+        if max(A[negative & up].sum(), A[negative & ~up].sum()) >= CUP_ONE_SIDED * A[negative].sum():
+            return "stomatocyte"
     neck = find_neck(mesh)
     if neck is not None and neck.radius < BUDDED_NECK * math.sqrt(A.sum() / (4 * math.pi)):
         return "budded"
     if a[0] > 0.97:
         return "sphere"
-    if a[1] - a[0] < a[2] - a[1]:
-        return "pear" if skew(2) > PEAR_SKEW else "prolate"
+    if a[1] - a[0] > TRIAXIAL and a[2] - a[1] > TRIAXIAL:
+        return "triaxial"
+    if not oblate_like:
+        return "pear" if _surface_skewness(mesh, c, evecs[:, 2]) > PEAR_SKEW else "prolate"
     return "oblate"

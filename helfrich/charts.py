@@ -170,9 +170,9 @@ def phase_diagram_chart(points, path, *, title: str | None = None, notes=()) -> 
     return _save(fig, path)
 
 
-MARKERS = {"prolate": "o", "pear": "P", "oblate": "s", "stomatocyte": "^", "sphere": "*"}
+MARKERS = {"prolate": "o", "pear": "P", "oblate": "s", "stomatocyte": "^", "sphere": "*", "triaxial": "X"}
 COLORS = {"prolate": "tab:orange", "pear": "tab:green", "oblate": "tab:blue", "stomatocyte": "tab:red",
-          "sphere": "tab:gray"}
+          "sphere": "tab:gray", "triaxial": "tab:purple"}
 
 
 def area_difference_references(ax) -> None:

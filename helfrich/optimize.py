@@ -178,7 +178,8 @@ class RelaxResult:
 
     @property
     def branch(self) -> str:
-        """The branch of the final shape: sphere, prolate, oblate, stomatocyte, pear, budded."""
+        """The branch of the final shape: sphere, prolate, oblate, stomatocyte, pear, budded or
+        triaxial (:func:`helfrich.branches.classify_shape`)."""
         return "budded" if self.status == "budded" else classify_shape(self.mesh, self.H)
 
     def stability_summary(self) -> dict:

@@ -141,8 +141,6 @@ def test_budded_says_when_the_compartments_are_not_round():
     assert "no two spheres have this area and volume" in r.message and "nan" not in r.message
 
 
-@pytest.mark.xfail(strict=True, reason="classify_shape counts vertices: a mesh crowded into one cap is misread "
-                   "(benchmarks/RESULTS.md, 'Branch labels'); weighting by area needs new pear and cup criteria")
 def test_classification_weighs_the_surface_not_the_vertex_count():
     """A prolate (1, 1, 1.6) ellipsoid whose vertices crowd towards one cap (as on an adaptive
     mesh, or after a relaxation moved them there) is still a prolate. Counting vertices, the same
@@ -166,10 +164,41 @@ def test_classification_weighs_the_surface_not_the_vertex_count():
 def test_classify_pears_of_revolution(v, da):
     """BC pears (surfaces of revolution from helfrich.axisymmetric, meshed uniformly, so that
     vertex counts and areas agree) are pears: their skewness along the long axis is 0.23, 0.35
-    and 0.40 by area, above PEAR_SKEW = 0.15."""
+    and 0.40 by area, above PEAR_SKEW = 0.04."""
     from helfrich.axisymmetric import axisymmetric_shape
 
     s = axisymmetric_shape(v, "pear", reduced_area_difference=da, modes=32)
     assert s.success and s.branch == "pear"
     m = s.mesh(0.08)
     assert classify_shape(m, helfrich.mean_curvature(m)) == "pear"
+
+
+@pytest.mark.parametrize("v, start, da, expected", [
+    (0.6, "stomatocyte", None, "stomatocyte"), (0.55, "stomatocyte", None, "stomatocyte"),
+    (0.5, "stomatocyte", None, "stomatocyte"),  # closed cups: the inner sheet faces the centroid
+    (0.9, "stomatocyte", 1.0, "stomatocyte"),  # an open BC cup below the SC oblate line
+    (0.6, "oblate", None, "oblate"), (0.7, "oblate", None, "oblate"),  # discocytes: two dimples
+])
+def test_classify_surfaces_of_revolution_as_their_profiles(v, start, da, expected):
+    """Meshes of helfrich.axisymmetric minima get the branch their profile has (the closed
+    stomatocytes were read as oblates when vertices were counted: their moments are nearly
+    round). Measured: the inner sheet covers 21-26 % of the closed cups and none of the
+    discocytes; the open cup's negative H lies all on one side, a discocyte's splits evenly."""
+    from helfrich.axisymmetric import axisymmetric_shape
+
+    s = axisymmetric_shape(v, start, reduced_area_difference=da, modes=48 if start == "stomatocyte" else 32)
+    assert s.success and s.branch == ("stomatocyte" if expected == "stomatocyte" else "oblate")
+    m = s.mesh(0.05)
+    H = helfrich.mean_curvature(m)
+    assert classify_shape(m, H) == expected
+    # with H > 0 everywhere no shape is a cup: the inner sheet of a cup must bend away from it
+    assert classify_shape(m, np.abs(H)) != "stomatocyte"
+
+
+def test_classify_triaxial_and_near_ties():
+    """Three distinct axes (gaps above 0.1 between the normalized axes) are triaxial; an
+    ellipsoid with two axes within 0.1 of each other keeps the prolate or oblate label."""
+    for axes, expected in (((1, 1.4, 2.0), "triaxial"), ((1, 1.5, 2.2), "triaxial"), ((1, 1.1, 2.0), "prolate"),
+                           ((1, 1.8, 2.0), "oblate")):
+        m = helfrich.ellipsoid(*axes, resolution=3)
+        assert classify_shape(m, helfrich.mean_curvature(m)) == expected, axes

@@ -84,6 +84,6 @@ def test_bc_shapes(tmp_path, capsys):
     assert pear.converged and tri.converged
     assert abs(pear.e / refs["pear"].energy - 1) < 5e-3
     a = load("bc_shapes").principal_axes(tri.mesh)
-    assert a[1] / a[0] > 1.1
+    assert a[1] / a[0] > 1.1 and tri.branch == "triaxial" and pear.branch == "pear"
     assert tri.e < min(refs["oblate"].energy, refs["prolate"].energy) - 0.1
     assert (tmp_path / "bc_triaxial.vtu").exists() and "surfaces of revolution there" in capsys.readouterr().out

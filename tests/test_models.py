@@ -217,6 +217,7 @@ def test_bc_between_the_sc_lines_is_not_axisymmetric():
     X = r.mesh.vertices - r.mesh.vertices.mean(axis=0)
     a = np.sqrt(np.linalg.eigvalsh(X.T @ X / len(X)))
     assert a[1] / a[0] > 1.1 and a[2] / a[1] > 1.2  # three distinct axes: no axis of revolution
+    assert r.branch == "triaxial"
     sc = axisymmetric_shape(0.9, "prolate", modes=24)
     bc_oblate = axisymmetric_shape(0.9, axisymmetric_shape(0.9, "oblate", modes=24), reduced_area_difference=1.03)
     bc_prolate = axisymmetric_shape(0.9, sc, reduced_area_difference=1.03)

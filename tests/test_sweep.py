@@ -283,14 +283,19 @@ def test_area_difference_axis_chains_along_v_and_reports(tmp_path):
     recs = S.sweep(tmp_path, [0.9, 0.88], area_differences=[1.04, 1.05], shapes=("prolate",), resolution=2,
                    workers=2)
     assert len(recs) == 4
+    by = {(r["v"], r["da"]): r for r in recs.values()}
+    # at v = 0.9, Delta a = 1.05 is on the SC prolate line (1.0504): a prolate, from which the chain
+    # warm-starts; 1.04 lies between the SC lines, where the BC shape is triaxial (Heinrich,
+    # Svetina and Zeks 1993), another branch, so that chain restarts from its own start at 0.88
+    assert by[(0.9, 1.05)]["branch"] == "prolate" and by[(0.9, 1.04)]["branch"] == "triaxial"
     for r in recs.values():
         assert r["status"] == "converged", r["message"]
         assert r["reduced_area_difference"] == pytest.approx(r["da"], abs=1e-9)
         assert r["reduced_volume"] == pytest.approx(r["v"], abs=1e-9)
-        assert r["warm_start"] is (r["v"] == 0.88) and len(r["multipliers"]) == 3
+        assert r["warm_start"] is (r["v"] == 0.88 and r["da"] == 1.05) and len(r["multipliers"]) == 3
     table = S.sweep_report(tmp_path)
     assert "| Delta a |" in table and "Delta a found" in table and "| 1.05 |" in table
-    assert "lowest-energy branch" in table and "| 0.88 | 1.05 | prolate |" in table
+    assert "lowest-energy branch" in table and f"| 0.88 | 1.05 | {by[(0.88, 1.05)]['branch']} |" in table
     with pytest.raises(ValueError, match="needs the ADE term"):
         S.sweep(tmp_path / "ade", [0.9], area_differences0=[1.1], shapes=("prolate",))
 
