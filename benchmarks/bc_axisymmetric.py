@@ -202,7 +202,7 @@ def chart(rows, gs, path, mesh=None, mesh_label="mesh sweep"):
         for (v, da), (b, e) in mesh.items():
             ref = gs.get((v, da))
             if ref and e < ref[0][0] * 0.99:  # below every surface of revolution found there
-                b = "below every axisymmetric branch (not a surface of revolution)"
+                b = f"{b}, below every axisymmetric branch"
                 style = dict(marker="o", mfc="none", color="k", ms=13, mew=2.0)
             else:
                 style = dict(marker=MARKERS.get(b, "D"), mfc="none", color=COLORS.get(b, "k"), ms=9, mew=1.5)
