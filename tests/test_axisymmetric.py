@@ -203,3 +203,25 @@ def test_sc_pear_instability_at_c0_three():
     past = ax.axisymmetric_shape(0.75, "prolate", H0=1.5, modes=48, eigenvalues=1)
     assert stable.eigenvalues[0] > 0 > past.eigenvalues[0]
     assert abs(past.eigenvalues[0]) < 0.1 * stable.eigenvalues[0]  # only just past the threshold
+
+
+@pytest.mark.slow  # about 20 s: 160 modes
+def test_c0_three_dumbbell_branch_of_seifert():
+    """Seifert, Berndl and Lipowsky (1991), c0 = 3.0 (H0 = 1.5 at R0 = 1): a dumbbell-like branch
+    with e ~ 0.057 at v = 0.65 that ends near v = 0.706 at e ~ 0.011 (read off their figure to
+    about +-0.01). Within surfaces of revolution it is a symmetric dumbbell with an open neck,
+    stable (lowest eigenvalue of the second variation > 0). Measured: e = 0.055928 at v = 0.65
+    (neck 0.195, the same at 48 and 96 modes); 0.016391 at v = 0.70 (neck 0.0616; 160 and 256
+    modes agree to 1e-6); at v = 0.704 0.01217 (160 modes; 0.01214 at 256), the neck down to 0.038
+    and closing as v approaches 1/sqrt(2), where two equal spheres would have e = 0.0074."""
+    wide = ax.axisymmetric_shape(0.65, "prolate", H0=1.5, modes=48, eigenvalues=1)
+    assert wide.success and abs(wide.energy - 0.057) < 0.01 and wide.eigenvalues[0] > 0
+    assert 0.15 < wide.neck_radius < 0.25
+    assert abs(ax.axisymmetric_shape(0.65, wide, H0=1.5, modes=64).energy - wide.energy) < 1e-6
+    coarse = ax.axisymmetric_shape(0.70, "prolate", H0=1.5, modes=96)
+    fine = ax.axisymmetric_shape(0.70, coarse, H0=1.5, modes=160, eigenvalues=1)
+    assert fine.success and abs(fine.energy - coarse.energy) < 1e-4 and fine.eigenvalues[0] > 0
+    assert 0.055 < fine.neck_radius < 0.07 and fine.neck_radius < coarse.neck_radius
+    end = ax.axisymmetric_shape(0.704, fine, H0=1.5, modes=160)
+    assert end.success and abs(end.energy - 0.011) < 0.002
+    assert end.energy < fine.energy < wide.energy and end.neck_radius < 0.045
