@@ -211,7 +211,7 @@ def classify_shape(mesh, H) -> str:
     - "sphere": a0 > 0.97;
     - "triaxial": three distinct axes, each gap a1 - a0 and a2 - a1 above ``TRIAXIAL`` (0.1): no
       axis of revolution (the BC equilibria between the SC oblate and prolate lines, after
-      Heinrich, Svetina and Zeks 1993, measure 0.57 / 0.78 / 1 at v = 0.9, Δa = 1.03);
+      Heinrich, Svetina and Žekš 1993, measure 0.57 / 0.78 / 1 at v = 0.9, Δa = 1.03);
     - "pear": prolate (a1 - a0 < a2 - a1) and asymmetric along the long axis, the surface's
       skewness there above ``PEAR_SKEW`` (0.04; symmetric prolates measure below 0.01 on
       irregular and crowded meshes, the pear start 0.059, BC pears of revolution 0.2-0.4);

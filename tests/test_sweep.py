@@ -286,7 +286,7 @@ def test_area_difference_axis_chains_along_v_and_reports(tmp_path):
     by = {(r["v"], r["da"]): r for r in recs.values()}
     # at v = 0.9, Delta a = 1.05 is on the SC prolate line (1.0504): a prolate, from which the chain
     # warm-starts; 1.04 lies between the SC lines, where the BC shape is triaxial (Heinrich,
-    # Svetina and Zeks 1993), another branch, so that chain restarts from its own start at 0.88
+    # Svetina and Žekš 1993), another branch, so that chain restarts from its own start at 0.88
     assert by[(0.9, 1.05)]["branch"] == "prolate" and by[(0.9, 1.04)]["branch"] == "triaxial"
     for r in recs.values():
         assert r["status"] == "converged", r["message"]
