@@ -17,7 +17,7 @@ import numpy as np
 
 from .geometry import edge_lengths, face_normals_and_areas, reduced_volume, vertex_areas, vertex_normals
 
-__all__ = ["classify_shape", "BRANCHES", "Neck", "find_neck", "CupNeck", "cup_neck", "two_sphere_radii",
+__all__ = ["classify_shape", "principal_axes", "BRANCHES", "Neck", "find_neck", "CupNeck", "cup_neck", "two_sphere_radii",
            "limit_energy", "PEAR_SKEW", "BUDDED_NECK", "INNER_SHEET", "CUP_ONE_SIDED", "TRIAXIAL"]
 
 BRANCHES = ("sphere", "prolate", "oblate", "stomatocyte", "pear", "budded", "triaxial", "other")
@@ -60,6 +60,25 @@ def _surface_axes(mesh):
     second = np.einsum("f,fij,fik->jk", areas, P, P) + np.einsum("f,fj,fk->jk", areas, s, s)
     evals, evecs = np.linalg.eigh(second / (12.0 * areas.sum()))
     return c, evals, evecs
+
+
+def principal_axes(mesh) -> np.ndarray:
+    """RMS extents (3,) of the surface along its principal axes, ascending, in the mesh's length
+    units: square roots of the eigenvalues of the area-weighted second moments about the
+    centroid (exact over the flat triangles). Unlike moments of the vertices, they do not
+    depend on where the vertices crowd (a cup of revolution whose vertices gathered at its rim
+    measured 0.40 / 0.62 / 0.73 by vertex count and 0.52 / 0.76 / 0.76 by area).
+
+    Examples
+    --------
+    >>> import helfrich
+    >>> from helfrich.branches import principal_axes
+    >>> a = principal_axes(helfrich.ellipsoid(1, 1, 2, resolution=4))
+    >>> bool(abs(a[0] - a[1]) < 1e-3 and a[2] > 1.5 * a[1])
+    True
+    """
+    _, evals, _ = _surface_axes(mesh)
+    return np.sqrt(np.maximum(evals, 0.0))
 
 
 def _surface_skewness(mesh, c, axis) -> float:

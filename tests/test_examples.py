@@ -78,12 +78,17 @@ def test_necks(tmp_path, capsys):
 
 def test_bc_shapes(tmp_path, capsys):
     """At 642 vertices: the pear within 0.5 % of its surface of revolution (measured +0.38 %),
-    the shape at Δa = 1.03 triaxial and far below both surfaces of revolution there."""
+    the shape at Δa = 1.03 triaxial and far below both surfaces of revolution there, the cup at
+    Δa = 1.01 a stomatocyte near its surface of revolution."""
     runs, refs = load("bc_shapes").main(tmp_path, resolution=3)
     pear, tri = runs["bc_pear"], runs["bc_triaxial"]
     assert pear.converged and tri.converged
     assert abs(pear.e / refs["pear"].energy - 1) < 5e-3
-    a = load("bc_shapes").principal_axes(tri.mesh)
+    a = load("bc_shapes").principal_axes(tri.mesh)  # helfrich.branches.principal_axes
     assert a[1] / a[0] > 1.1 and tri.branch == "triaxial" and pear.branch == "pear"
     assert tri.e < min(refs["oblate"].energy, refs["prolate"].energy) - 0.1
     assert (tmp_path / "bc_triaxial.vtu").exists() and "surfaces of revolution there" in capsys.readouterr().out
+    # the cup: off the symmetric oblate saddle, within 1 % of its surface of revolution (measured +0.38 %)
+    cup = runs["bc_cup"]
+    assert cup.converged and cup.branch == "stomatocyte" and refs["cup"].branch == "stomatocyte"
+    assert abs(cup.e / refs["cup"].energy - 1) < 1e-2
