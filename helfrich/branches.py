@@ -220,6 +220,8 @@ def classify_shape(mesh, H) -> str:
     crowded mesh of a shape gets the label of the shape). With a0 <= a1 <= a2 = 1 the principal
     axes of the surface's second moments, in this order:
 
+    - "other": not a sphere topologically (Euler characteristic not 2: a torus, say); every
+      branch below is a deformed sphere;
     - "stomatocyte": a closed cup, whose inner sheet faces the centroid. Over
       ``INNER_SHEET`` (10 %) of the area has H < 0 and an outward normal more than 120 degrees
       from the direction away from the centroid (a bud's neck lips: at most 2.4 % measured).
@@ -242,6 +244,8 @@ def classify_shape(mesh, H) -> str:
     H : (n,) float64
         Nodal mean curvature (sign convention of :mod:`helfrich`: H > 0 on a sphere).
     """
+    if mesh.topology.euler_characteristic != 2:
+        return "other"
     c, evals, evecs = _surface_axes(mesh)
     a = np.sqrt(np.maximum(evals, 0.0) / evals.max())
     X = mesh.vertices - c

@@ -202,3 +202,11 @@ def test_classify_triaxial_and_near_ties():
                            ((1, 1.8, 2.0), "oblate")):
         m = helfrich.ellipsoid(*axes, resolution=3)
         assert classify_shape(m, helfrich.mean_curvature(m)) == expected, axes
+
+
+def test_a_torus_is_no_branch_of_the_sphere():
+    """Every branch is a deformed sphere; a torus (Euler characteristic 0) is "other", also
+    when, fat, part of its inner side has H < 0 and faces its centroid like a cup's sheet."""
+    for R, r in ((3.0, 1.0), (1.5, 1.0)):
+        m = helfrich.torus(R, r, 32)
+        assert classify_shape(m, helfrich.mean_curvature(m)) == "other"
