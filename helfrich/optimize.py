@@ -69,6 +69,7 @@ __all__ = ["RelaxResult", "Relaxation", "relax", "relax_coarse_to_fine", "cross_
 
 logger = logging.getLogger(__name__)
 
+CYCLE_DROP = 5e-3  # relative fall of e between remeshing events that, repeated, makes a cycle
 STATUSES = ("converged", "saddle", "budded", "max_iterations", "stalled", "line_search_failed", "non_finite",
             "mesh_degenerate", "self_intersecting", "solver_failed", "interrupted")
 # an energy that stops changing with a dual gradient norm above STALL_GNORM on triangles that
@@ -884,6 +885,37 @@ class Relaxation:
         return (f"; the lowest state at the targets on this mesh is returned, from iteration {b.iteration} "
                 f"({(W - b.W) / abs(W):.1e} relative below the last iterate, dual gradient norm {cg.norm:.2e})")
 
+    def cycle_note(self) -> str:
+        """The sentence for a ``max_iterations`` message when an adaptive run cycles: in the last
+        two thirds of the run at least two remeshing events, and in each of the last two intervals
+        (between them, and from the last to the end) the energy fell more than ``CYCLE_DROP`` below its level (the interval's median e at the
+        targets); the second level lies above the first interval's low and the second low not
+        much below the first (by less than half the first fall): the remeshing undid the fall.
+        Measured on the c0 = 3 dumbbell at v = 0.70, whose neck is a soft mode: between events the
+        neck narrows and e falls 16 % at edge_angle 0.2 and 2.3 % at 0.1, and each remeshing puts it
+        back (benchmarks/RESULTS.md). "" otherwise."""
+        if self.size_field is None:
+            return ""
+        late = self.history[len(self.history) // 3:]
+        events = [k for k, r in enumerate(late) if "remesh" in r] + [len(late)]  # the run's end closes the last
+        spans = [np.array([r["e"] for r in late[a + 1:b] if r["at_target"]]) for a, b in zip(events, events[1:])]
+        spans = [e for e in spans if e.size >= 4][-2:]  # an event at the last iteration closes no span
+        if len(spans) < 2:
+            return ""
+        levels = [float(np.median(e)) for e in spans]  # the median: the spike after an event is short
+        lows = [float(e.min()) for e in spans]
+        drops = [(level - low) / abs(level) for level, low in zip(levels, lows)]
+        # a descent that goes on is no cycle: there each interval starts and ends below the last one
+        if min(drops) <= CYCLE_DROP or not levels[1] > lows[0] or lows[1] < lows[0] - 0.5 * (levels[0] - lows[0]):
+            return ""
+        first = late[events[0]]["iteration"]
+        lo, hi = f"{100 * min(drops):.1f}", f"{100 * max(drops):.1f}"
+        return (f"; the energy cycles between remeshing events ({len(events) - 1} since iteration {first}): between "
+                f"them e falls by {lo if lo == hi else lo + '-' + hi} %, to {min(lows):.6g}, and each remeshing "
+                f"undoes the fall. On this size field the mesh keeps gaining energy by a change it cannot resolve "
+                f"(at a soft neck: narrowing it), so the run cannot settle; a smaller edge_angle "
+                f"(--edge-angle, now {self.options.edge_angle:g}) shrinks the cycle")
+
     def polish_from_best(self) -> bool:
         """Once per adaptive run: go back to the lowest state at the targets on this connectivity
         when it is below the converged one, and descend from there without scheduled
@@ -978,7 +1010,7 @@ class Relaxation:
         # a second signal must not lose the report of the first (or of a finished run)
         with deferred_interrupts() as late:
             if status == "max_iterations":
-                message += self.restore_best()
+                message += self.cycle_note() + self.restore_best()
                 if self.polished_from is not None:
                     message += f"; polishing from the lowest state at the targets, iteration {self.polished_from}"
             self.save_checkpoint(it)

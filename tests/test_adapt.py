@@ -253,3 +253,63 @@ def test_second_spontaneous_curvature_branch_by_continuation_onto_an_adaptive_me
     areas = [c["area"] for c in neck.compartments]
     assert all(c["reduced_volume"] > 0.97 for c in neck.compartments) and abs(areas[0] / areas[1] - 1) < 0.1
     assert np.degrees(corner_angles(r.mesh.vertices, r.mesh.faces).min()) > 15
+
+
+def _history(segments, spike_len=3):
+    """A relax history: per segment a remeshing event (its record has "remesh"), a short spike
+    of e after it (three times the segment's largest e, as events put it up), then the
+    segment's e values, all at the targets."""
+    out, it = [], 0
+    for seg in segments:
+        for k, e in enumerate([3 * max(seg)] * spike_len + list(seg)):
+            it += 1
+            rec = {"iteration": it, "e": float(e), "at_target": True}
+            if k == 0:
+                rec["remesh"] = {"reason": "quality"}
+            out.append(rec)
+    return out
+
+
+def _cycle_note(history, adaptive=True):
+    from types import SimpleNamespace
+    from helfrich.optimize import Relaxation
+
+    fake = SimpleNamespace(size_field=object() if adaptive else None, history=history,
+                           options=SimpleNamespace(edge_angle=0.2))
+    return Relaxation.cycle_note(fake)
+
+
+def test_cycle_note_names_a_sawtooth_and_nothing_else():
+    """A max_iterations message says when an adaptive run cycles: e falls between remeshing
+    events (here 0.0148 -> 0.0124, as on the c0 = 3 dumbbell's neck) and each event puts it back.
+    A descent that goes on (each interval below the last), one that has settled (falls of 1e-5)
+    and a fixed mesh get no such sentence."""
+    saw = [np.linspace(0.0148, 0.0124, 60)] * 4
+    note = _cycle_note(_history(saw))
+    # the events of the last two thirds of the run (252 records: from 84 on, at 127 and 190)
+    assert "the energy cycles between remeshing events (2 since iteration 127)" in note
+    assert "to 0.0124" in note and "edge_angle (--edge-angle, now 0.2)" in note
+    fall = float(note.split("e falls by ")[1].split(" %")[0])
+    interval = np.concatenate([[3 * 0.0148] * 2, saw[0]])  # after the event's record: two of the spike, the fall
+    assert fall == pytest.approx(100 * (1 - 0.0124 / np.median(interval)), abs=0.05)
+    descent = [np.linspace(1.5 - 0.1 * k, 1.4 - 0.1 * k, 60) for k in range(4)]
+    assert _cycle_note(_history(descent)) == ""
+    settled = [np.linspace(1.28450, 1.28449, 60)] * 4
+    assert _cycle_note(_history(settled)) == ""
+    assert _cycle_note(_history(saw), adaptive=False) == ""
+
+
+@pytest.mark.slow  # about 40 s
+def test_the_c0_three_dumbbell_cycles_on_a_coarse_size_field():
+    """The surface of revolution of c0 = 3, v = 0.70 (helfrich.axisymmetric: e = 0.016391, an open
+    neck of 0.0616) relaxed adaptively at edge_angle 0.2: its neck narrows between remeshing
+    events and e falls 8-17 % below the shape of revolution before each event puts it back
+    (benchmarks/RESULTS.md). The run ends max_iterations, and its message says why."""
+    from helfrich.axisymmetric import axisymmetric_shape
+
+    s = axisymmetric_shape(0.70, "prolate", H0=1.5, modes=96)
+    r = helfrich.relax(s.mesh(0.06), reduced_volume=0.70, H0=1.5, adaptive=True, h_min=0.005, edge_angle=0.2,
+                       optimizer="newton", max_iter=300, stability=False)
+    assert r.status == "max_iterations"
+    assert "the energy cycles between remeshing events" in r.message, r.message
+    assert r.e < s.energy  # the under-resolved neck: below the shape of revolution
