@@ -17,8 +17,8 @@ import numpy as np
 
 from .geometry import edge_lengths, face_normals_and_areas, reduced_volume, vertex_areas, vertex_normals
 
-__all__ = ["classify_shape", "principal_axes", "BRANCHES", "Neck", "find_neck", "CupNeck", "cup_neck", "two_sphere_radii",
-           "limit_energy", "PEAR_SKEW", "BUDDED_NECK", "INNER_SHEET", "CUP_ONE_SIDED", "TRIAXIAL"]
+__all__ = ["classify_shape", "principal_axes", "BRANCHES", "Neck", "find_neck", "CupNeck", "cup_neck",
+           "two_sphere_radii", "limit_energy", "PEAR_SKEW", "BUDDED_NECK", "INNER_SHEET", "CUP_ONE_SIDED", "TRIAXIAL"]
 
 BRANCHES = ("sphere", "prolate", "oblate", "stomatocyte", "pear", "budded", "triaxial", "other")
 PEAR_SKEW = 0.04  # |skewness| of the surface along the long axis above which a prolate is a pear

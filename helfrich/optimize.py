@@ -886,14 +886,16 @@ class Relaxation:
                 f"({(W - b.W) / abs(W):.1e} relative below the last iterate, dual gradient norm {cg.norm:.2e})")
 
     def cycle_note(self) -> str:
-        """The sentence for a ``max_iterations`` message when an adaptive run cycles: in the last
-        two thirds of the run at least two remeshing events, and in each of the last two intervals
-        (between them, and from the last to the end) the energy fell more than ``CYCLE_DROP`` below its level (the interval's median e at the
-        targets); the second level lies above the first interval's low and the second low not
-        much below the first (by less than half the first fall): the remeshing undid the fall.
-        Measured on the c0 = 3 dumbbell at v = 0.70, whose neck is a soft mode: between events the
-        neck narrows and e falls 16 % at edge_angle 0.2 and 2.3 % at 0.1, and each remeshing puts it
-        back (benchmarks/RESULTS.md). "" otherwise."""
+        """The sentence for a ``max_iterations`` message when an adaptive run cycles, "" otherwise.
+
+        It cycles when, in the last two thirds of the run, the last two intervals that follow a
+        remeshing event (to the next one, or to the end) each see e fall more than ``CYCLE_DROP``
+        below its level (the interval's median e at the targets), the second level lies above
+        the first interval's low, and the second low is not much below the first (by less than
+        half the first fall): each remeshing undid the fall. Measured on the c0 = 3 dumbbell at
+        v = 0.70, whose neck is a soft mode: between events the neck narrows and e falls 16 % at
+        edge_angle 0.2 and 2.3 % at 0.1, and each remeshing puts it back (benchmarks/RESULTS.md).
+        """
         if self.size_field is None:
             return ""
         late = self.history[len(self.history) // 3:]
