@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import helfrich
-from helfrich.generators import branch_start
 from helfrich.branches import principal_axes
+from helfrich.generators import branch_start
 from helfrich.sweep import classify_shape
 
 from conftest import fitted_rate
@@ -208,8 +208,8 @@ def test_bc_between_the_sc_lines_is_not_axisymmetric():
     of revolution pays dearly for Δa (helfrich.axisymmetric: 1.497 on the oblate branch and 1.584
     on the prolate one at Δa = 1.03), and the BC equilibrium is a triaxial ellipsoid-like shape
     instead (Heinrich, Svetina and Žekš, Phys. Rev. E 48, 3112, 1993): measured e = 1.2083 at
-    642 vertices, principal axes of the surface 0.50, 0.69, 0.88. It lies above the SC prolate (1.1896, the
-    lowest energy at v = 0.9) and far below both axisymmetric branches."""
+    642 vertices, principal axes of the surface 0.50, 0.69, 0.88. It lies above the SC prolate
+    (1.1896, the lowest energy at v = 0.9) and far below both axisymmetric branches."""
     from helfrich.axisymmetric import axisymmetric_shape
 
     r = helfrich.relax(branch_start("prolate", 0.9, 3), reduced_volume=0.9, reduced_area_difference=1.03,
