@@ -304,7 +304,8 @@ def test_the_c0_three_dumbbell_cycles_on_a_coarse_size_field():
     """The surface of revolution of c0 = 3, v = 0.70 (helfrich.axisymmetric: e = 0.016391, an open
     neck of 0.0616) relaxed adaptively at edge_angle 0.2: its neck narrows between remeshing
     events and e falls 8-17 % below the shape of revolution before each event puts it back
-    (benchmarks/RESULTS.md). The run ends max_iterations, and its message says why."""
+    (benchmarks/RESULTS.md). The run ends max_iterations, its message says why, and its result
+    is a relaxed state, not one just after a remeshing."""
     from helfrich.axisymmetric import axisymmetric_shape
 
     s = axisymmetric_shape(0.70, "prolate", H0=1.5, modes=96)
@@ -313,3 +314,9 @@ def test_the_c0_three_dumbbell_cycles_on_a_coarse_size_field():
     assert r.status == "max_iterations"
     assert "the energy cycles between remeshing events" in r.message, r.message
     assert r.e < s.energy  # the under-resolved neck: below the shape of revolution
+    # nothing remeshes in the budget's last 25 iterations (no triangle fell below 10 degrees),
+    # so the run returns its own descent's last state, not a mesh just put up by an event
+    # (before: e = 0.026 and 0.46 against 0.012)
+    last = [h for h in r.history if h["iteration"] > 275]
+    assert all(h["energy_before_redistribution"] is None and "remesh" not in h for h in last)
+    assert r.e <= min(h["e"] for h in last if h["at_target"]) * (1 + 1e-12)

@@ -674,3 +674,17 @@ def test_relaxed_energy_converges_to_the_surface_of_revolution_at_second_order()
         ratios = [errors[0] / errors[1], errors[1] / errors[2]]
         assert min(ratios) > 3.0 and ratios[1] > 3.5, (family, errors)  # second order: 4 per halving of h
         assert errors[2] < (2e-4 if family == "prolate" else 5e-3)
+
+
+def test_no_redistribution_in_the_budgets_last_interval():
+    """Scheduled redistributions (every 25 iterations) stop 25 iterations before max_iter, so a
+    run that ends max_iterations returns its descent's own state instead of one a redistribution
+    has just put up: on this 162-vertex prolate the one at iteration 25 runs, the one at 50 does
+    not, and the energy falls at every iteration after 25 (Armijo, fixed constraints)."""
+    r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=2), reduced_volume=0.95, max_iter=50, gtol=1e-12, ftol=0,
+                       stability=False)
+    assert r.status == "max_iterations"
+    ran = [h["iteration"] for h in r.history if h["energy_before_redistribution"] is not None]
+    assert ran == [25]
+    tail = [h["energy"] for h in r.history if h["iteration"] > 25]
+    assert all(b <= a for a, b in zip(tail, tail[1:]))
