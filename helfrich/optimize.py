@@ -635,19 +635,21 @@ class Relaxation:
         # none on schedule while polishing, nor in the budget's last interval: a redistribution or
         # a remeshing event puts e up (on the c0 = 3 dumbbell's degraded neck: 2x, and 5-40x for an
         # event) and the recovery takes 10-25 iterations, so a run that ended max_iterations just
-        # after one returned an unrelaxed mesh (e = 0.026 and 0.46 against 0.012 before). A
-        # triangle below 10 degrees still forces one. redistribute_every = 0 turns both off
+        # after one returned an unrelaxed mesh (e = 0.026 and 0.46 against 0.012 before; the second
+        # was an event forced at the last iteration by a triangle below 10 degrees). There only a
+        # triangle below 5 degrees forces one. redistribute_every = 0 turns both off
         closing = self.it0 + o.max_iter - it < o.redistribute_every
         scheduled = (bool(o.redistribute_every) and self.polished_from is None and not closing
                      and it % o.redistribute_every == 0)
+        forced = 5.0 if closing else 10.0
         due = o.redistribute_every and (scheduled or (
-            it % QUALITY_EVERY == 0 and np.degrees(corner_angles(X.vertices, X.faces).min()) < 10.0))
+            it % QUALITY_EVERY == 0 and np.degrees(corner_angles(X.vertices, X.faces).min()) < forced))
         if not due:
             return None
         size = None
         if self.size_field is not None:
             targets = target_edge_lengths(X, self.size_field)
-            poor = quality(X)["min_angle_deg"] < (10.0 if closing else 15.0)
+            poor = quality(X)["min_angle_deg"] < (forced if closing else 15.0)
             if poor or (not closing and it >= self.next_adapt and out_of_band(X, targets[0]) > ADAPT_FRACTION):
                 return self.adapt(it, targets, reason="quality" if poor else "size")
             size = targets[0]  # the mesh fits its size field: only redistribute, keeping the grading

@@ -314,7 +314,7 @@ def test_the_c0_three_dumbbell_cycles_on_a_coarse_size_field():
     assert r.status == "max_iterations"
     assert "the energy cycles between remeshing events" in r.message, r.message
     assert r.e < s.energy  # the under-resolved neck: below the shape of revolution
-    # nothing remeshes in the budget's last 25 iterations (no triangle fell below 10 degrees),
+    # nothing remeshes in the budget's last 25 iterations (no triangle fell below 5 degrees),
     # so the run returns its own descent's last state, not a mesh just put up by an event
     # (before: e = 0.026 and 0.46 against 0.012)
     last = [h for h in r.history if h["iteration"] > 275]
