@@ -205,8 +205,9 @@ def test_redistribution_backs_off_where_the_full_one_would_turn_faces():
     every time from iteration 245 on: the triangles then collapsed (smallest angle 0.01 degrees
     by 285, a stall at 483). The gentler rates and the flips alone are tried in turn, so the
     redistributions keep coming and the triangles stay open (measured 2026-12-20: a smallest
-    angle of 19 degrees after 3000 iterations)."""
-    r = helfrich.relax(invaginated_start(3), reduced_volume=0.55, max_iter=300)
+    angle of 19 degrees after 3000 iterations). The budget runs 25 iterations past the third
+    redistribution after 240 (at 300): none is scheduled in a budget's last 25 iterations."""
+    r = helfrich.relax(invaginated_start(3), reduced_volume=0.55, max_iter=325)
     late = [h for h in r.history if h["iteration"] > 240]
     assert sum(h["energy_before_redistribution"] is not None for h in late) >= 3
     assert min(h["min_angle_deg"] for h in late if h.get("min_angle_deg") is not None) > 5.0
