@@ -641,15 +641,15 @@ class Relaxation:
         closing = self.it0 + o.max_iter - it < o.redistribute_every
         scheduled = (bool(o.redistribute_every) and self.polished_from is None and not closing
                      and it % o.redistribute_every == 0)
-        forced = 5.0 if closing else 10.0
-        due = o.redistribute_every and (scheduled or (
-            it % QUALITY_EVERY == 0 and np.degrees(corner_angles(X.vertices, X.faces).min()) < forced))
-        if not due:
+        if not o.redistribute_every or not (scheduled or it % QUALITY_EVERY == 0):
+            return None
+        smallest = np.degrees(corner_angles(X.vertices, X.faces).min())  # one angle check for both tests
+        if not (scheduled or smallest < (5.0 if closing else 10.0)):  # a collapsing triangle forces one
             return None
         size = None
         if self.size_field is not None:
             targets = target_edge_lengths(X, self.size_field)
-            poor = quality(X)["min_angle_deg"] < (forced if closing else 15.0)
+            poor = smallest < (5.0 if closing else 15.0)
             if poor or (not closing and it >= self.next_adapt and out_of_band(X, targets[0]) > ADAPT_FRACTION):
                 return self.adapt(it, targets, reason="quality" if poor else "size")
             size = targets[0]  # the mesh fits its size field: only redistribute, keeping the grading
