@@ -32,7 +32,7 @@ and the Taylor tests pick it up from there.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -62,9 +62,21 @@ from .solvers import SPDSolver
 from .validate import finite_number
 
 __all__ = ["Estimator", "CurvatureState", "Regularized", "Consistent", "Lumped", "Cotan", "ESTIMATORS",
-           "METHODS", "DEFAULT_SMOOTHING", "get_estimator", "jump_rhs", "smoothing_length2"]
+           "METHODS", "DEFAULT_SMOOTHING", "STATE_RTOL", "ANALYSIS_RTOL", "get_estimator", "jump_rhs",
+           "smoothing_length2"]
 
 DEFAULT_SMOOTHING = 0.1
+
+STATE_RTOL = 1e-10
+"""Relative residual of the state solves behind energies, gradients and Hessians. The energy must
+be a smooth function of the vertices to this level: central differences of it over a step of
+1e-6 (the Taylor tests, a user's gradient check) divide the solver's noise by the step."""
+
+ANALYSIS_RTOL = 1e-8
+"""Relative residual of the state solves behind :func:`helfrich.mean_curvature`. On the 1.3M-face
+irregular icosphere it moves H by 1.2e-8 at most (its discretization error there: 7.9e-3) and
+the energy by 1.3e-10 relative (3.5e-9 on a 642-vertex ellipsoid), and it takes a third less
+time than ``STATE_RTOL``."""
 
 
 def jump_rhs(theta: np.ndarray, lengths: np.ndarray, edges: np.ndarray, n: int) -> np.ndarray:
@@ -105,6 +117,9 @@ class CurvatureState:
         Unit and unnormalized area-weighted vertex normals (cotan only).
     cot : (m, 3) or None
         Corner cotangents (where K is assembled; the gradient reuses them).
+    rtol : float
+        Relative residual the state's linear solves met: 0 where there is no iterative solve
+        (lumped, cotan, a direct factorization).
     """
 
     estimator: "Estimator"
@@ -124,6 +139,7 @@ class CurvatureState:
     vertex_normals: np.ndarray | None = None
     vertex_normal_sums: np.ndarray | None = None
     cot: np.ndarray | None = None
+    rtol: float = 0.0
 
     @property
     def normals(self) -> np.ndarray:
@@ -160,8 +176,11 @@ class Estimator(Protocol):
 
     name: str
 
-    def state(self, mesh, solver: str = "auto") -> CurvatureState:
-        """Solve the state problem on ``mesh``."""
+    def state(self, mesh, solver: str = "auto", rtol: float = STATE_RTOL,
+              start: CurvatureState | None = None) -> CurvatureState:
+        """Solve the state problem on ``mesh`` to relative residual ``rtol``. ``start``, a state
+        of the same mesh and estimator solved to a looser tolerance, is refined: its geometry
+        and matrices are reused and its fields are the warm starts (a new state is returned)."""
 
     def bending(self, st: CurvatureState, kappa_b: float, H0: float) -> float:
         """W = 2 kappa_b int (H - H0)^2 of the discrete field held by ``st``."""
@@ -182,6 +201,12 @@ def _geometry(estimator, mesh) -> CurvatureState:
     theta = dihedral_angles_t(normals_t, topo, e, lengths)
     b = jump_rhs(theta, lengths, topo.edges, topo.n_vertices)
     return CurvatureState(estimator, None, b, theta, lengths, areas, normals_t, vertex_areas(V, F, areas))
+
+
+def _tightened(start: CurvatureState, rtol: float) -> CurvatureState:
+    """A copy of ``start`` (sharing its geometry and matrices) whose solver iterates to ``rtol``."""
+    solver = start.solver.with_rtol(rtol)
+    return replace(start, solver=solver, rtol=solver.achieved_rtol)
 
 
 def _vertex_area_bending(st: CurvatureState, kappa_b: float, H0: float) -> float:
@@ -210,7 +235,9 @@ class Lumped:
 
     name = "lumped"
 
-    def state(self, mesh, solver: str = "auto") -> CurvatureState:
+    def state(self, mesh, solver: str = "auto", rtol: float = STATE_RTOL, start=None) -> CurvatureState:
+        if start is not None:
+            return start  # exact: nothing to refine
         st = _geometry(self, mesh)
         st.kappa = st.b / st.vertex_areas
         return st
@@ -233,10 +260,15 @@ class Consistent:
 
     name = "consistent"
 
-    def state(self, mesh, solver: str = "auto") -> CurvatureState:
+    def state(self, mesh, solver: str = "auto", rtol: float = STATE_RTOL, start=None) -> CurvatureState:
+        if start is not None:
+            st = _tightened(start, rtol)
+            st.kappa = st.solver.solve(st.b, x0=start.kappa)
+            return st
         st = _geometry(self, mesh)
         st.M = mass_matrix(mesh.vertices, mesh.topology, st.areas)
-        st.solver = SPDSolver(st.M, solver, reordering=mesh.topology.cg_reordering)
+        st.solver = SPDSolver(st.M, solver, rtol=rtol, reordering=mesh.topology.cg_reordering)
+        st.rtol = st.solver.achieved_rtol
         st.kappa = st.solver.solve(st.b, x0=st.b / st.vertex_areas)
         return st
 
@@ -264,7 +296,12 @@ class Regularized:
     def __init__(self, smoothing: float = DEFAULT_SMOOTHING):
         self.smoothing = finite_number("smoothing", smoothing, positive=True)
 
-    def state(self, mesh, solver: str = "auto") -> CurvatureState:
+    def state(self, mesh, solver: str = "auto", rtol: float = STATE_RTOL, start=None) -> CurvatureState:
+        if start is not None:
+            st = _tightened(start, rtol)
+            st.kappa = st.solver.solve(st.b, x0=start.kappa)
+            st.kappa2 = st.solver.solve(st.M @ st.kappa, x0=start.kappa2)
+            return st
         V, topo = mesh.vertices, mesh.topology
         st = _geometry(self, mesh)
         st.smoothing = self.smoothing
@@ -274,7 +311,8 @@ class Regularized:
         st.alpha = smoothing_length2(st.total_area, topo.n_faces, self.smoothing)
         # M and K share the topology's pattern: add their value arrays, no sparse addition
         A = sp.csr_matrix((st.M.data + st.alpha * st.K.data, st.M.indices, st.M.indptr), shape=st.M.shape)
-        st.solver = SPDSolver(A, solver, reordering=topo.cg_reordering)
+        st.solver = SPDSolver(A, solver, rtol=rtol, reordering=topo.cg_reordering)
+        st.rtol = st.solver.achieved_rtol
         # warm starts: the lumped estimate for kappa, kappa itself for its smoothed copy
         st.kappa = st.solver.solve(st.b, x0=st.b / st.vertex_areas)
         st.kappa2 = st.solver.solve(st.M @ st.kappa, x0=st.kappa)
@@ -316,7 +354,9 @@ class Cotan:
 
     name = "cotan"
 
-    def state(self, mesh, solver: str = "auto") -> CurvatureState:
+    def state(self, mesh, solver: str = "auto", rtol: float = STATE_RTOL, start=None) -> CurvatureState:
+        if start is not None:
+            return start  # no solve: nothing to refine
         V, topo = mesh.vertices, mesh.topology
         st = _geometry(self, mesh)
         st.cot = corner_cotangents(V, topo.faces, st.areas, mesh.sides)

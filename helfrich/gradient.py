@@ -17,7 +17,7 @@ import math
 from .derivatives import Scatter, add_edge_terms_by_face, face_area_derivatives, scatter_corners, scatter_faces
 from .curvature import curvature_state
 from .energy import EnergyTerms, check_ade, check_parameters, energy
-from .estimators import DEFAULT_SMOOTHING, Adjoint, CurvatureState, Estimator
+from .estimators import DEFAULT_SMOOTHING, STATE_RTOL, Adjoint, CurvatureState, Estimator
 from .geometry import dihedral_angles_t, dot_t, edge_vectors_from_sides, face_normals_and_areas_t
 
 __all__ = [
@@ -164,7 +164,13 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
     """
     kappa_b, H0, area, volume, c_A, c_V = check_parameters(kappa_b, H0, area, volume, c_A, c_V)
     kbar, da0 = check_ade(ade_modulus, reduced_area_difference0)
-    st = state if state is not None else curvature_state(mesh, method, smoothing, solver)
+    # the gradient is exact for the state to STATE_RTOL: a looser one (mean_curvature's) is refined
+    if state is None:
+        st = curvature_state(mesh, method, smoothing, solver, rtol=STATE_RTOL)
+    elif state.rtol > STATE_RTOL:
+        st = state.estimator.state(mesh, solver, rtol=STATE_RTOL, start=state)
+    else:
+        st = state
     terms = energy(mesh, kappa_b, H0, area, volume, c_A, c_V, state=st, ade_modulus=kbar,
                    reduced_area_difference0=da0)
     D = face_area_derivatives(st.normals_t, mesh.sides)

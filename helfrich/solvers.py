@@ -6,16 +6,34 @@ it once and solves many right-hand sides.
 
 from __future__ import annotations
 
+import copy
+import math
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.linalg.blas import daxpy, ddot, dnrm2
+from scipy.linalg.blas import daxpy, ddot, dnrm2, saxpy, sdot, snrm2
 from threadpoolctl import ThreadpoolController
 
 from .errors import SolverError
 
 __all__ = ["SPDSolver", "Reordering", "DIRECT_MAX_UNKNOWNS", "REUSED_DIRECT_MAX_UNKNOWNS", "REORDER_MIN_UNKNOWNS",
-           "stiffness_solver_method"]
+           "SINGLE_PRECISION_MIN_RTOL", "stiffness_solver_method"]
+
+SINGLE_PRECISION_MIN_RTOL = 1e-9
+"""CG solves to a tolerance this loose or looser (the analysis solves of
+:func:`helfrich.mean_curvature`) iterate in single precision, with the residual recomputed in
+double precision whenever the single-precision one has fallen by ``RELIABLE_UPDATE`` (reliable
+updates, keeping the search direction): the stopping test is on the double-precision residual,
+so the result meets ``rtol`` as before. On the 655k-vertex regularized lifting it takes the
+same iterations as double precision (98 + 76 at 1e-8) in 0.7-1.05 s against 1.2-1.45 s. Tighter
+solves (the energies' and gradients') stay in double precision: the rounding of the
+single-precision steps is not a smooth function of the vertices, and central differences of
+the energy would divide it by their step."""
+
+RELIABLE_UPDATE = 0.01
+"""Fall of the single-precision residual between two double-precision replacements (4-5 per
+solve at 1e-8; 0.1 and 0.001 measured the same iterations)."""
 
 REORDER_MIN_UNKNOWNS = 100_000
 """Smallest system whose CG solves run on a reverse Cuthill-McKee renumbering of the unknowns.
@@ -170,6 +188,7 @@ class SPDSolver:
         self.method = method
         self.rtol = rtol
         self.iterations: list[int] = []
+        self._single_cache = None
         if method == "direct":
             # MMD on A^T A: factors as fast as COLAMD and solves ~10x faster on these matrices
             try:
@@ -189,6 +208,21 @@ class SPDSolver:
             self._A_cg = self.A
             self._dinv = 1.0 / self.A.diagonal()
 
+    @property
+    def achieved_rtol(self) -> float:
+        """The relative residual every solve meets: ``rtol``, or 0 for the direct method."""
+        return 0.0 if self.method == "direct" else self.rtol
+
+    def with_rtol(self, rtol: float) -> SPDSolver:
+        """This solver iterating to ``rtol`` instead: a copy sharing the matrix, its renumbering,
+        preconditioner or factorization (nothing is set up again); its own iteration log."""
+        if self._single_cache is None and self.method == "cg" and rtol >= SINGLE_PRECISION_MIN_RTOL:
+            self._single()  # made here so that both share it
+        other = copy.copy(self)
+        other.rtol = rtol
+        other.iterations = []
+        return other
+
     def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
         b = np.asarray(b, dtype=np.float64)
         if self.method == "direct":
@@ -198,12 +232,25 @@ class SPDSolver:
         if b.ndim == 2:
             return np.stack([self.solve(b[:, k]) for k in range(b.shape[1])], axis=1)
         R = self.reordering
-        if R is None:
-            with _one_blas_thread():
-                return _pcg(self._A_cg, b, self._dinv, self.rtol, x0, self.iterations)
+        if R is not None:
+            b, x0 = R.forward(b), None if x0 is None else R.forward(x0)
         with _one_blas_thread():
-            x = _pcg(self._A_cg, R.forward(b), self._dinv, self.rtol, None if x0 is None else R.forward(x0), self.iterations)
-        return R.backward(x)
+            if self.rtol >= SINGLE_PRECISION_MIN_RTOL:
+                x = _pcg_mixed(self._A_cg, self._single(), b, self.rtol, x0, self.iterations)
+            else:
+                x = _pcg(self._A_cg, b, self._dinv, self.rtol, x0, self.iterations)
+        return x if R is None else R.backward(x)
+
+    def _single(self):
+        """(A32, dinv32, c): ``c A`` in single precision, scaled so its diagonal's largest entry is
+        1 (meshes in any unit neither overflow nor underflow), its inverse diagonal, and c.
+        Made on first use and shared by the copies of :meth:`with_rtol`."""
+        if self._single_cache is None:
+            c = float(self._dinv.min())  # 1 / max diag
+            A = self._A_cg
+            A32 = sp.csr_matrix(((A.data * c).astype(np.float32), A.indices, A.indptr), shape=A.shape)
+            self._single_cache = (A32, (self._dinv / c).astype(np.float32), c)
+        return self._single_cache
 
 
     def _amg(self, b, x0, maxiter=500):
@@ -250,6 +297,59 @@ def _pcg(A, b, dinv, rtol, x0, log, maxiter=5000):
             return x
         np.multiply(dinv, r, out=z)
         rz_new = ddot(r, z)
+        p *= rz_new / rz
+        p += z
+        rz = rz_new
+    raise SolverError(f"conjugate gradients did not reach rtol={rtol} in {maxiter} iterations")
+
+
+def _pcg_mixed(A, single, b, rtol, x0, log, maxiter=5000):
+    """Jacobi-PCG in single precision with reliable updates (see :data:`SINGLE_PRECISION_MIN_RTOL`).
+
+    The single-precision iteration solves for the correction y of the double-precision x, on
+    ``c A`` with the start's residual scaled to unit norm (any mesh unit stays inside single
+    precision's range). Whenever its residual has fallen by :data:`RELIABLE_UPDATE`, x takes
+    the correction and the residual is recomputed from x in double precision; the search
+    direction carries on (restarting CG there instead measured 10-30 % more iterations), and
+    the solve stops on the double-precision residual."""
+    A32, dinv32, c = single
+    x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=np.float64)  # contiguous: updated in place
+    bnorm = dnrm2(b)
+    if bnorm == 0.0:
+        return np.zeros_like(b)
+    r64 = b - A @ x if x0 is not None else np.array(b)
+    scale = dnrm2(r64)
+    if scale <= rtol * bnorm:  # an exact warm start
+        log.append(0)
+        return x
+    goal = rtol * bnorm / scale  # the stopping test in the scaled units
+    r = (r64 / scale).astype(np.float32)
+    y = np.zeros_like(r)
+    z = dinv32 * r
+    p = z.copy()
+    rz = sdot(r, z)
+    replace_at = RELIABLE_UPDATE
+    for it in range(1, maxiter + 1):
+        Ap = A32 @ p
+        a = rz / sdot(p, Ap)
+        y = saxpy(p, y, a=a)
+        r = saxpy(Ap, r, a=-a)
+        rn = snrm2(r)
+        if not math.isfinite(rn):
+            break
+        if rn <= replace_at or rn <= goal:
+            # (c A) y = r / scale: x += c scale y, then the true residual replaces the recursive one
+            x = daxpy(y.astype(np.float64), x, a=c * scale)
+            r64 = b - A @ x
+            rn64 = dnrm2(r64)
+            if rn64 <= rtol * bnorm:
+                log.append(it)
+                return x
+            r = (r64 / scale).astype(np.float32)
+            y[:] = 0.0
+            replace_at = RELIABLE_UPDATE * rn64 / scale
+        np.multiply(dinv32, r, out=z)
+        rz_new = sdot(r, z)
         p *= rz_new / rz
         p += z
         rz = rz_new

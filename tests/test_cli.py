@@ -6,6 +6,7 @@ import pytest
 
 import helfrich
 from helfrich.cli import main
+from helfrich.curvature import STATE_RTOL
 
 from conftest import regular_tetrahedron, spike
 
@@ -25,7 +26,7 @@ def test_evaluate_file(tmp_path, capsys):
     assert s["e"] == pytest.approx(ref.bending / (16 * math.pi), rel=1e-12)
     assert s["input"]["sha256"] and len(s["input"]["sha256"]) == 64
     back = helfrich.read(out)
-    np.testing.assert_allclose(back.point_data["H"], helfrich.mean_curvature(back), rtol=1e-12)
+    np.testing.assert_allclose(back.point_data["H"], helfrich.mean_curvature(back, rtol=STATE_RTOL), rtol=1e-12)  # the evaluation's state
     assert src.read_bytes() == before
     assert "e = " in capsys.readouterr().out
 

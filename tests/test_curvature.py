@@ -8,7 +8,7 @@ import pytest
 from conftest import fitted_rate
 
 import helfrich
-from helfrich.curvature import METHODS, curvature_state
+from helfrich.curvature import ANALYSIS_RTOL, METHODS, STATE_RTOL, curvature_state
 from helfrich.geometry import vertex_areas
 
 INT_H2 = {"sphere": 4 * math.pi, "ellipsoid": 14.5942487477, "torus": 31.4048888984}
@@ -203,28 +203,81 @@ def test_library_exact_mean_curvature_matches_the_tests_formulas():
 
 def test_state_is_solved_once_per_mesh_and_method(monkeypatch):
     """mean_curvature, bending_energy, energy and energy_and_gradient on one mesh and method share
-    one state solve (the mesh is immutable, the state is cached on it); other methods, other
-    smoothing and new meshes solve their own. The H handed out is the caller's copy."""
+    one state solve (the mesh is immutable, the state is cached on it); the gradient only refines
+    mean_curvature's analysis-tolerance state, warm-started; other methods, other smoothing and
+    new meshes solve their own. The H handed out is the caller's copy."""
     from helfrich.estimators import Lumped, Regularized
 
     calls = []
     for cls in (Regularized, Lumped):
         real = cls.state
-        monkeypatch.setattr(cls, "state", lambda self, mesh, solver="auto", _real=real: calls.append(self.name)
-                            or _real(self, mesh, solver))
+
+        def spy(self, mesh, solver="auto", rtol=STATE_RTOL, start=None, _real=real):
+            calls.append(self.name if start is None else "refine")
+            return _real(self, mesh, solver, rtol=rtol, start=start)
+
+        monkeypatch.setattr(cls, "state", spy)
     m = helfrich.ellipsoid(1, 1.2, 0.8, resolution=3)
     H = helfrich.mean_curvature(m)
     W = helfrich.bending_energy(m)
     t = helfrich.energy(m, H0=0.3)
+    assert calls == ["regularized"] and helfrich.curvature_state(m).rtol == ANALYSIS_RTOL
     helfrich.energy_and_gradient(m, H0=0.3)
-    assert calls == ["regularized"]
+    helfrich.energy_and_gradient(m, H0=0.1)
+    assert calls == ["regularized", "refine"] and helfrich.curvature_state(m).rtol == STATE_RTOL
     H[:] = 0.0  # the caller's copy: the cache is untouched
-    assert np.array_equal(helfrich.mean_curvature(m), helfrich.curvature_state(m, cache=False).kappa)
-    assert W == helfrich.bending_energy(m) and t.e == helfrich.energy(m, H0=0.3).e
+    assert np.array_equal(helfrich.mean_curvature(m), helfrich.curvature_state(m).kappa)
+    # W from the state at relative residual 1e-8, then at 1e-10: first order in the residual
+    # (3.5e-9 relative measured here), bounded by 10 x ANALYSIS_RTOL
+    assert abs(W - helfrich.bending_energy(m)) < 10 * ANALYSIS_RTOL * W
+    assert abs(t.e - helfrich.energy(m, H0=0.3).e) < 10 * ANALYSIS_RTOL * t.e
     helfrich.bending_energy(m, method="lumped")
     helfrich.bending_energy(m, smoothing=0.2)
     helfrich.bending_energy(m.with_vertices(m.vertices * 1.01))
-    assert calls == ["regularized", "regularized", "lumped", "regularized", "regularized"]
+    assert calls == ["regularized", "refine", "lumped", "regularized", "regularized"]
     m.clear_cache()
     helfrich.bending_energy(m)
     assert calls[-1] == "regularized" and len(calls) == 6
+
+
+def test_mean_curvature_analysis_tolerance_is_invisible_against_the_discretization_error():
+    """mean_curvature solves to ANALYSIS_RTOL (1e-8): on an irregular sphere its H differs from
+    the STATE_RTOL solution by less than 1e-4 of H's own error against the exact 1/R (measured
+    1.5e-6 of it at 1.3M faces). A cached loose state is refined on request, as a new object:
+    the loose one stays as it was."""
+    m = helfrich.irregular_icosphere(4, seed=2)
+    H = helfrich.mean_curvature(m)
+    loose = curvature_state(m)
+    assert loose.rtol == ANALYSIS_RTOL and loose.solver.rtol == ANALYSIS_RTOL
+    H_tight = curvature_state(m, cache=False, rtol=STATE_RTOL).kappa
+    assert np.abs(H - H_tight).max() < 1e-4 * np.abs(H_tight - 1.0).max()
+    kappa_before = loose.kappa.copy()
+    tight = curvature_state(m, rtol=STATE_RTOL)
+    assert tight is not loose and tight.rtol == STATE_RTOL and curvature_state(m) is tight
+    assert tight.M is loose.M and np.array_equal(loose.kappa, kappa_before)
+    np.testing.assert_allclose(tight.kappa, H_tight, rtol=0, atol=1e-8)
+    # a tighter cached state serves a looser request as it is
+    assert curvature_state(m, rtol=1e-6) is tight
+    np.testing.assert_array_equal(helfrich.mean_curvature(m), tight.kappa)
+    np.testing.assert_array_equal(helfrich.mean_curvature(m, rtol=STATE_RTOL), tight.kappa)
+
+
+def test_gradient_refines_a_loose_state_it_is_given():
+    """energy_and_gradient with a state solved to ANALYSIS_RTOL refines it first: the gradient
+    equals the one from a fresh STATE_RTOL state to 1e-8 relative (measured 1.1e-9; the loose
+    state's own gradient is 3.7e-7 off)."""
+    m = helfrich.irregular_icosphere(3, seed=5).with_vertices(helfrich.irregular_icosphere(3, seed=5).vertices
+                                                               * [1.0, 1.1, 0.9])
+    loose = curvature_state(m, cache=False, rtol=ANALYSIS_RTOL)
+    G_loose = helfrich.energy_and_gradient(m, H0=0.4, state=loose).gradient
+    G_fresh = helfrich.energy_and_gradient(m.with_vertices(m.vertices), H0=0.4).gradient
+    scale = np.abs(G_fresh).max()
+    assert np.abs(G_loose - G_fresh).max() < 1e-8 * scale
+
+
+@pytest.mark.parametrize("rtol", [0.0, -1e-8, 1.0, 2.0, float("nan"), "tight"])
+def test_curvature_state_rejects_a_bad_rtol(rtol):
+    with pytest.raises(ValueError, match="rtol"):
+        curvature_state(helfrich.icosphere(1), rtol=rtol)
+    with pytest.raises(ValueError, match="rtol"):
+        helfrich.mean_curvature(helfrich.icosphere(1), rtol=rtol)

@@ -155,3 +155,60 @@ def test_reordered_cg_gives_the_same_solutions(monkeypatch):
         np.testing.assert_allclose(st.kappa, ref.kappa, rtol=0, atol=1e-9 * np.abs(ref.kappa).max())
         assert st.solver.iterations == ref.solver.iterations
     assert helfrich.bending_energy(m2) == pytest.approx(helfrich.bending_energy(m), rel=1e-9)
+
+
+def test_with_rtol_shares_the_setup_and_iterates_to_its_own_tolerance():
+    """A copy iterating to another tolerance reuses the matrix (and renumbering) of the original,
+    keeps its own iteration log, and refines a loose solution from a warm start in fewer
+    iterations than a cold solve; the direct method's tolerance is exact (0)."""
+    A, n = lifting_matrix()
+    b = np.random.default_rng(3).standard_normal(n)
+    loose = SPDSolver(A, "cg", rtol=1e-6)
+    x6 = loose.solve(b)
+    tight = loose.with_rtol(1e-11)
+    assert tight._A_cg is loose._A_cg and tight.rtol == 1e-11 and loose.rtol == 1e-6
+    x11 = tight.solve(b, x0=x6)
+    cold = SPDSolver(A, "cg", rtol=1e-11)
+    cold.solve(b)
+    assert loose.iterations == [loose.iterations[0]] and len(tight.iterations) == 1
+    assert tight.iterations[0] < cold.iterations[0]
+    assert np.linalg.norm(A @ x11 - b) <= 1e-11 * np.linalg.norm(b) * 1.0001
+    assert np.linalg.norm(A @ x6 - b) > 1e-11 * np.linalg.norm(b)  # the refinement had work to do
+    assert loose.achieved_rtol == 1e-6 and SPDSolver(A, "direct").achieved_rtol == 0.0
+
+
+@pytest.mark.parametrize("unit", [1.0, 1e-30, 1e30])
+def test_single_precision_cg_meets_its_tolerance_in_double_precision(unit):
+    """Solves at rtol >= SINGLE_PRECISION_MIN_RTOL iterate in single precision with reliable
+    updates: the double-precision residual still meets rtol, the iterations stay within two of
+    double-precision CG's (the same Krylov method), and a matrix in any unit (1e-30 or 1e30,
+    beyond single precision's range of 1e-38 to 3e38 once squared) neither overflows nor
+    underflows."""
+    from helfrich.solvers import SINGLE_PRECISION_MIN_RTOL, _pcg
+
+    A, n = lifting_matrix()
+    A = (A * unit).tocsr()
+    b = np.random.default_rng(5).standard_normal(n) * unit
+    x_lu = SPDSolver(A, "direct").solve(b)
+    for rtol in (1e-6, 1e-8, SINGLE_PRECISION_MIN_RTOL):
+        mixed = SPDSolver(A, "cg", rtol=rtol)
+        x = mixed.solve(b, x0=np.zeros(n))
+        assert mixed._single_cache is not None and mixed._single_cache[0].dtype == np.float32
+        assert x.dtype == np.float64 and np.linalg.norm(A @ x - b) <= rtol * np.linalg.norm(b)
+        double = SPDSolver(A, "cg", rtol=rtol)
+        double._single_cache = None
+        log = []
+        _pcg(double._A_cg, b, double._dinv, rtol, None, log)
+        assert abs(mixed.iterations[0] - log[0]) <= 2
+        np.testing.assert_allclose(x, x_lu, rtol=0, atol=100 * rtol * np.abs(x_lu).max())
+    tight = SPDSolver(A, "cg", rtol=1e-10)
+    tight.solve(b)
+    assert tight._single_cache is None  # the energies' solves stay in double precision
+
+
+def test_single_precision_cg_non_convergence_is_an_error():
+    """The single-precision path stops at its iteration cap with the same clear error."""
+    n = 20_000
+    L = sp.diags([-np.ones(n - 1), 2.0 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csr")
+    with pytest.raises(RuntimeError, match="conjugate gradients did not reach rtol=1e-08 in 5000 iterations"):
+        SPDSolver(L, "cg", rtol=1e-8).solve(np.ones(n))
