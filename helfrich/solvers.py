@@ -310,8 +310,8 @@ def _pcg_mixed(A, single, b, rtol, x0, log, maxiter=5000):
     ``c A`` with the start's residual scaled to unit norm (any mesh unit stays inside single
     precision's range). Whenever its residual has fallen by :data:`RELIABLE_UPDATE`, x takes
     the correction and the residual is recomputed from x in double precision; the search
-    direction carries on (restarting CG there instead, plain iterative refinement, measured 5-8 % more iterations), and
-    the solve stops on the double-precision residual."""
+    direction carries on (restarting CG there instead, plain iterative refinement, measured
+    5-8 % more iterations), and the solve stops on the double-precision residual."""
     A32, dinv32, c = single
     x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=np.float64)  # contiguous: updated in place
     bnorm = dnrm2(b)
