@@ -22,8 +22,8 @@ from .estimators import (
 )
 from .validate import finite_number
 
-__all__ = ["METHODS", "DEFAULT_SMOOTHING", "STATE_RTOL", "ANALYSIS_RTOL", "CurvatureState", "curvature_state", "mean_curvature", "jump_rhs",
-           "smoothing_length2"]
+__all__ = ["METHODS", "DEFAULT_SMOOTHING", "STATE_RTOL", "ANALYSIS_RTOL", "CurvatureState", "curvature_state",
+           "mean_curvature", "jump_rhs", "smoothing_length2"]
 
 
 def curvature_state(mesh, method: str | Estimator = "regularized", smoothing: float = DEFAULT_SMOOTHING,
@@ -94,8 +94,8 @@ def mean_curvature(mesh, method: str | Estimator = "regularized", smoothing: flo
         meshes where they iterate). The default :data:`ANALYSIS_RTOL` (1e-8) moves H by about
         that much relative, far below any mesh's discretization error, and takes a third less
         time than :data:`STATE_RTOL` (1e-10). An energy taken from this state afterwards
-        carries that noise too (1e-10 to a few 1e-9 relative): for finite differences of the energy,
-        evaluate it on meshes of its own, or pass ``rtol=helfrich.curvature.STATE_RTOL``.
+        carries that noise too (1e-10 to a few 1e-9 relative): for finite differences of the
+        energy, evaluate it on meshes of its own, or pass ``rtol=helfrich.curvature.STATE_RTOL``.
 
     Examples
     --------
