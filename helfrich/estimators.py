@@ -331,9 +331,11 @@ class Regularized:
         Kk2 = K @ k2
         # adjoints share the state factorization. sigma is warm-started from its smooth limit
         # 4 kappa_b (k2 - H0) + sigma2, sigma2 from 0 (an extrapolated guess 8 kappa_b (k1 - k2)
-        # measured slower)
-        sigma2 = st.solver.solve(8.0 * kappa_b * a * Kk2)
-        sigma = st.solver.solve(M @ (4.0 * kappa_b * (k1 - H0) + sigma2), x0=4.0 * kappa_b * (k2 - H0) + sigma2)
+        # measured slower). They enter only the gradient, which nothing differences (the
+        # Hessian's products solve directly), so CG may iterate in single precision
+        sigma2 = st.solver.solve(8.0 * kappa_b * a * Kk2, smooth=False)
+        sigma = st.solver.solve(M @ (4.0 * kappa_b * (k1 - H0) + sigma2), x0=4.0 * kappa_b * (k2 - H0) + sigma2,
+                                smooth=False)
         # the four fields at the face corners, each a contiguous (3, m) gather shared by both forms
         c1, c2, cs, cs2 = (corner_values(mesh.topology, u) for u in (k1, k2, sigma, sigma2))
         cm = c1 - H0

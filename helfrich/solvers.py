@@ -223,19 +223,25 @@ class SPDSolver:
         other.iterations = []
         return other
 
-    def solve(self, b: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+    def solve(self, b: np.ndarray, x0: np.ndarray | None = None, *, smooth: bool = True) -> np.ndarray:
+        """x (n,) or (n, k) with ``A x = b`` to relative residual ``rtol``, from ``x0`` if given.
+
+        ``smooth=False`` lets CG iterate in single precision (reliable updates) at any
+        tolerance: the result meets ``rtol`` all the same, but its rounding is not a smooth
+        function of A and b. For solutions that are never differenced (the adjoints of a
+        gradient); CG solves to :data:`SINGLE_PRECISION_MIN_RTOL` or looser do so anyway."""
         b = np.asarray(b, dtype=np.float64)
         if self.method == "direct":
             return self._lu.solve(b)
         if self.method == "amg":
             return self._amg(b, x0)
         if b.ndim == 2:
-            return np.stack([self.solve(b[:, k]) for k in range(b.shape[1])], axis=1)
+            return np.stack([self.solve(b[:, k], smooth=smooth) for k in range(b.shape[1])], axis=1)
         R = self.reordering
         if R is not None:
             b, x0 = R.forward(b), None if x0 is None else R.forward(x0)
         with _one_blas_thread():
-            if self.rtol >= SINGLE_PRECISION_MIN_RTOL:
+            if self.rtol >= SINGLE_PRECISION_MIN_RTOL or not smooth:
                 x = _pcg_mixed(self._A_cg, self._single(), b, self.rtol, x0, self.iterations)
             else:
                 x = _pcg(self._A_cg, b, self._dinv, self.rtol, x0, self.iterations)

@@ -219,3 +219,19 @@ def test_edge_terms_by_face_equal_the_edge_stencil_form(make):
     g_ref, g = ref.result(), S.result()
     np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-13 * np.abs(g_ref).max())
     assert S._edge is None
+
+
+def test_single_precision_adjoints_give_the_double_precision_gradient(monkeypatch):
+    """The regularized gradient's adjoint solves may iterate in single precision (smooth=False);
+    the gradient then matches the all-double one to 1e-8 relative (both solves meet rtol 1e-10
+    in double precision; measured 2e-13)."""
+    import helfrich.solvers as S
+
+    m0 = helfrich.irregular_icosphere(3, seed=2)
+    m = m0.with_vertices(m0.vertices * [1.0, 1.2, 0.85])
+    G_single = helfrich.energy_and_gradient(m, H0=0.5).gradient
+    real = S.SPDSolver.solve
+    monkeypatch.setattr(S.SPDSolver, "solve", lambda self, b, x0=None, *, smooth=True: real(self, b, x0))
+    G_double = helfrich.energy_and_gradient(m.with_vertices(m.vertices), H0=0.5).gradient
+    diff = np.abs(G_single - G_double).max() / np.abs(G_double).max()
+    assert diff < 1e-8 and diff > 0.0  # > 0: the two paths did differ

@@ -212,3 +212,19 @@ def test_single_precision_cg_non_convergence_is_an_error():
     L = sp.diags([-np.ones(n - 1), 2.0 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csr")
     with pytest.raises(RuntimeError, match="conjugate gradients did not reach rtol=1e-08 in 5000 iterations"):
         SPDSolver(L, "cg", rtol=1e-8).solve(np.ones(n))
+
+
+def test_a_solve_that_need_not_be_smooth_may_iterate_in_single_precision():
+    """smooth=False takes the single-precision path at the energies' tolerance 1e-10 too (the
+    adjoints of a gradient), still meeting the residual in double precision."""
+    A, n = lifting_matrix()
+    b = np.random.default_rng(7).standard_normal(n)
+    s = SPDSolver(A, "cg", rtol=1e-10)
+    x = s.solve(b)
+    assert s._single_cache is None
+    y = s.solve(b, smooth=False)
+    assert s._single_cache is not None
+    assert np.linalg.norm(A @ y - b) <= 1e-10 * np.linalg.norm(b)
+    np.testing.assert_allclose(y, x, rtol=0, atol=1e-8 * np.abs(x).max())
+    Y = s.solve(np.column_stack([b, -b]), smooth=False)
+    np.testing.assert_allclose(Y[:, 1], -Y[:, 0], rtol=0, atol=1e-8 * np.abs(x).max())
