@@ -262,15 +262,16 @@ def test_mean_curvature_analysis_tolerance_is_invisible_against_the_discretizati
     np.testing.assert_array_equal(helfrich.mean_curvature(m, rtol=STATE_RTOL), tight.kappa)
 
 
-def test_gradient_refines_a_loose_state_it_is_given():
+@pytest.mark.parametrize("method", ["regularized", "consistent"])
+def test_gradient_refines_a_loose_state_it_is_given(method):
     """energy_and_gradient with a state solved to ANALYSIS_RTOL refines it first: the gradient
-    equals the one from a fresh STATE_RTOL state to 1e-8 relative (measured 1.1e-9; the loose
-    state's own gradient is 3.7e-7 off)."""
+    equals the one from a fresh STATE_RTOL state to 1e-8 relative (measured 1.1e-9 and 5.9e-10;
+    the loose state's own gradient is 3.7e-7 and 5.1e-8 off)."""
     m = helfrich.irregular_icosphere(3, seed=5).with_vertices(helfrich.irregular_icosphere(3, seed=5).vertices
                                                                * [1.0, 1.1, 0.9])
-    loose = curvature_state(m, cache=False, rtol=ANALYSIS_RTOL)
-    G_loose = helfrich.energy_and_gradient(m, H0=0.4, state=loose).gradient
-    G_fresh = helfrich.energy_and_gradient(m.with_vertices(m.vertices), H0=0.4).gradient
+    loose = curvature_state(m, method, cache=False, rtol=ANALYSIS_RTOL)
+    G_loose = helfrich.energy_and_gradient(m, H0=0.4, method=method, state=loose).gradient
+    G_fresh = helfrich.energy_and_gradient(m.with_vertices(m.vertices), H0=0.4, method=method).gradient
     scale = np.abs(G_fresh).max()
     assert np.abs(G_loose - G_fresh).max() < 1e-8 * scale
 
