@@ -61,16 +61,23 @@ def curvature_state(mesh, method: str | Estimator = "regularized", smoothing: fl
     est = get_estimator(method, smoothing)
     if rtol is not None and not finite_number("rtol", rtol, positive=True) < 1.0:
         raise ValueError(f"rtol must be below 1 (a relative residual, e.g. 1e-8), got {rtol!r}")
+    fresh_rtol = STATE_RTOL if rtol is None else rtol
     if not cache:
-        return est.state(mesh, solver, rtol=STATE_RTOL if rtol is None else rtol)
+        return est.state(mesh, solver, rtol=fresh_rtol)
     # built-in estimators are equal when class and smoothing are; a user's instance is its own key
     key = ((type(est), getattr(est, "smoothing", None)) if type(est) in ESTIMATORS.values() else (id(est),)) + (solver,)
     st = mesh._states.get(key)
     if st is None:
-        st = mesh._states[key] = est.state(mesh, solver, rtol=STATE_RTOL if rtol is None else rtol)
-    elif rtol is not None and st.rtol > rtol:
-        st = mesh._states[key] = est.state(mesh, solver, rtol=rtol, start=st)
+        st = mesh._states[key] = est.state(mesh, solver, rtol=fresh_rtol)
+    elif rtol is not None:
+        st = mesh._states[key] = refined(mesh, st, rtol, solver)
     return st
+
+
+def refined(mesh, st: CurvatureState, rtol: float, solver: str = "auto") -> CurvatureState:
+    """``st`` itself if its solves met ``rtol``, else a new state of the same mesh refined to
+    ``rtol`` from ``st``'s fields (geometry and matrices shared; ``st`` is left as it was)."""
+    return st if st.rtol <= rtol else st.estimator.state(mesh, solver, rtol=rtol, start=st)
 
 
 def mean_curvature(mesh, method: str | Estimator = "regularized", smoothing: float = DEFAULT_SMOOTHING, *,

@@ -15,7 +15,7 @@ import numpy as np
 import math
 
 from .derivatives import Scatter, add_edge_terms_by_face, face_area_derivatives, scatter_corners, scatter_faces
-from .curvature import curvature_state
+from .curvature import curvature_state, refined
 from .energy import EnergyTerms, check_ade, check_parameters, energy
 from .estimators import DEFAULT_SMOOTHING, STATE_RTOL, Adjoint, CurvatureState, Estimator
 from .geometry import dihedral_angles_t, dot_t, edge_vectors_from_sides, face_normals_and_areas_t
@@ -165,12 +165,8 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
     kappa_b, H0, area, volume, c_A, c_V = check_parameters(kappa_b, H0, area, volume, c_A, c_V)
     kbar, da0 = check_ade(ade_modulus, reduced_area_difference0)
     # the gradient is exact for the state to STATE_RTOL: a looser one (mean_curvature's) is refined
-    if state is None:
-        st = curvature_state(mesh, method, smoothing, solver, rtol=STATE_RTOL)
-    elif state.rtol > STATE_RTOL:
-        st = state.estimator.state(mesh, solver, rtol=STATE_RTOL, start=state)
-    else:
-        st = state
+    st = (curvature_state(mesh, method, smoothing, solver, rtol=STATE_RTOL) if state is None
+          else refined(mesh, state, STATE_RTOL, solver))
     terms = energy(mesh, kappa_b, H0, area, volume, c_A, c_V, state=st, ade_modulus=kbar,
                    reduced_area_difference0=da0)
     D = face_area_derivatives(st.normals_t, mesh.sides)
