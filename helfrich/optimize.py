@@ -903,6 +903,8 @@ class Relaxation:
         half the first fall): each remeshing undid the fall. Measured on the c0 = 3 dumbbell at
         v = 0.70, whose neck is a soft mode: between events the neck narrows and e falls 16 % at
         edge_angle 0.2 and 2.3 % at 0.1, and each remeshing puts it back (benchmarks/RESULTS.md).
+        The bulbs' coarseness matters as much as the neck's: at edge_angle 0.1, h_max 0.04 brought
+        the cycle from 2.3-2.7 % down to 0.75 %, which edge_angle 0.07 alone did not.
         """
         if self.size_field is None:
             return ""
@@ -924,7 +926,8 @@ class Relaxation:
                 f"them e falls by {lo if lo == hi else lo + '-' + hi} %, to {min(lows):.6g}, and each remeshing "
                 f"undoes the fall. On this size field the mesh keeps gaining energy by a change it cannot resolve "
                 f"(at a soft neck: narrowing it), so the run cannot settle; a smaller edge_angle "
-                f"(--edge-angle, now {self.options.edge_angle:g}) shrinks the cycle")
+                f"(--edge-angle, now {self.options.edge_angle:g}) or h_max (--h-max, now {self.options.h_max:g}) "
+                f"shrinks the cycle")
 
     def polish_from_best(self) -> bool:
         """Once per adaptive run: go back to the lowest state at the targets on this connectivity

@@ -275,7 +275,7 @@ def _cycle_note(history, adaptive=True):
     from helfrich.optimize import Relaxation
 
     fake = SimpleNamespace(size_field=object() if adaptive else None, history=history,
-                           options=SimpleNamespace(edge_angle=0.2))
+                           options=SimpleNamespace(edge_angle=0.2, h_max=0.15))
     return Relaxation.cycle_note(fake)
 
 
@@ -288,6 +288,7 @@ def test_cycle_note_names_a_sawtooth_and_nothing_else():
     note = _cycle_note(_history(saw))
     # the events of the last two thirds of the run (252 records: from 84 on, at 127 and 190)
     assert "the energy cycles between remeshing events (2 since iteration 127)" in note
+    assert "(--edge-angle, now 0.2) or h_max (--h-max, now 0.15)" in note
     assert "to 0.0124" in note and "edge_angle (--edge-angle, now 0.2)" in note
     fall = float(note.split("e falls by ")[1].split(" %")[0])
     interval = np.concatenate([[3 * 0.0148] * 2, saw[0]])  # after the event's record: two of the spike, the fall
