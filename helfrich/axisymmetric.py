@@ -284,6 +284,120 @@ class AxisymmetricShape:
         # profile that runs upwards from its first pole
         return surface_of_revolution(r, -z, edge)
 
+    def project(self, mesh, samples: int = 40001, max_iter: int = 50):
+        """The mesh with every vertex moved onto this surface of revolution: a sample of the exact
+        shape on the mesh's own connectivity, for telling an estimator's error on that mesh
+        from the shape the mesh has relaxed to.
+
+        The mesh is first placed in the shape's frame by its surface moments (exact over the flat
+        triangles, :func:`helfrich.branches.principal_axes`): its area centroid on the curve's,
+        its axis of revolution the principal axis whose moment is nearest the curve's axial one,
+        its sense that of the curve's third axial moment (a pear's bulb or a cup's opening on the
+        same side). Those moments are the polyhedron's, off the smooth surface's by O(h^2), so
+        the placement is then refined to the rigid motion that minimizes the vertex-area-weighted
+        squared distances to the surface (alternating nearest points and the weighted Kabsch
+        fit, until the motion is below 1e-12 of the size). Each vertex then goes to the nearest
+        point of the generating curve in its meridian plane (the curve sampled at ``samples``
+        points, then the nearer of the two adjacent chords), keeping its angle about the axis;
+        the result is returned where the input mesh lies. The shape is at A = 4 pi, so the mesh
+        should be in units of R0 = 1; nothing is rescaled.
+
+        Parameters
+        ----------
+        mesh : helfrich.Mesh
+            A mesh of this shape's topology (genus 0) near the surface, for example a relaxed one.
+        samples : int
+            Points of the generating curve searched (its error in the normal is about
+            kappa (L / samples)^2 / 8: below 1e-7 for the default and a neck of curvature 50).
+        max_iter : int
+            Rounds of the rigid fit.
+
+        Returns
+        -------
+        helfrich.Mesh
+            Same faces, vertices on the surface; vertex i's distance from where it was is the
+            distance of the mesh from the fitted shape there.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from helfrich.axisymmetric import axisymmetric_shape
+        >>> s = axisymmetric_shape(0.85, "prolate")
+        >>> m = s.mesh(0.1)  # its vertices lie on a 2001-point sample of the curve
+        >>> p = s.project(m)
+        >>> bool(np.abs(p.vertices - m.vertices).max() < 1e-5)
+        True
+        >>> bool(np.abs(s.project(p).vertices - p.vertices).max() < 1e-8)  # on the surface: it stays
+        True
+        """
+        from scipy.spatial import cKDTree
+
+        from .branches import _surface_axes
+        from .geometry import vertex_areas
+
+        r, z = self.profile(int(samples))
+        curve = np.stack([r, z], axis=1)
+        tree = cKDTree(curve)
+
+        def feet(P):
+            """(n, 3) nearest points of the surface to points P (n, 3) of the shape's frame."""
+            rho = np.hypot(P[:, 0], P[:, 1])
+            q = np.stack([rho, P[:, 2]], axis=1)
+            _, i = tree.query(q)
+            best_foot, best_dist = None, None
+            for j in (np.maximum(i - 1, 0), np.minimum(i, r.size - 2)):  # the chords at the nearest sample
+                p0, d = curve[j], curve[j + 1] - curve[j]
+                t = np.clip(np.einsum("ij,ij->i", q - p0, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
+                foot = p0 + t[:, None] * d
+                dist = np.einsum("ij,ij->i", q - foot, q - foot)
+                if best_foot is None:
+                    best_foot, best_dist = foot, dist
+                else:
+                    closer = dist < best_dist
+                    best_foot[closer], best_dist = foot[closer], np.minimum(dist, best_dist)
+            # a point on the axis (a pole) keeps a zero radial part: any direction serves there
+            scale = np.divide(best_foot[:, 0], rho, out=np.zeros_like(rho), where=rho > 0)
+            return np.stack([P[:, 0] * scale, P[:, 1] * scale, best_foot[:, 1]], axis=1)
+
+        # first placement by the surface moments; dA = 2 pi r ds on the curve, trapezoids
+        ds = np.hypot(np.diff(r), np.diff(z))
+        w = np.pi * (r[1:] + r[:-1]) * ds
+        zm = 0.5 * (z[1:] + z[:-1])
+        zc = (w * zm).sum() / w.sum()
+        axial = (w * (zm - zc) ** 2).sum() / w.sum()
+        third = (w * (zm - zc) ** 3).sum() / w.sum()
+        c, evals, evecs = _surface_axes(mesh)
+        k = int(np.argmin(np.abs(evals - axial)))
+        Q = np.roll(evecs, 2 - k, axis=1)  # the axis of revolution last
+        if np.linalg.det(Q) < 0:
+            Q[:, 0] = -Q[:, 0]
+        P = (mesh.vertices - c) @ Q
+        if abs(third) > 1e-9 * axial ** 1.5 and np.sign(np.mean(P[:, 2] ** 3)) != np.sign(third):
+            Q[:, 1:] = -Q[:, 1:]  # a half turn about the first axis: the sense of the axis flips
+            P[:, 1:] = -P[:, 1:]
+        P[:, 2] += zc
+        # then the rigid motion x -> x R^T + t of least squares, accumulated in (Rc, tc)
+        wv = vertex_areas(mesh.vertices, mesh.faces)
+        wv = wv / wv.sum()
+        size = np.sqrt(wv @ np.einsum("ij,ij->i", P, P))
+        Rc, tc = np.eye(3), np.zeros(3)
+        for _ in range(int(max_iter)):
+            Y = feet(P)
+            pc, yc = wv @ P, wv @ Y
+            U, _, Vt = np.linalg.svd((P - pc).T @ (wv[:, None] * (Y - yc)))
+            D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+            R = (U @ D @ Vt).T
+            t = yc - pc @ R.T
+            moved = P @ R.T + t
+            step = np.sqrt(wv @ np.einsum("ij,ij->i", moved - P, moved - P))
+            P, Rc, tc = moved, R @ Rc, tc @ R.T + t
+            if step < 1e-12 * size:
+                break
+        Y = feet(P)
+        # back to the input's place: undo the fit, the offset along the axis and the frame
+        V = c + (((Y - tc) @ Rc) - [0.0, 0.0, zc]) @ Q.T
+        return mesh.with_vertices(V)
+
     def to_dict(self) -> dict:
         return {"energy": self.energy, "bending_energy": self.bending_energy, "reduced_volume": self.reduced_volume,
                 "reduced_area_difference": self.reduced_area_difference, "H0": self.H0, "branch": self.branch,

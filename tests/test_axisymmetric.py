@@ -225,3 +225,30 @@ def test_c0_three_dumbbell_branch_of_seifert():
     end = ax.axisymmetric_shape(0.704, fine, H0=1.5, modes=160)
     assert end.success and abs(end.energy - 0.011) < 0.002
     assert end.energy < fine.energy < wide.energy and end.neck_radius < 0.045
+
+
+def _rotation(seed):
+    q, _ = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+@pytest.mark.parametrize("which", ["prolate", "pear"])
+def test_project_finds_the_frame_and_lands_on_the_surface(prolate90, which):
+    # the shape's own mesh turned, moved and (for the pear, whose bulb fixes a sense) turned
+    # upside down, then roughened by 1e-3 along random directions: projecting puts every vertex
+    # back within the curve sampling's error (the mesh's own vertices lie on a 2001-point chord
+    # polyline, 1.2e-6 off the curve here) plus the noise's tangential part, in the moved frame
+    shape = prolate90 if which == "prolate" else ax.axisymmetric_shape(0.75, "pear", H0=1.5, modes=32)
+    m = shape.mesh(0.1)
+    Q, shift = _rotation(3), np.array([0.3, -2.0, 5.0])
+    if which == "pear":
+        Q = Q @ np.diag([1.0, -1.0, -1.0])  # the bulb on the other side of the moved frame
+    clean = m.vertices @ Q.T + shift
+    noise = 1e-3 * np.random.default_rng(4).normal(size=clean.shape)
+    p = shape.project(m.with_vertices(clean + noise))
+    moved = np.linalg.norm(p.vertices - clean, axis=1)
+    assert moved.max() < 5e-3  # the tangential part of 1e-3 noise (at most a few sigma), not a wrong frame
+    # on the surface: the moved clean mesh goes back onto itself, and a projection stays put
+    assert np.abs(shape.project(m.with_vertices(clean)).vertices - clean).max() < 1e-5
+    assert np.abs(shape.project(p).vertices - p.vertices).max() < 1e-8
+
