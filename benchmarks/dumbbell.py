@@ -1,7 +1,8 @@
 """The c0 = 3 dumbbell branch (H0 = 1.5 on a unit vesicle): surfaces of revolution along v, and
 adaptive meshes relaxed from the one at v = 0.70, whose open neck is a soft mode.
 
-    python benchmarks/dumbbell.py [--edge-angles 0.2,0.1] [--h-max 0.15] [--max-iter 300] [--out benchmarks/results]
+    python benchmarks/dumbbell.py [--edge-angles 0.2,0.1] [--h-max 0.15] [--max-iter 300] [--write-meshes]
+                                  [--out benchmarks/results]
 
 Part 1 continues the symmetric dumbbell of helfrich.axisymmetric from v = 0.70 down to 0.65 and
 up towards 1/sqrt(2), where its neck closes, with the lowest eigenvalue of its second variation
@@ -9,7 +10,7 @@ at v = 0.70; Seifert, Berndl and Lipowsky (1991) give e ~ 0.057 at v = 0.65 and 
 branch near v = 0.706 at e ~ 0.011. Part 2 meshes the v = 0.70 shape (edges 0.06) and relaxes it
 adaptively (Newton, h_min = 0.005) at each edge angle and h_max: the status, e against the
 surface of revolution, the range of e over the last third of the run, the neck and the vertex
-count; each final mesh is written as dumbbell_ea<edge angle>_hmax<h_max>.vtu.
+count; with --write-meshes each final mesh is written as dumbbell_ea<edge angle>_hmax<h_max>.vtu.
 
 Part 3 accounts for each relaxed mesh's e. The run holds the polyhedron's area and volume, which
 lie O(h^2) below those of the smooth surface through its vertices, and at this shape
@@ -98,6 +99,7 @@ def main(argv=None):
     ap.add_argument("--edge-angles", default="0.2,0.1")
     ap.add_argument("--h-max", default="0.15", help="comma-separated; every edge angle runs at each")
     ap.add_argument("--max-iter", type=int, default=300)
+    ap.add_argument("--write-meshes", action="store_true", help="write each relaxed mesh to --out (a few MB)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     helfrich.keep_freed_memory()
@@ -120,7 +122,7 @@ def main(argv=None):
         runs = []
         for ea in (float(x) for x in args.edge_angles.split(",")):
             for h_max in (float(x) for x in args.h_max.split(",")):
-                r = relaxed(at70, ea, args.max_iter, h_max, out)
+                r = relaxed(at70, ea, args.max_iter, h_max, out if args.write_meshes else None)
                 runs.append(r)
                 md.append(f"| {ea} | {h_max} | {r['status']} | {r['iterations']} | {r['s']:.0f} | {r['vertices']} | "
                           f"{r['e']:.6f} | {r['e'] / at70.energy - 1:+.2%} | {r['late_min']:.6f}, "
