@@ -2,6 +2,7 @@
 on disk, signals are sent. Each test names the failure it guards against (issue: "nothing lost,
 nothing mixed up"); the list is kept in docs/relax.md."""
 
+import contextlib
 import json
 import os
 import signal
@@ -315,9 +316,11 @@ def test_killed_sweep_leaves_no_workers(sig, tmp_path):
     """A sweep stopped by SIGTERM or Ctrl-C stops its workers and says so in one line; killed by
     SIGKILL (no cleanup possible in the parent), its workers die with it. Before, they computed
     on for minutes."""
+    # PYTHONFAULTHANDLER: a sweep that hangs is sent SIGABRT below and prints where its threads are
     proc = subprocess.Popen([sys.executable, "-m", "helfrich", "sweep", str(tmp_path / "s"), "--reduced-volume",
                              "0.9,0.8,0.7,0.6", "--shapes", "prolate,oblate", "--resolution", "4", "--workers", "2"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(ENV, PYTHONFAULTHANDLER="1"))
     deadline = time.time() + 60
     workers = []
     while time.time() < deadline and len(workers) < 2:
@@ -326,7 +329,18 @@ def test_killed_sweep_leaves_no_workers(sig, tmp_path):
     assert len(workers) >= 2, "the sweep did not start its workers"
     time.sleep(1.0)  # the workers are relaxing now
     proc.send_signal(sig)
-    proc.wait(timeout=60)  # not communicate(): orphaned workers would hold the pipes open
+    try:
+        proc.wait(timeout=60)  # not communicate(): orphaned workers would hold the pipes open
+    except subprocess.TimeoutExpired:  # seen once, in a full suite on a loaded machine: say where it hangs
+        alive = [w for w in workers if _alive(w)]
+        proc.send_signal(signal.SIGABRT)
+        time.sleep(5.0)
+        for pid in [proc.pid, *alive]:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+        err = proc.stderr.read()
+        pytest.fail(f"the sweep did not exit within 60 s of {sig.name} (workers still alive: {alive}); "
+                    f"its stderr, with the threads' stacks at SIGABRT:\n{err[-12000:]}")
     err = proc.stderr.read() if sig != signal.SIGKILL else ""
     proc.stdout.close(), proc.stderr.close()
     if sig != signal.SIGKILL:
