@@ -656,24 +656,34 @@ def test_the_result_and_its_summary_say_where_a_polish_started():
 
 
 @pytest.mark.slow  # six relaxations up to 2562 vertices, about 10 s
-def test_relaxed_energy_converges_to_the_surface_of_revolution_at_second_order():
+def test_relaxed_energy_and_shape_converge_to_the_surface_of_revolution_at_second_order():
     """The prolate at v = 0.8 and the discocyte at v = 0.6, relaxed at 162, 642 and 2562
     vertices, against the converged surfaces of revolution of helfrich.axisymmetric (1.387440 and
     1.955680), which share no code with the meshes. Measured errors: prolate -1.29e-3, -3.57e-4,
-    -8.49e-5 (ratios 3.6, 4.2); discocyte -3.5e-2, -1.1e-2, -2.9e-3 (ratios 3.2, 3.9)."""
+    -8.49e-5 (ratios 3.6, 4.2); discocyte -3.5e-2, -1.1e-2, -2.9e-3 (ratios 3.2, 3.9).
+
+    The shape too: the relaxed mesh (scaled to A = 4 pi) against the surface of revolution it
+    is projected onto (AxisymmetricShape.project, a rigid fit), the mean distance of its
+    vertices. Measured: prolate 1.1e-2, 2.7e-3, 6.8e-4 (ratios 4.0, 4.0); discocyte 9.5e-3,
+    2.2e-3, 5.6e-4 (4.3, 4.0)."""
     from helfrich.axisymmetric import axisymmetric_shape
 
     for start, v, family in (((1, 1, 2), 0.8, "prolate"), ((1, 1, 0.35), 0.6, "oblate")):
         ref = axisymmetric_shape(v, family)
         assert ref.success
-        errors = []
+        errors, distances = [], []
         for level in (2, 3, 4):
             r = helfrich.relax(helfrich.ellipsoid(*start, resolution=level), reduced_volume=v, stability=False)
             assert r.converged, r.message
             errors.append(abs(r.e - ref.energy))
+            unit = r.mesh.with_vertices(math.sqrt(4 * math.pi / r.mesh.area) * r.mesh.vertices)
+            distances.append(np.linalg.norm(ref.project(unit).vertices - unit.vertices, axis=1).mean())
         ratios = [errors[0] / errors[1], errors[1] / errors[2]]
         assert min(ratios) > 3.0 and ratios[1] > 3.5, (family, errors)  # second order: 4 per halving of h
         assert errors[2] < (2e-4 if family == "prolate" else 5e-3)
+        shape_ratios = [distances[0] / distances[1], distances[1] / distances[2]]
+        assert min(shape_ratios) > 3.0 and shape_ratios[1] > 3.5, (family, distances)
+        assert distances[2] < 1e-3, (family, distances)
 
 
 def test_no_redistribution_in_the_budgets_last_interval():
