@@ -372,13 +372,14 @@ class AxisymmetricShape:
         if np.linalg.det(Q) < 0:
             Q[:, 0] = -Q[:, 0]
         P = (mesh.vertices - c) @ Q
-        if abs(third) > 1e-9 * axial ** 1.5 and np.sign(np.mean(P[:, 2] ** 3)) != np.sign(third):
+        # by area, not by vertex: an adaptive mesh crowds its vertices where the curvature is
+        wv = vertex_areas(mesh.vertices, mesh.faces)
+        wv = wv / wv.sum()
+        if abs(third) > 1e-9 * axial ** 1.5 and np.sign(wv @ P[:, 2] ** 3) != np.sign(third):
             Q[:, 1:] = -Q[:, 1:]  # a half turn about the first axis: the sense of the axis flips
             P[:, 1:] = -P[:, 1:]
         P[:, 2] += zc
         # then the rigid motion x -> x R^T + t of least squares, accumulated in (Rc, tc)
-        wv = vertex_areas(mesh.vertices, mesh.faces)
-        wv = wv / wv.sum()
         size = np.sqrt(wv @ np.einsum("ij,ij->i", P, P))
         Rc, tc = np.eye(3), np.zeros(3)
         for _ in range(int(max_iter)):

@@ -252,3 +252,21 @@ def test_project_finds_the_frame_and_lands_on_the_surface(prolate90, which):
     assert np.abs(shape.project(m.with_vertices(clean)).vertices - clean).max() < 1e-5
     assert np.abs(shape.project(p).vertices - p.vertices).max() < 1e-8
 
+
+
+def test_project_weighs_the_sense_by_area_not_by_vertex():
+    # a pear meshed finely on one side only, as an adaptive run crowds vertices into a neck or a
+    # cup: counted by vertex its third moment has the other sign from the surface's, and a
+    # frame turned by it would miss by the pear's asymmetry (0.5); by area it lands on the surface
+    from helfrich.adapt import split_long_edges
+    from helfrich.geometry import vertex_areas
+
+    shape = ax.axisymmetric_shape(0.75, "pear", H0=1.5, modes=32)
+    m = shape.mesh(0.1)
+    z = m.vertices[:, 2] - np.average(m.vertices[:, 2], weights=vertex_areas(m.vertices, m.faces))
+    fine, _, _ = split_long_edges(m, np.where(z > 0, 0.03, 1.0))
+    w = vertex_areas(fine.vertices, fine.faces)
+    zf = fine.vertices[:, 2] - np.average(fine.vertices[:, 2], weights=w)
+    assert np.sign(np.mean(zf ** 3)) != np.sign(np.average(zf ** 3, weights=w))  # the case this test is for
+    moved = np.linalg.norm(shape.project(fine).vertices - fine.vertices, axis=1)
+    assert moved.mean() < 2e-4 and moved.max() < 5e-3  # the split points' own distance from the curve
