@@ -265,8 +265,7 @@ def test_adaptive_stomatocyte_converges_to_the_extrapolated_energy():
     assert abs(r.e / STOMATOCYTE_E_06 - 1) < 0.005 and abs(r.e / 1.98 - 1) < 0.01
     assert r.quality["min_angle_deg"] > 5
     # the surface of revolution, computed without meshes, confirms the extrapolated reference
-    # (measured 1.977381 at 96 and 128 modes: 5.5e-5 apart) and the neck (0.124 against 0.091-0.129
-    # on the adaptive meshes, along which e is flat)
+    # (measured 1.977381 at 96 and 128 modes: 5.5e-5 apart) and the neck (0.124 R0)
     from helfrich.axisymmetric import axisymmetric_shape
 
     ref = axisymmetric_shape(0.6, axisymmetric_shape(0.6, "stomatocyte", modes=64), modes=96)
@@ -274,6 +273,14 @@ def test_adaptive_stomatocyte_converges_to_the_extrapolated_energy():
     assert abs(STOMATOCYTE_E_06 / ref.energy - 1) < 1e-4
     assert abs(r.e / ref.energy - 1) < 0.005
     assert 0.11 < ref.neck_radius < 0.14
+    # and so does the shape: scaled to R0 = 1 and projected onto it, the vertices lie 2.5e-3 from
+    # it on average (8.3e-3 at most; 1.9e-3 at edge_angle 0.2 and 3.9e-4 at 0.1, benchmarks/
+    # RESULTS.md), and the neck is 0.1248 R0 against 0.1239: a neck within 3 % of it, not the
+    # 0.091-0.129 once quoted in the start's units
+    unit = r.mesh.with_vertices(math.sqrt(4 * math.pi / r.mesh.area) * r.mesh.vertices)
+    distance = np.linalg.norm(ref.project(unit).vertices - unit.vertices, axis=1)
+    assert distance.mean() < 4e-3 and distance.max() < 1.5e-2, (distance.mean(), distance.max())
+    assert abs(cup_neck(unit).radius / ref.neck_radius - 1) < 0.03
 
 
 def test_delaunay_flips_keep_vertices_and_surface():
