@@ -339,25 +339,25 @@ class AxisymmetricShape:
         curve = np.stack([r, z], axis=1)
         tree = cKDTree(curve)
 
+        def on_chord(q, j):
+            """Nearest points (n, 2) of the chords (j, j + 1) to q (n, 2), and squared distances (n,)."""
+            p0, d = curve[j], curve[j + 1] - curve[j]
+            t = np.clip(np.einsum("ij,ij->i", q - p0, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
+            foot = p0 + t[:, None] * d
+            return foot, np.einsum("ij,ij->i", q - foot, q - foot)
+
         def feet(P):
             """(n, 3) nearest points of the surface to points P (n, 3) of the shape's frame."""
             rho = np.hypot(P[:, 0], P[:, 1])
             q = np.stack([rho, P[:, 2]], axis=1)
             _, i = tree.query(q)
-            best_foot, best_dist = None, None
-            for j in (np.maximum(i - 1, 0), np.minimum(i, r.size - 2)):  # the chords at the nearest sample
-                p0, d = curve[j], curve[j + 1] - curve[j]
-                t = np.clip(np.einsum("ij,ij->i", q - p0, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
-                foot = p0 + t[:, None] * d
-                dist = np.einsum("ij,ij->i", q - foot, q - foot)
-                if best_foot is None:
-                    best_foot, best_dist = foot, dist
-                else:
-                    closer = dist < best_dist
-                    best_foot[closer], best_dist = foot[closer], np.minimum(dist, best_dist)
+            # the nearer of the two chords (j, j + 1) at the nearest sample
+            before, d_before = on_chord(q, np.maximum(i - 1, 0))
+            after, d_after = on_chord(q, np.minimum(i, r.size - 2))
+            foot = np.where((d_after < d_before)[:, None], after, before)
             # a point on the axis (a pole) keeps a zero radial part: any direction serves there
-            scale = np.divide(best_foot[:, 0], rho, out=np.zeros_like(rho), where=rho > 0)
-            return np.stack([P[:, 0] * scale, P[:, 1] * scale, best_foot[:, 1]], axis=1)
+            scale = np.divide(foot[:, 0], rho, out=np.zeros_like(rho), where=rho > 0)
+            return np.stack([P[:, 0] * scale, P[:, 1] * scale, foot[:, 1]], axis=1)
 
         # first placement by the surface moments; dA = 2 pi r ds on the curve, trapezoids
         ds = np.hypot(np.diff(r), np.diff(z))
