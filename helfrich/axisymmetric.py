@@ -73,7 +73,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.polynomial import chebyshev as cheb
 
-from .validate import finite_number
+from .validate import finite_number, integer
 
 __all__ = ["AxisymmetricShape", "axisymmetric_shape", "branch_shapes", "branch_energies", "profile_coefficients",
            "STARTS"]
@@ -318,6 +318,14 @@ class AxisymmetricShape:
             Same faces, vertices on the surface; vertex i's distance from where it was is the
             distance of the mesh from the fitted shape there.
 
+        Raises
+        ------
+        TypeError
+            If ``mesh`` is not a :class:`helfrich.Mesh`.
+        MeshError
+            If the mesh is not a topological sphere (a surface of revolution of genus 0 has no
+            place for a torus's vertices).
+
         Examples
         --------
         >>> import numpy as np
@@ -333,9 +341,20 @@ class AxisymmetricShape:
         from scipy.spatial import cKDTree
 
         from .branches import _surface_axes
+        from .errors import MeshError
         from .geometry import vertex_areas
+        from .mesh import Mesh
 
-        r, z = self.profile(int(samples))
+        if not isinstance(mesh, Mesh):
+            raise TypeError(f"project needs a helfrich.Mesh, got {type(mesh).__name__}; "
+                            "build one with helfrich.Mesh(vertices, faces)")
+        if mesh.topology.euler_characteristic != 2:
+            raise MeshError(f"project needs a topological sphere (Euler characteristic 2), got "
+                            f"{mesh.topology.euler_characteristic}: a surface of revolution of genus 0 "
+                            "cannot stand for this mesh")
+        samples, max_iter = integer("samples", samples, minimum=3), integer("max_iter", max_iter, minimum=1)
+
+        r, z = self.profile(samples)
         curve = np.stack([r, z], axis=1)
         tree = cKDTree(curve)
 
@@ -382,7 +401,7 @@ class AxisymmetricShape:
         # then the rigid motion x -> x R^T + t of least squares, accumulated in (Rc, tc)
         size = np.sqrt(wv @ np.einsum("ij,ij->i", P, P))
         Rc, tc = np.eye(3), np.zeros(3)
-        for _ in range(int(max_iter)):
+        for _ in range(max_iter):
             Y = feet(P)
             pc, yc = wv @ P, wv @ Y
             U, _, Vt = np.linalg.svd((P - pc).T @ (wv[:, None] * (Y - yc)))

@@ -270,3 +270,12 @@ def test_project_weighs_the_sense_by_area_not_by_vertex():
     assert np.sign(np.mean(zf ** 3)) != np.sign(np.average(zf ** 3, weights=w))  # the case this test is for
     moved = np.linalg.norm(shape.project(fine).vertices - fine.vertices, axis=1)
     assert moved.mean() < 2e-4 and moved.max() < 5e-3  # the split points' own distance from the curve
+
+
+def test_project_rejects_what_it_cannot_place(prolate90):
+    with pytest.raises(TypeError, match="helfrich.Mesh"):
+        prolate90.project(np.zeros((4, 3)))
+    with pytest.raises(helfrich.MeshError, match="topological sphere"):
+        prolate90.project(helfrich.torus())
+    with pytest.raises(ValueError, match="samples must be an integer >= 3"):
+        prolate90.project(prolate90.mesh(0.2), samples=2)
