@@ -227,6 +227,32 @@ def test_c0_three_dumbbell_branch_of_seifert():
     assert end.energy < fine.energy < wide.energy and end.neck_radius < 0.045
 
 
+@pytest.mark.slow  # about 20 s: continuation at 64-96 modes
+def test_c0_two_point_four_pear_branch_of_seifert():
+    """Seifert, Berndl and Lipowsky (1991), c0 = 2.4 (H0 = 1.2 at R0 = 1): pear shapes for
+    0.706 < v < 0.80, and a second prolate branch with its minimum e ~ 0.037 near v = 0.70 (read
+    off their figure). Within surfaces of revolution the open-waisted pear from the budded start
+    at v = 0.8 (e = 0.19553) continues down in v as a pear: up-down asymmetric, stable, its e
+    falling (0.1443 at 0.77, 0.1110 at 0.75, 0.0628 at 0.72, 0.0442 at 0.708, 128 modes) with its
+    waist (0.114 to 0.043). Continued above v = 0.80 it falls onto the prolate (0.12354 at
+    0.805), and below v = 0.706 onto the symmetric second branch (0.036736 at v = 0.70)."""
+    top = ax.axisymmetric_shape(0.8, "budded", H0=1.2, modes=64)
+    assert top.success and top.branch == "pear"
+    s, energies, waists = top, [top.energy], [top.neck_radius]
+    for v in (0.77, 0.75, 0.72, 0.71):
+        s = ax.axisymmetric_shape(v, s, H0=1.2, modes=96, symmetric=False, eigenvalues=1)
+        assert s.success and s.branch == "pear" and s.eigenvalues[0] > 0, v
+        energies.append(s.energy), waists.append(s.neck_radius)
+    assert np.all(np.diff(energies) < 0) and np.all(np.diff(waists) < 0)
+    assert abs(energies[2] - 0.1110) < 1e-3 and abs(energies[3] - 0.0628) < 1e-3
+    above = ax.axisymmetric_shape(0.805, top, H0=1.2, modes=64, symmetric=False)
+    prolate = ax.axisymmetric_shape(0.805, "prolate", H0=1.2, modes=48)
+    assert above.success and above.branch == "prolate" and abs(above.energy - prolate.energy) < 1e-5
+    below = ax.axisymmetric_shape(0.70, s, H0=1.2, modes=64, symmetric=False)  # 0.036779; 0.036736 at 128
+    # prolate: up-down symmetric again (odd modes below 1e-3)
+    assert below.success and below.branch == "prolate" and abs(below.energy - 0.037) < 0.002
+
+
 def _rotation(seed):
     q, _ = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
     return q * np.sign(np.linalg.det(q))
