@@ -27,17 +27,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
-import numpy as np
 from threadpoolctl import threadpool_limits
 
 import helfrich
 from helfrich.axisymmetric import axisymmetric_shape
 from helfrich.branches import find_neck
-from common import machine
+from common import account, machine
 
 H0 = 1.5
 DOWN = (0.69, 0.68, 0.66, 0.65)
@@ -71,25 +69,6 @@ def relaxed(shape, edge_angle: float, max_iter: int, h_max: float = 0.15, out: P
         row["file"] = f"dumbbell_ea{edge_angle:g}_hmax{h_max:g}.vtu"
         helfrich.write(out / row["file"], r.mesh)
     row["mesh"] = r.mesh
-    return row
-
-
-def account(shape, mesh, modes: int) -> dict:
-    """Part 3 for one relaxed mesh of the v = 0.70 shape (see the module docstring)."""
-    s = math.sqrt(4 * math.pi / mesh.area)  # the run keeps its start's polyhedral area
-    unit = mesh.with_vertices(s * mesh.vertices)
-    on = shape.project(unit)
-    short_area = 1 - on.area / (4 * math.pi)  # the polyhedron's deficit on this connectivity
-    v_eff = 0.70 - (on.reduced_volume - 0.70)
-    H0_eff = H0 / s * (1 + short_area / 2)  # H0 R0 of the smooth surface through the mesh's vertices
-    eff = axisymmetric_shape(v_eff, shape, H0=H0_eff, modes=modes)
-    on_eff = eff.project(unit)
-    d = np.linalg.norm(on_eff.vertices - unit.vertices, axis=1)
-    row = {"area_short": short_area, "dv": on.reduced_volume - 0.70, "v_eff": v_eff, "H0R0_eff": H0_eff,
-           "e_eff": eff.energy, "distance_mean": float(d.mean()), "distance_max": float(d.max())}
-    for method in ("lumped", "regularized"):
-        row[f"{method}_projected"] = helfrich.energy(on_eff, H0=H0_eff, method=method).e
-        row[f"{method}_relaxed"] = helfrich.energy(unit, H0=H0 / s, method=method).e
     return row
 
 
@@ -134,7 +113,7 @@ def main(argv=None):
                "R to S_eff: mean, max | lumped: on P, on R | regularized: on P, on R |",
                "|---|---|---|---|---|---|---|---|---|"]
         for r in runs:
-            a = account(at70, r.pop("mesh"), args.modes)
+            a = account(at70, r.pop("mesh"), 0.70, H0, args.modes)
             r["account"] = a
             ee = a["e_eff"]
             md.append(f"| {r['edge_angle']} | {r['h_max']} | {a['area_short']:.2e} | {-a['dv']:+.2e} | "
