@@ -255,6 +255,30 @@ def test_second_spontaneous_curvature_branch_by_continuation_onto_an_adaptive_me
     assert np.degrees(corner_angles(r.mesh.vertices, r.mesh.faces).min()) > 15
 
 
+@pytest.mark.slow  # about 10 s
+def test_adaptive_pear_lies_on_the_pear_of_revolution():
+    """c0 = 2.4, v = 0.75: Seifert, Berndl and Lipowsky's pear range (0.706 < v < 0.80). From the
+    pear start on a coarse size field (edge_angle 0.3, h_min 0.01: 1.6k vertices) the run
+    converges onto the pear of revolution with an open waist (helfrich.axisymmetric, no shared
+    code: e = 0.11101 at 96 modes, waist 0.0596): measured e +3.9 %, mean vertex distance
+    2.5e-3 R0, waist 0.059. The prolate there (e = 0.1088) is a different shape: its waist is
+    0.46 R0. Finer meshes converge on it (benchmarks/pears.py: +0.44 % and 4.8e-4 at 12.8k
+    vertices)."""
+    from helfrich.axisymmetric import axisymmetric_shape
+
+    r = helfrich.relax(budded_pear(0.75), reduced_volume=0.75, H0=1.2, area=4 * math.pi, adaptive=True,
+                       edge_angle=0.3, h_min=0.01, optimizer="newton", max_iter=300, stability=False)
+    assert r.status == "converged", r.message
+    pear = axisymmetric_shape(0.75, "budded", H0=1.2, modes=96)
+    assert pear.success and pear.branch == "pear"
+    unit = r.mesh.with_vertices(math.sqrt(4 * math.pi / r.mesh.area) * r.mesh.vertices)  # R0 = 1, as the pear
+    d = np.linalg.norm(pear.project(unit).vertices - unit.vertices, axis=1)
+    assert d.mean() < 4e-3
+    assert 0 < r.e / pear.energy - 1 < 0.06  # from above: the lumped estimator's error on 1.6k vertices
+    neck = find_neck(r.mesh)
+    assert neck is not None and abs(neck.radius * math.sqrt(4 * math.pi / r.mesh.area) / pear.neck_radius - 1) < 0.1
+
+
 def _history(segments, spike_len=3):
     """A relax history: per segment a remeshing event (its record has "remesh"), a short spike
     of e after it (three times the segment's largest e, as events put it up), then the
