@@ -62,18 +62,21 @@ def test_saddle(tmp_path, capsys):
 
 def test_necks(tmp_path, capsys):
     """Coarse: a cup at edge_angle 0.3 stays a stomatocyte; a pear whose neck (0.02) is already
-    below the resolution ends budded at the first check, with the limit energy printed; the
+    below the resolution ends budded at the first check, with the limit energy printed; at
+    H0 = 1.2 the pear start converges with its waist open (37 Newton steps) and the pear of
+    revolution is printed beside it; the
     prolate continued from v = 0.72 to 0.70 leaves the prolate branch within 40 Newton steps (e
     below the v = 0.72 prolate's 0.0895; how far below depends on rounding: under 0.06 with the
     current versions, 0.075 with the minimum ones), towards the dumbbell whose convergence is tested
     in test_adapt.py."""
-    cup, bud, dumbbell = load("necks").main(tmp_path, edge_angle=0.3, max_iter=40, neck=0.02, h_min=0.01,
-                                            prolate_resolution=3)
+    cup, bud, pear, dumbbell = load("necks").main(tmp_path, edge_angle=0.3, max_iter=40, neck=0.02, h_min=0.01,
+                                                  prolate_resolution=3)
     assert cup.branch == "stomatocyte" and bud.status == "budded"
+    assert pear.status == "converged" and pear.neck is None  # open waist (test_adapt.py: on the pear of revolution)
     assert dumbbell.branch in ("pear", "budded") and dumbbell.e < 0.0895
-    assert all((tmp_path / f"{name}.vtu").exists() for name in ("stomatocyte", "budded", "dumbbell"))
+    assert all((tmp_path / f"{name}.vtu").exists() for name in ("stomatocyte", "budded", "pear", "dumbbell"))
     text = capsys.readouterr().out
-    assert "two-sphere limit" in text and "dumbbell: " in text
+    assert "two-sphere limit" in text and "pear of revolution 0.11" in text and "dumbbell: " in text
 
 
 def test_bc_shapes(tmp_path, capsys):
