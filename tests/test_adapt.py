@@ -19,7 +19,7 @@ from helfrich.adapt import (
     vertex_curvature,
 )
 from helfrich.branches import find_neck
-from helfrich.generators import budded_pear, stomatocyte, surface_of_revolution
+from helfrich.generators import branch_start, budded_pear, stomatocyte, surface_of_revolution
 from helfrich.geometry import corner_angles, edge_lengths, face_normals_and_areas
 from helfrich.intersections import self_intersections
 from helfrich.testing import energy_monotone
@@ -209,6 +209,34 @@ def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_erro
         assert fine.energy == pytest.approx(H[-1]["energy"], rel=1e-12)
     discretisation = abs(r.e - fine.e)
     assert 0 < abs(again.e - r.e) < discretisation
+
+
+@pytest.mark.slow  # about 30 s each
+@pytest.mark.parametrize("family, v, start, reference", [
+    # the surfaces of revolution (helfrich.axisymmetric, no shared code): 1.955680 and 1.983866
+    ("discocyte", 0.6, lambda: branch_start("oblate", 0.6, resolution=2), ("oblate", 48)),
+    ("stomatocyte", 0.55, lambda: stomatocyte(0.55, edge=0.16), ("stomatocyte", 64)),
+])
+def test_remeshing_a_converged_discocyte_or_stomatocyte_moves_e_less_than_its_discretisation_error(
+        family, v, start, reference):
+    """As for the prolate: remesh the converged adaptive shape to another size field and relax
+    again with the same settings. e moves by less than the discretisation error, here measured
+    against the surface of revolution. Measured (coarse size field, Newton): the discocyte
+    1.946818 at 2.4k vertices, 8.9e-3 below its surface of revolution, and 1.942964 after the
+    remeshing (a move of 3.9e-3); the stomatocyte 1.992149 at 1.4k vertices, 8.3e-3 above, and
+    1.991855 after (2.9e-4)."""
+    from helfrich.axisymmetric import axisymmetric_shape
+
+    first = helfrich.relax(start(), reduced_volume=v, optimizer="newton", max_iter=1500, **COARSE)
+    assert first.status == "converged" and first.branch == ("oblate" if family == "discocyte" else family), first.message
+    other, _ = adapt(first.mesh, SizeField(edge_angle=0.25, h_min=0.01, h_max=0.3))
+    assert other.n_vertices != first.mesh.n_vertices
+    again = helfrich.relax(other, reduced_volume=v, optimizer="newton", max_iter=600, **COARSE)
+    assert again.status == "converged" and again.branch == first.branch, again.message
+    exact = axisymmetric_shape(v, reference[0], modes=reference[1])
+    assert exact.success
+    discretisation = abs(first.e - exact.energy)
+    assert 0 < abs(again.e - first.e) < discretisation
 
 
 @pytest.mark.slow
