@@ -228,7 +228,8 @@ def test_remeshing_a_converged_discocyte_or_stomatocyte_moves_e_less_than_its_di
     from helfrich.axisymmetric import axisymmetric_shape
 
     first = helfrich.relax(start(), reduced_volume=v, optimizer="newton", max_iter=1500, **COARSE)
-    assert first.status == "converged" and first.branch == ("oblate" if family == "discocyte" else family), first.message
+    branch = "oblate" if family == "discocyte" else family
+    assert first.status == "converged" and first.branch == branch, first.message
     other, _ = adapt(first.mesh, SizeField(edge_angle=0.25, h_min=0.01, h_max=0.3))
     assert other.n_vertices != first.mesh.n_vertices
     again = helfrich.relax(other, reduced_volume=v, optimizer="newton", max_iter=600, **COARSE)
