@@ -77,13 +77,16 @@ def account(shape, mesh, v: float, H0: float, modes: int) -> dict:
     the polyhedral area deficit and the v shift; then the surface of revolution S_eff at the
     effective (v, H0 R0), continued from ``shape``; the mesh's mean and largest vertex distance
     from S_eff; and the lumped and regularized energies on the mesh projected onto S_eff (P)
-    and on the relaxed mesh itself (R), both at A = 4 pi."""
+    and on the relaxed mesh itself (R), both at A = 4 pi. The vertices' mean and largest
+    distance from ``shape`` itself come with them ("shape_distance_mean", "shape_distance_max"),
+    from the same projection."""
     import helfrich
     from helfrich.axisymmetric import axisymmetric_shape
 
     s = math.sqrt(4 * math.pi / mesh.area)  # the run keeps its start's polyhedral area
     unit = mesh.with_vertices(s * mesh.vertices)
     on = shape.project(unit)
+    d_shape = np.linalg.norm(on.vertices - unit.vertices, axis=1)
     short_area = 1 - on.area / (4 * math.pi)  # the polyhedron's deficit on this connectivity
     v_eff = v - (on.reduced_volume - v)
     H0_eff = H0 / s * (1 + short_area / 2)  # H0 R0 of the smooth surface through the mesh's vertices
@@ -92,7 +95,8 @@ def account(shape, mesh, v: float, H0: float, modes: int) -> dict:
     d = np.linalg.norm(on_eff.vertices - unit.vertices, axis=1)
     row = {"area_short": short_area, "dv": on.reduced_volume - v, "v_eff": v_eff, "H0R0_eff": H0_eff,
            "e_eff": eff.energy, "neck_eff": eff.neck_radius, "distance_mean": float(d.mean()),
-           "distance_max": float(d.max())}
+           "distance_max": float(d.max()), "shape_distance_mean": float(d_shape.mean()),
+           "shape_distance_max": float(d_shape.max())}
     for method in ("lumped", "regularized"):
         row[f"{method}_projected"] = helfrich.energy(on_eff, H0=H0_eff, method=method).e
         row[f"{method}_relaxed"] = helfrich.energy(unit, H0=H0 / s, method=method).e

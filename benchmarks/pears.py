@@ -36,7 +36,6 @@ import multiprocessing as mp
 import time
 from pathlib import Path
 
-import numpy as np
 from threadpoolctl import threadpool_limits
 
 import helfrich
@@ -64,13 +63,12 @@ def revolution(H0: float, v: float, modes: int):
 def against_revolution(mesh, H0: float, v: float, modes: int) -> dict:
     """Energy, waist and vertex distances of the surface of revolution at (H0, v) against ``mesh``,
     and under "effective" the same against the one at the smooth surface's shifted constraints
-    (``common.account``)."""
+    (``common.account``, whose projection onto this shape gives the distances)."""
     shape = revolution(H0, v, modes)
-    unit = mesh.with_vertices(math.sqrt(4 * math.pi / mesh.area) * mesh.vertices)  # R0 = 1, as the shape
-    d = np.linalg.norm(shape.project(unit).vertices - unit.vertices, axis=1)
+    effective = account(shape, mesh, v, H0, modes)
     return {"modes": modes, "branch": shape.branch, "e": shape.energy, "success": shape.success,
-            "neck": shape.neck_radius, "distance_mean": float(d.mean()), "distance_max": float(d.max()),
-            "effective": account(shape, mesh, v, H0, modes)}
+            "neck": shape.neck_radius, "distance_mean": effective["shape_distance_mean"],
+            "distance_max": effective["shape_distance_max"], "effective": effective}
 
 
 def run(job) -> dict:

@@ -25,9 +25,8 @@ import math
 import time
 from pathlib import Path
 
-from threadpoolctl import threadpool_limits
-
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 import helfrich
 from helfrich.axisymmetric import axisymmetric_shape

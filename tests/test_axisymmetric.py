@@ -279,7 +279,6 @@ def test_project_finds_the_frame_and_lands_on_the_surface(prolate90, which):
     assert np.abs(shape.project(p).vertices - p.vertices).max() < 1e-8
 
 
-
 def test_project_weighs_the_sense_by_area_not_by_vertex():
     # a pear meshed finely on one side only, as an adaptive run crowds vertices into a neck or a
     # cup: counted by vertex its third moment has the other sign from the surface's, and a
