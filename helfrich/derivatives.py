@@ -101,8 +101,16 @@ def face_area_derivatives(normals_t: np.ndarray, sides: np.ndarray) -> np.ndarra
     return D
 
 
-def add_face_area_terms(S: Scatter, D, w_face) -> None:
-    """Add sum_T w_T ``d|T|/dX``, with D (3, 3, m) from :func:`face_area_derivatives`."""
+def add_face_area_terms(S: Scatter, D, w_face, overwrite: bool = False) -> None:
+    """Add sum_T w_T ``d|T|/dX``, with D (3, 3, m) from :func:`face_area_derivatives`;
+    ``overwrite``: D is not needed afterwards, and is scaled in place (no temporary)."""
+    if overwrite:
+        D *= w_face
+        if S._corner is None:  # the first corner terms: they become the corner array
+            S._corner = D
+        else:
+            S._corner += D
+        return
     if S._corner is None:  # the first corner terms: one product, no zeroed array and no temporary
         S._corner = np.multiply(w_face, D)
         return
@@ -152,23 +160,53 @@ def add_edge_terms_by_face(S: Scatter, normals_t, areas, sides, face_edges_t, w_
     +-w_length / 2 e_c / ``|e_c|`` at q and p. Every term is then a scalar times nu_T or a side,
     per face: no gathers of edge stencils and one scatter (with the face-area terms) instead of two.
     ``normals_t`` (3, m), ``sides`` (3, 3, m), ``face_edges_t`` (3, m)
-    (:attr:`helfrich.mesh.Topology.face_edges_t`), ``w_length`` and ``w_dihedral`` (ne,)."""
+    (:attr:`helfrich.mesh.Topology.face_edges_t`), ``w_length`` and ``w_dihedral`` (ne,).
+
+    Three (3, m) arrays and two (m,) rows are live at a time, every product written in place in
+    the order of the formulas above: with glibc's default allocator each further temporary of
+    this size is a fresh page-faulted mapping or heap extension on every call, which cost as much
+    as the arithmetic (benchmarks/RESULTS.md, the shape gradient's page faults)."""
     e = [sides[:, c] for c in range(3)]  # e_c = x_{c+2} - x_{c+1}, the side opposite corner c: (3, m)
-    wl, wd = np.take(w_length, face_edges_t), np.take(w_dihedral, face_edges_t)  # (3, m): the edge opposite each corner
-    L2 = [dot_t(ec, ec) for ec in e]
-    L = [np.sqrt(l2) for l2 in L2]
-    inv_2A = 0.5 / areas
-    gamma = [-wd[c] * L[c] * inv_2A for c in range(3)]
-    # x_c - x_p = -e_{c-1}
-    t = [-dot_t(e[c - 1], e[c]) / L2[c] for c in range(3)]
-    beta = [0.5 * wl[c] / L[c] for c in range(3)]
+    beta = np.take(w_length, face_edges_t)  # (3, m): the edge opposite each corner; becomes w_l / (2 |E|)
+    gamma = np.take(w_dihedral, face_edges_t)  # becomes -w_d |E| / (2 |T|)
+    t = np.empty_like(gamma)  # |E|^2, then t_c
+    row = np.empty_like(areas)
+    for c in range(3):
+        L2 = t[c]
+        np.multiply(e[c][0], e[c][0], out=L2)  # dot_t's order: (p0 + p2) + p1
+        L2 += np.multiply(e[c][2], e[c][2], out=row)
+        L2 += np.multiply(e[c][1], e[c][1], out=row)
+        L = np.sqrt(L2, out=row)
+        gamma[c] *= L
+        np.negative(gamma[c], out=gamma[c])
+        beta[c] *= 0.5
+        beta[c] /= L
+    inv_2A = np.divide(0.5, areas)
+    gamma *= inv_2A
+    # x_c - x_p = -e_{c-1}; t_c = -(e_{c-1} . e_c) / |e_c|^2
+    for c in range(3):
+        a, b = e[c - 1], e[c]
+        np.multiply(a[0], b[0], out=row)
+        row += a[2] * b[2]
+        row += a[1] * b[1]
+        np.negative(row, out=row)
+        np.divide(row, t[c], out=t[c])
+    del inv_2A
     C = S.corner
+    g = np.empty_like(areas)
     for r in range(3):
         a, b = (r - 1) % 3, (r + 1) % 3  # r is p of the side opposite a, q of the side opposite b
-        g = gamma[r] - (1.0 - t[a]) * gamma[a] - t[b] * gamma[b]
-        C[:, r] += g * normals_t
-        C[:, r] += beta[b] * e[b]
-        C[:, r] -= beta[a] * e[a]
+        # g = gamma_r - (1 - t_a) gamma_a - t_b gamma_b
+        np.subtract(1.0, t[a], out=row)
+        row *= gamma[a]
+        np.subtract(gamma[r], row, out=g)
+        np.multiply(t[b], gamma[b], out=row)
+        g -= row
+        for d in range(3):
+            Cd = C[d, r]
+            Cd += np.multiply(g, normals_t[d], out=row)
+            Cd += np.multiply(beta[b], e[b][d], out=row)
+            Cd -= np.multiply(beta[a], e[a][d], out=row)
 
 
 def add_cotangent_terms(S: Scatter, areas, cot, w_corner, sides) -> np.ndarray:

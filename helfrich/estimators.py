@@ -188,7 +188,9 @@ class Estimator(Protocol):
     def bending_gradient(self, mesh, st: CurvatureState, kappa_b: float, H0: float,
                          D: np.ndarray) -> tuple[np.ndarray, Adjoint]:
         """dW/dX (n, 3) and the adjoint fields; D (3, 3, m) face-area derivatives
-        (:func:`helfrich.derivatives.face_area_derivatives`)."""
+        (:func:`helfrich.derivatives.face_area_derivatives`), which the estimator may overwrite:
+        the caller's last use of them (scaling them in place saves the largest temporary of the
+        gradient, three (3, m) arrays)."""
 
 
 def _geometry(estimator, mesh) -> CurvatureState:
@@ -220,11 +222,12 @@ def _jump_terms(mesh, st: CurvatureState, S: Scatter, D, w_face, sigma) -> np.nd
 
     sigma^T db = sum_E 1/4 (sigma_i + sigma_j) (theta d|E| + |E| dtheta)."""
     topo = mesh.topology
-    add_face_area_terms(S, D, w_face)
+    add_face_area_terms(S, D, w_face, overwrite=True)
     E = topo.edges
     s_edge = 0.25 * (np.take(sigma, E[:, 0]) + np.take(sigma, E[:, 1]))
-    add_edge_terms_by_face(S, st.normals_t, st.areas, mesh.sides, topo.face_edges_t, s_edge * st.theta,
-                           s_edge * st.lengths)
+    w_length = s_edge * st.theta  # theta d|E| ...
+    s_edge *= st.lengths  # ... + |E| dtheta, in place: one (ne,) temporary fewer
+    add_edge_terms_by_face(S, st.normals_t, st.areas, mesh.sides, topo.face_edges_t, w_length, s_edge)
     return S.result()
 
 
@@ -249,6 +252,7 @@ class Lumped:
         sigma = 4.0 * kappa_b * (st.kappa - H0)
         beta = corner_values(mesh.topology, 2.0 * kappa_b * (H0**2 - st.kappa**2))  # weight of dA_i
         w_face = (beta[0] + beta[1] + beta[2]) / 3.0
+        del beta  # not held through the scatter below
         return _jump_terms(mesh, st, Scatter(mesh.topology), D, w_face, sigma), Adjoint(sigma)
 
     def __repr__(self):

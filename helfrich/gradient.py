@@ -170,8 +170,9 @@ def energy_and_gradient(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0
     terms = energy(mesh, kappa_b, H0, area, volume, c_A, c_V, state=st, ade_modulus=kbar,
                    reduced_area_difference0=da0)
     D = face_area_derivatives(st.normals_t, mesh.sides)
-    gW, adjoint = st.estimator.bending_gradient(mesh, st, kappa_b, H0, D)
     gA = area_gradient(mesh, D)
+    gW, adjoint = st.estimator.bending_gradient(mesh, st, kappa_b, H0, D)  # may overwrite D
+    del D
     gV = volume_gradient(mesh, st.normals, st.areas)
     gpA = 2.0 * c_A * (terms.area - area) * gA if area is not None and c_A > 0 else np.zeros_like(gA)
     gpV = 2.0 * c_V * (terms.volume - volume) * gV if volume is not None and c_V > 0 else np.zeros_like(gV)
