@@ -155,7 +155,8 @@ def energy(mesh, kappa_b=1.0, H0=0.0, area=None, volume=None, c_A=0.0, c_V=0.0, 
     W = bending_from_state(st, kappa_b, H0)
     A = st.total_area
     M = st.total_mean_curvature
-    Vol = enclosed_volume(mesh.vertices, mesh.faces, mesh.topology.corner_vertices)
+    Vol = enclosed_volume(mesh.vertices, mesh.faces, mesh.topology.corner_vertices, normals_t=st.normals_t,
+                          areas=st.areas)
     pA = c_A * (A - area) ** 2 if area is not None else 0.0
     pV = c_V * (Vol - volume) ** 2 if volume is not None else 0.0
     W_ade = ade_energy(A, M, kbar, da0)

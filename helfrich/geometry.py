@@ -169,12 +169,29 @@ def dihedral_angles(V: np.ndarray, topo, normals: np.ndarray | None = None, edge
 
 def dihedral_angles_t(normals_t: np.ndarray, topo, edges_t: np.ndarray, lengths: np.ndarray | None = None
                       ) -> np.ndarray:
-    """:func:`dihedral_angles` from component-major face normals (3, m) and edge vectors (3, ne)."""
+    """:func:`dihedral_angles` from component-major face normals (3, m) and edge vectors (3, ne).
+
+    The products of :func:`cross_t` and :func:`dot_t`, in their order, one (ne,) row at a time:
+    the gathered normals and four rows are live instead of nine (3, ne) arrays (fresh temporaries
+    cost page faults with the default allocator; :mod:`helfrich.allocator`)."""
     ef = topo.edge_faces_t
     nl, nr = take_t(normals_t, ef[0]), take_t(normals_t, ef[1])
     L = np.sqrt(dot_t(edges_t, edges_t)) if lengths is None else lengths
-    tau = edges_t / L
-    return np.arctan2(dot_t(cross_t(nl, nr), tau), dot_t(nl, nr))
+    y, c, tau, tmp = (np.empty(L.shape) for _ in range(4))
+    for d in (0, 2, 1):  # dot_t's order: (p0 + p2) + p1
+        a, b = (d + 1) % 3, (d + 2) % 3
+        np.multiply(nl[a], nr[b], out=c)
+        c -= np.multiply(nl[b], nr[a], out=tmp)  # (nl x nr)_d
+        np.divide(edges_t[d], L, out=tau)
+        c *= tau
+        if d == 0:
+            y, c = c, y
+        else:
+            y += c
+    x = np.multiply(nl[0], nr[0], out=c)
+    x += np.multiply(nl[2], nr[2], out=tmp)
+    x += np.multiply(nl[1], nr[1], out=tmp)
+    return np.arctan2(y, x, out=tau)
 
 
 def corner_cotangents(V: np.ndarray, F: np.ndarray, areas: np.ndarray | None = None,
@@ -213,11 +230,26 @@ def signed_volume_per_face(V: np.ndarray, F: np.ndarray, corner_vertices: np.nda
     return out
 
 
-def enclosed_volume(V: np.ndarray, F: np.ndarray, corner_vertices: np.ndarray | None = None) -> float:
-    """``|Omega|`` enclosed by a closed, outward-oriented mesh (positive)."""
+def enclosed_volume(V: np.ndarray, F: np.ndarray, corner_vertices: np.ndarray | None = None, *,
+                    normals_t: np.ndarray | None = None, areas: np.ndarray | None = None) -> float:
+    """``|Omega|`` enclosed by a closed, outward-oriented mesh (positive).
+
+    With the faces' unit normals ``normals_t`` (3, m) and ``areas`` (m,) at hand, as
+    ``1/3 sum_T |T| nu_T . (x_a - c)`` (x_a the face's first corner: x_a . (x_b x x_c) =
+    x_a . ((x_b - x_a) x (x_c - x_a)), twice the area vector): one gathered corner and no cross
+    products, the same value to rounding (a few ulps)."""
     # Shift to the centroid first: the sum is translation invariant but loses digits far from 0.
     c = V.mean(axis=0)
-    return float(signed_volume_per_face(V - c, F, corner_vertices).sum())
+    if normals_t is None or areas is None:
+        return float(signed_volume_per_face(V - c, F, corner_vertices).sum())
+    first = np.ascontiguousarray(F[:, 0]) if corner_vertices is None else corner_vertices[0]
+    h = np.take(V[:, 0] - c[0], first)  # the height of x_a over the centroid along nu_T
+    h *= normals_t[0]
+    for d in (1, 2):
+        x = np.take(V[:, d] - c[d], first)
+        x *= normals_t[d]
+        h += x
+    return float(h @ areas) / 3.0
 
 
 def reduced_volume(area: float, volume: float) -> float:

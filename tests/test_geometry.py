@@ -87,6 +87,26 @@ def test_volume_is_translation_invariant():
     assert enclosed_volume(V2, m.faces) == pytest.approx(m.volume, rel=1e-10)
 
 
+def test_volume_from_the_face_normals_is_the_volume():
+    """The energy's form 1/3 sum |T| nu_T . (x_a - c) against the triple products (the same
+    polyhedron's volume, so rounding apart: 1e-14), and exact on a displaced box (8, to 1e-13)."""
+    import trimesh
+
+    from helfrich.geometry import face_normals_and_areas_t
+
+    m = helfrich.irregular_ellipsoid(1.0, 0.6, 2.0, resolution=3)
+    box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    cases = [(m.vertices + [30.0, -7.0, 2.0], m.faces, enclosed_volume(m.vertices, m.faces)),
+             (box.vertices + [5.0, 1.0, -3.0], box.faces, 8.0)]
+    for V, F, exact in cases:
+        mesh = helfrich.Mesh(V, F)
+        normals_t, areas = face_normals_and_areas_t(mesh.sides)
+        got = enclosed_volume(V, F, normals_t=normals_t, areas=areas)
+        assert got == pytest.approx(enclosed_volume(V, F), rel=1e-14)
+        assert got == pytest.approx(exact, rel=1e-13)
+        assert enclosed_volume(V, F, mesh.topology.corner_vertices, normals_t=normals_t, areas=areas) == got
+
+
 def test_reduced_volume():
     assert reduced_volume(4 * np.pi, 4 * np.pi / 3) == pytest.approx(1.0)
     m = helfrich.ellipsoid(1, 1.5, 0.8, resolution=5)
