@@ -8,7 +8,7 @@ e = W / (8 pi kappa_b); reduced volume v = 6 sqrt(pi) V / A^(3/2).
 import logging
 
 from ._version import __version__
-from .allocator import keep_freed_memory
+from .allocator import adapt_malloc_thresholds_unless_disabled, keep_freed_memory
 from .curvature import METHODS, curvature_state, mean_curvature
 from .energy import EnergyTerms, bending_energy, energy
 from .estimators import ESTIMATORS, Estimator, get_estimator
@@ -29,6 +29,10 @@ from .optimize import Relaxation, RelaxResult, relax, relax_coarse_to_fine
 from .options import RelaxOptions
 from .spectrum import StabilityResult, stability
 from .viz import RenderError, snapshot
+
+# glibc's malloc: the thresholds it would reach after the first large array is freed, now
+# (helfrich.allocator: no page faults per call on the gradient's temporaries below 60 MiB)
+adapt_malloc_thresholds_unless_disabled()
 
 # a library logs, the application decides where it goes (the command line: stdout, -v/-q)
 logging.getLogger(__name__).addHandler(logging.NullHandler())

@@ -16,6 +16,17 @@ maximum). The process's resident memory then stays near its peak until it exits,
 what a batch run wants. It changes the whole process, so the library never calls it on its own:
 the command-line tools do at start-up (unless ``HELFRICH_KEEP_FREED_MEMORY=0``), and scripts
 can. Nothing changes on other platforms or C libraries, and no result changes anywhere.
+
+What the library does on its own, at import, is milder (:func:`adapt_malloc_thresholds`): glibc
+raises both thresholds by itself the first time a program frees a large mapped block (the mmap
+threshold to the block's size, up to 32 MiB, and the trim threshold to twice that), and
+``import helfrich`` frees one untouched 30 MiB block so that this happens at once. Arrays below
+30 MiB then come from the heap, and up to 60 MiB of freed heap stay with the process instead of
+being handed back after every call: a bound, unlike :func:`keep_freed_memory`. Measured on the
+2-core VM (benchmarks/RESULTS.md): the page faults of an energy + gradient at 20k and 82k faces
+fall from 1-10 MiB per call to none, and its time to that with freed memory kept. Larger meshes
+need more than 60 MiB per call and still fault. ``HELFRICH_KEEP_FREED_MEMORY=0`` leaves the
+allocator alone at import as well.
 """
 
 from __future__ import annotations
@@ -25,10 +36,15 @@ import ctypes.util
 import os
 import sys
 
-__all__ = ["keep_freed_memory", "ENV_VARIABLE"]
+__all__ = ["keep_freed_memory", "adapt_malloc_thresholds", "ENV_VARIABLE"]
 
 ENV_VARIABLE = "HELFRICH_KEEP_FREED_MEMORY"
-"""Set to 0 to keep the command-line tools from calling :func:`keep_freed_memory`."""
+"""Set to 0 to keep the command-line tools from calling :func:`keep_freed_memory` and the import
+from calling :func:`adapt_malloc_thresholds`: glibc's allocator then runs as the process set it."""
+
+ADAPT_BYTES = 30 * 2**20
+"""The block :func:`adapt_malloc_thresholds` frees: below glibc's 32 MiB cap on the adaptive mmap threshold
+(``DEFAULT_MMAP_THRESHOLD_MAX`` on 64-bit), which a larger block would not move."""
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_MAX = -4
@@ -52,18 +68,70 @@ def keep_freed_memory() -> bool:
     global _applied
     if _applied:
         return True
-    if not sys.platform.startswith("linux"):
+    libc = _glibc()
+    if libc is None:
         return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        libc.gnu_get_libc_version  # glibc only: other C libraries read these parameters differently
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
-        return False
+    mallopt = libc.mallopt
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
     _applied = mallopt(_M_MMAP_MAX, 0) == 1 and mallopt(_M_TRIM_THRESHOLD, 2**31 - 1) == 1
     return _applied
+
+
+def _is_glibc() -> bool:
+    """Linux with glibc, asked of the C library's configuration (no library lookup, no subprocess)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        return os.confstr("CS_GNU_LIBC_VERSION").startswith("glibc")
+    except (AttributeError, ValueError, OSError):
+        return False
+
+
+def _glibc():
+    """The C library through ctypes when it is glibc on Linux, else None."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        libc.gnu_get_libc_version  # glibc only: other C libraries read these parameters differently
+    except (OSError, AttributeError):
+        return None
+    return libc
+
+
+def adapt_malloc_thresholds() -> bool:
+    """Free one untouched :data:`ADAPT_BYTES` block, which moves glibc's adaptive mmap threshold to
+    30 MiB and its trim threshold to 60 MiB, as glibc does on its own after a program frees such
+    a block (see the module notes). Nothing is written into the block, so it costs two system
+    calls and no page faults. A process whose thresholds were set by ``mallopt`` or
+    ``GLIBC_TUNABLES`` keeps them: glibc stops adapting once they are set.
+
+    Returns
+    -------
+    bool
+        True on Linux with glibc (where the block was freed), False elsewhere.
+
+    Examples
+    --------
+    >>> import helfrich.allocator
+    >>> helfrich.allocator.adapt_malloc_thresholds() in (True, False)
+    True
+    """
+    if not _is_glibc():
+        return False
+    import numpy as np  # numpy's data allocations go through malloc
+
+    block = np.empty(ADAPT_BYTES // 8)
+    del block
+    return True
+
+
+def adapt_malloc_thresholds_unless_disabled() -> bool:
+    """:func:`adapt_malloc_thresholds` unless ``HELFRICH_KEEP_FREED_MEMORY=0`` (what the import calls)."""
+    if os.environ.get(ENV_VARIABLE, "1").strip() == "0":
+        return False
+    return adapt_malloc_thresholds()
 
 
 def keep_freed_memory_unless_disabled() -> bool:

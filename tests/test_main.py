@@ -70,6 +70,30 @@ def test_keep_freed_memory_applies_on_linux_glibc_and_changes_no_result():
     assert out == ([str(glibc)] * 2 + ["True"])
 
 
+def test_import_adapts_glibc_thresholds_so_freed_temporaries_are_reused():
+    # A fresh interpreter per case: the thresholds are process-wide. A call that makes and frees
+    # twelve 1 MiB temporaries, twice. glibc alone trims its heap above twice the largest block it
+    # has freed from a mapping (here 1 MiB), so the second call faults the pages again (3072 of
+    # 4 KiB); after ``import helfrich`` (trim threshold 60 MiB) it reuses them.
+    import platform
+    import subprocess
+    import sys
+
+    if not (sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"):
+        pytest.skip("glibc's malloc only")
+    code = ("import resource, helfrich, numpy as np\n"
+            "def faults(): return resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+            "def call(): a = [np.ones(2**17) for _ in range(12)]; del a\n"
+            "call(); f = faults(); call(); print(faults() - f)\n")
+    pages = {}
+    for setting in ("1", "0"):
+        env = dict(os.environ, HELFRICH_KEEP_FREED_MEMORY=setting)
+        pages[setting] = int(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                            env=env).stdout)
+    assert pages["1"] < 300, pages  # reused heap: no fresh pages
+    assert pages["0"] > 2000, pages  # the premise: without it the heap is trimmed and faulted anew
+
+
 def test_the_commands_keep_freed_memory_unless_disabled(monkeypatch):
     import helfrich.allocator as alloc
 
