@@ -58,7 +58,7 @@ def run(v: float, angle: float | None, edge: float | None = None, out: Path | No
            "gradient_norm": r.gradient_norm, "min_angle_deg": r.quality["min_angle_deg"],
            "neck": neck.to_dict() if neck else None}
     if shape is not None:
-        d = np.linalg.norm(shape.project(unit).vertices - unit.vertices, axis=1)
+        d = shape.distances(r.mesh)
         row.update(e_revolution=shape.energy, neck_revolution=shape.neck_radius, distance_mean=float(d.mean()),
                    distance_max=float(d.max()))
     return row

@@ -418,6 +418,35 @@ class AxisymmetricShape:
         V = c + (((Y - tc) @ Rc) - [0.0, 0.0, zc]) @ Q.T
         return mesh.with_vertices(V)
 
+    def distances(self, mesh, **project_options) -> np.ndarray:
+        """How far each vertex of ``mesh`` lies from this shape, in units of R0: (n,).
+
+        The mesh is first scaled to a polyhedral area of 4 pi (R0 = 1, the shape's own size: a
+        relaxed mesh keeps its start's area, in any unit), then :meth:`project` ed; the distances
+        are those of the scaled vertices from their projections. Keyword arguments go to
+        :meth:`project`. A mesh whose vertices lie on the surface has less area than it (by
+        O(h^2)), so its scaled copy lies outside by about half that deficit.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from helfrich.axisymmetric import axisymmetric_shape
+        >>> s = axisymmetric_shape(0.85, "prolate")
+        >>> m = s.mesh(0.1)  # vertices on the surface; its area is 0.28 % short of 4 pi
+        >>> d = s.distances(m)
+        >>> bool(np.allclose(s.distances(m.with_vertices(3.0 * m.vertices)), d))  # any unit
+        True
+        >>> bool(0.5e-3 < d.mean() < 2e-3)  # about R0 times half the deficit
+        True
+        """
+        from .mesh import Mesh
+
+        if not isinstance(mesh, Mesh):
+            raise TypeError(f"distances needs a helfrich.Mesh, got {type(mesh).__name__}; "
+                            "build one with helfrich.Mesh(vertices, faces)")
+        unit = mesh.with_vertices(np.sqrt(4.0 * np.pi / mesh.area) * mesh.vertices)
+        return np.linalg.norm(self.project(unit, **project_options).vertices - unit.vertices, axis=1)
+
     def to_dict(self) -> dict:
         return {"energy": self.energy, "bending_energy": self.bending_energy, "reduced_volume": self.reduced_volume,
                 "reduced_area_difference": self.reduced_area_difference, "H0": self.H0, "branch": self.branch,

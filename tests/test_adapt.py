@@ -300,8 +300,7 @@ def test_adaptive_pear_lies_on_the_pear_of_revolution():
     assert r.status == "converged", r.message
     pear = axisymmetric_shape(0.75, "budded", H0=1.2, modes=96)
     assert pear.success and pear.branch == "pear"
-    unit = r.mesh.with_vertices(math.sqrt(4 * math.pi / r.mesh.area) * r.mesh.vertices)  # R0 = 1, as the pear
-    d = np.linalg.norm(pear.project(unit).vertices - unit.vertices, axis=1)
+    d = pear.distances(r.mesh)  # scaled to R0 = 1, as the pear
     assert d.mean() < 4e-3
     assert 0 < r.e / pear.energy - 1 < 0.06  # from above: the lumped estimator's error on 1.6k vertices
     neck = find_neck(r.mesh)

@@ -297,6 +297,25 @@ def test_project_weighs_the_sense_by_area_not_by_vertex():
     assert moved.mean() < 2e-4 and moved.max() < 5e-3  # the split points' own distance from the curve
 
 
+def test_distances_are_in_units_of_r0_whatever_the_mesh_unit(prolate90):
+    # the shape's mesh blown up 1 % beyond a unit of 3 R0, turned and moved. Scaled back to A = 4 pi
+    # it lies on the surface again, but for the inscribed mesh's own area deficit (about half of
+    # it in distance); the distances are those of projecting the mesh scaled by hand, and do not
+    # depend on the unit
+    m = prolate90.mesh(0.08)
+    Q, shift = _rotation(5), np.array([1.0, 2.0, -3.0])
+    big = m.with_vertices((3.03 * m.vertices) @ Q.T + shift)
+    d = prolate90.distances(big)
+    unit = big.with_vertices(np.sqrt(4 * np.pi / big.area) * big.vertices)
+    np.testing.assert_allclose(d, np.linalg.norm(prolate90.project(unit).vertices - unit.vertices, axis=1), atol=1e-12)
+    np.testing.assert_allclose(prolate90.distances(m.with_vertices(0.2 * m.vertices)), prolate90.distances(m),
+                               atol=1e-9)
+    deficit = 1 - m.area / (4 * np.pi)
+    assert d.max() < deficit  # about half the deficit: the 1 % offset is gone, not kept
+    with pytest.raises(TypeError, match="helfrich.Mesh"):
+        prolate90.distances(m.vertices)
+
+
 def test_project_rejects_what_it_cannot_place(prolate90):
     with pytest.raises(TypeError, match="helfrich.Mesh"):
         prolate90.project(np.zeros((4, 3)))

@@ -277,9 +277,9 @@ def test_adaptive_stomatocyte_converges_to_the_extrapolated_energy():
     # it on average (8.3e-3 at most; 1.9e-3 at edge_angle 0.2 and 3.9e-4 at 0.1, benchmarks/
     # RESULTS.md), and the neck is 0.1248 R0 against 0.1239: a neck within 3 % of it, not the
     # 0.091-0.129 once quoted in the start's units
-    unit = r.mesh.with_vertices(math.sqrt(4 * math.pi / r.mesh.area) * r.mesh.vertices)
-    distance = np.linalg.norm(ref.project(unit).vertices - unit.vertices, axis=1)
+    distance = ref.distances(r.mesh)
     assert distance.mean() < 4e-3 and distance.max() < 1.5e-2, (distance.mean(), distance.max())
+    unit = r.mesh.with_vertices(math.sqrt(4 * math.pi / r.mesh.area) * r.mesh.vertices)
     assert abs(cup_neck(unit).radius / ref.neck_radius - 1) < 0.03
 
 
@@ -683,8 +683,7 @@ def test_relaxed_energy_and_shape_converge_to_the_surface_of_revolution_at_secon
             r = helfrich.relax(helfrich.ellipsoid(*start, resolution=level), reduced_volume=v, stability=False)
             assert r.converged, r.message
             errors.append(abs(r.e - ref.energy))
-            unit = r.mesh.with_vertices(math.sqrt(4 * math.pi / r.mesh.area) * r.mesh.vertices)
-            distances.append(np.linalg.norm(ref.project(unit).vertices - unit.vertices, axis=1).mean())
+            distances.append(ref.distances(r.mesh).mean())
         ratios = [errors[0] / errors[1], errors[1] / errors[2]]
         assert min(ratios) > 3.0 and ratios[1] > 3.5, (family, errors)  # second order: 4 per halving of h
         assert errors[2] < (2e-4 if family == "prolate" else 5e-3)
