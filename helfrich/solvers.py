@@ -301,12 +301,18 @@ def _pcg(A, b, dinv, rtol, x0, log, maxiter=5000):
         if dnrm2(r) <= rtol * bnorm:
             log.append(it)
             return x
-        np.multiply(dinv, r, out=z)
-        rz_new = ddot(r, z)
-        p *= rz_new / rz
-        p += z
-        rz = rz_new
+        rz = _next_direction(dinv, r, z, p, rz, ddot)
     raise SolverError(f"conjugate gradients did not reach rtol={rtol} in {maxiter} iterations")
+
+
+def _next_direction(dinv, r, z, p, rz: float, dot) -> float:
+    """The Jacobi-preconditioned CG direction update, in place: z = D^-1 r, then
+    p = z + (r.z / rz) p. Returns the new r.z (``dot``: the BLAS dot of the iteration's precision)."""
+    np.multiply(dinv, r, out=z)
+    rz_new = dot(r, z)
+    p *= rz_new / rz
+    p += z
+    return rz_new
 
 
 def _pcg_mixed(A, single, b, rtol, x0, log, maxiter=5000):
@@ -354,9 +360,5 @@ def _pcg_mixed(A, single, b, rtol, x0, log, maxiter=5000):
             r = (r64 / scale).astype(np.float32)
             y[:] = 0.0
             replace_at = RELIABLE_UPDATE * rn64 / scale
-        np.multiply(dinv32, r, out=z)
-        rz_new = sdot(r, z)
-        p *= rz_new / rz
-        p += z
-        rz = rz_new
+        rz = _next_direction(dinv32, r, z, p, rz, sdot)
     raise SolverError(f"conjugate gradients did not reach rtol={rtol} in {maxiter} iterations")
