@@ -163,9 +163,9 @@ def add_edge_terms_by_face(S: Scatter, normals_t, areas, sides, face_edges_t, w_
     (:attr:`helfrich.mesh.Topology.face_edges_t`), ``w_length`` and ``w_dihedral`` (ne,).
 
     Three (3, m) arrays and two (m,) rows are live at a time, every product written in place in
-    the order of the formulas above: with glibc's default allocator each further temporary of
-    this size is a fresh page-faulted mapping or heap extension on every call, which cost as much
-    as the arithmetic (benchmarks/RESULTS.md, the shape gradient's page faults)."""
+    the order of the formulas above: where the heap cannot keep them (:mod:`helfrich.allocator`),
+    further temporaries of this size are page-faulted anew on every call, which cost as much as
+    the arithmetic (benchmarks/RESULTS.md, "fewer temporaries, and glibc's thresholds at import")."""
     e = [sides[:, c] for c in range(3)]  # e_c = x_{c+2} - x_{c+1}, the side opposite corner c: (3, m)
     beta = np.take(w_length, face_edges_t)  # (3, m): the edge opposite each corner; becomes w_l / (2 |E|)
     gamma = np.take(w_dihedral, face_edges_t)  # becomes -w_d |E| / (2 |T|)

@@ -184,7 +184,7 @@ def dihedral_angles_t(normals_t: np.ndarray, topo, edges_t: np.ndarray, lengths:
         c -= np.multiply(nl[b], nr[a], out=tmp)  # (nl x nr)_d
         np.divide(edges_t[d], L, out=tau)
         c *= tau
-        if d == 0:
+        if d == 0:  # the first product starts the sum; the empty buffer takes the next one
             y, c = c, y
         else:
             y += c
