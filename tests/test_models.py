@@ -30,17 +30,21 @@ def sc_and_predicted_bc(start, v, H0, **kw):
 
 @pytest.mark.parametrize("family, v, H0", [("prolate", 0.85, 0.5), ("oblate", 0.8, -0.5)])
 def test_sc_equilibrium_is_a_bc_equilibrium(family, v, H0):
-    """BC relaxed from the SC equilibrium, at its Delta a: already stationary (it stops within a
-    few iterations where it started), with lambda_M = 4 kappa_b H0 and the predicted energy. For
-    the lumped estimator the identity is exact for the discrete energies (sum A_i kappa_i = sum b_i
-    = M), so the energy agrees to the solver's accuracy; lambda_M to 1 % (it is the multiplier of
-    a constraint whose gradient is nearly dependent on dA and dV on near-spherical shapes;
-    measured 0.07 % and 0.3 %)."""
+    """BC relaxed from the SC equilibrium, at its Delta a: already stationary, with lambda_M =
+    4 kappa_b H0 and the predicted energy. For the lumped estimator the identity is exact for
+    the discrete energies (sum A_i kappa_i = sum b_i = M), so the energy agrees to the solver's
+    accuracy, and the BC run's dual gradient norm at the SC equilibrium is the SC run's (measured
+    within 0.9 %): asked for 1.5x that norm, BC stops before its first iteration. (The SC run
+    stops at its redistributions' floor, not at gtol 1e-6: on the 642-vertex oblate 1.6e-5-2.1e-5,
+    by ftol, depending on rounding; a fixed gtol between the two was a coin toss.) lambda_M to
+    1 % (it is the multiplier of a constraint whose gradient is nearly dependent on dA and dV on
+    near-spherical shapes; measured 0.02 %)."""
     sc, e_pred = sc_and_predicted_bc(branch_start(family, v, 3), v, H0, gtol=1e-6)
     assert sc.converged
     da = sc.terms.reduced_area_difference
-    bc = helfrich.relax(sc.mesh, reduced_volume=v, reduced_area_difference=da, gtol=1e-5)
-    assert bc.converged and bc.iterations <= 5, bc.message
+    bc = helfrich.relax(sc.mesh, reduced_volume=v, reduced_area_difference=da, gtol=1.5 * sc.gradient_norm)
+    assert bc.converged and bc.iterations == 0, bc.message
+    assert bc.gradient_norm == pytest.approx(sc.gradient_norm, rel=0.05)
     assert bc.terms.reduced_area_difference == pytest.approx(da, abs=1e-10)
     assert len(bc.multipliers) == 3 and bc.multipliers[2] == pytest.approx(4 * H0, rel=1e-2)
     assert bc.e == pytest.approx(e_pred, rel=1e-6)
