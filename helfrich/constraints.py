@@ -90,9 +90,7 @@ def _constraint_values(mesh, X, n: int, normals=None, areas=None) -> np.ndarray:
     """(|S|, |Omega|) or (|S|, |Omega|, M) at positions X; ``normals``, ``areas`` of its faces if at hand."""
     if areas is None:
         normals, areas = face_normals_and_areas(X, mesh.faces)
-    # the volume from the normals and areas at hand, as energy() takes it: no triple products
-    c = [areas.sum(), enclosed_volume(X, mesh.faces, mesh.topology.corner_vertices, normals_t=np.asarray(normals).T,
-                                      areas=areas)]
+    c = [areas.sum(), enclosed_volume(X, mesh.faces)]
     if n == 3:
         c.append(total_mean_curvature(X, mesh.topology, normals))
     return np.array(c)
