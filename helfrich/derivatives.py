@@ -71,10 +71,25 @@ class Scatter:
         return out
 
 
+BINCOUNT_MIN_FACES = 250_000
+"""From this many faces on, :func:`scatter_corners` sums with ``np.bincount`` instead of sparse
+products. Measured on the 2-core VM (medians of 7, one component of a (3, 3, m) array each):
+at 82k faces the product took 0.62-0.67 ms against 1.05-1.24 for bincount (the vector it
+gathers from stays in cache); at 328k faces 6.4-6.8 against 5.8 ms, and at 1.3M faces 31.5
+against 24.3-24.9 ms (the product's random gathers miss the cache, bincount writes into the
+smaller vertex array). Both add each vertex's corners in ascending order: the same digits."""
+
+
 def scatter_corners(topo, C: np.ndarray) -> np.ndarray:
-    """Sum per-corner vectors C (3, 3, m) at the vertices: (n, 3), one sparse product per
-    component (each sums its row's corners in the same order as one product with 3 columns)."""
+    """Sum per-corner vectors C (3, 3, m) at the vertices: (n, 3), per component one sparse
+    product or, on large meshes, one ``np.bincount`` (:data:`BINCOUNT_MIN_FACES`). Either sums each
+    vertex's corners in the order of their flat index k m + f, as one product with 3 columns would."""
     out = np.empty((topo.n_vertices, 3))
+    if topo.n_faces >= BINCOUNT_MIN_FACES:
+        idx = topo.corner_vertices.reshape(-1)  # (3 m,) corner-major, the columns of corner_scatter
+        for d in range(3):
+            out[:, d] = np.bincount(idx, weights=C[d].reshape(-1), minlength=topo.n_vertices)
+        return out
     for d in range(3):
         out[:, d] = topo.corner_scatter @ C[d].ravel()
     return out

@@ -221,6 +221,27 @@ def test_edge_terms_by_face_equal_the_edge_stencil_form(make):
     assert S._edge is None
 
 
+@pytest.mark.parametrize("method", ["lumped", "regularized"])
+def test_corner_sums_by_bincount_give_the_same_digits(monkeypatch, method):
+    """Large meshes sum per-corner terms with np.bincount instead of sparse products
+    (helfrich.derivatives.BINCOUNT_MIN_FACES); both add each vertex's corners in the same order,
+    so the gradient is bitwise the same. Checked on a small mesh with the switch moved below it,
+    its vertices renumbered at random (no order in the corners to lean on)."""
+    import helfrich.derivatives as derivatives
+
+    m = helfrich.irregular_icosphere(3, seed=4)
+    perm = np.random.default_rng(7).permutation(m.n_vertices)
+    inv = np.empty_like(perm)
+    inv[perm] = np.arange(m.n_vertices)
+    scrambled = helfrich.Mesh(m.vertices[perm], inv[m.faces])
+    for mesh in (m, scrambled):
+        by_product = helfrich.energy_and_gradient(mesh, H0=0.3, method=method).gradient
+        monkeypatch.setattr(derivatives, "BINCOUNT_MIN_FACES", 0)
+        by_bincount = helfrich.energy_and_gradient(mesh.with_vertices(mesh.vertices), H0=0.3, method=method).gradient
+        monkeypatch.setattr(derivatives, "BINCOUNT_MIN_FACES", 250_000)
+        assert np.array_equal(by_product, by_bincount)
+
+
 def test_single_precision_adjoints_give_the_double_precision_gradient(monkeypatch):
     """The regularized gradient's adjoint solves may iterate in single precision (smooth=False);
     the gradient then matches the all-double one to 1e-8 relative (both solves meet rtol 1e-10
