@@ -31,7 +31,7 @@ import numpy as np
 from .geometry import cross, cross_t, dot_t, rows
 
 __all__ = ["Scatter", "face_area_derivatives", "add_face_area_terms", "add_edge_length_terms", "add_dihedral_terms",
-           "add_edge_terms_by_face",
+           "add_edge_terms_by_face", "add_jump_terms_by_face",
            "add_cotangent_terms", "add_volume_terms", "add_cross_terms", "corner_values", "mass_form_weights",
            "stiffness_form_weights", "scatter_corners", "scatter_faces"]
 
@@ -181,9 +181,35 @@ def add_edge_terms_by_face(S: Scatter, normals_t, areas, sides, face_edges_t, w_
     the order of the formulas above: where the heap cannot keep them (:mod:`helfrich.allocator`),
     further temporaries of this size are page-faulted anew on every call, which cost as much as
     the arithmetic (benchmarks/RESULTS.md, "fewer temporaries, and glibc's thresholds at import")."""
+    # (3, m): the edge opposite each corner
+    _edge_terms_by_face(S, normals_t, areas, sides, np.take(w_length, face_edges_t), np.take(w_dihedral, face_edges_t),
+                        times_length=False)
+
+
+def add_jump_terms_by_face(S: Scatter, normals_t, areas, sides, face_edges_t, corner_vertices, sigma, theta) -> None:
+    """:func:`add_edge_terms_by_face` for sigma^T db, b_i = 1/4 sum_E theta_E ``|E|`` over the edges at i:
+    the weights s_E theta_E and s_E ``|E|`` with s_E = (sigma_i + sigma_j) / 4, made per face from
+    sigma at the corners (3, m) and theta at the sides (3, m), and ``|E|`` from the face's own side
+    (the digits of ``lengths``: the same coordinates, squared): two gathers of 3 m values instead
+    of two of ne and two of 3 m, and no (ne,) temporaries. ``sigma`` (n,), ``theta`` (ne,),
+    ``corner_vertices`` (3, m) (:attr:`helfrich.mesh.Topology.corner_vertices`)."""
+    sc = np.take(sigma, corner_vertices)  # (3, m)
+    s = np.empty_like(sc)
+    for c in range(3):  # side c runs between corners c + 1 and c + 2: s_E = (sigma_i + sigma_j) / 4 either way
+        np.add(sc[(c + 1) % 3], sc[(c + 2) % 3], out=s[c])
+    del sc
+    s *= 0.25
+    w_length = np.take(theta, face_edges_t)
+    w_length *= s
+    _edge_terms_by_face(S, normals_t, areas, sides, w_length, s, times_length=True)
+
+
+def _edge_terms_by_face(S: Scatter, normals_t, areas, sides, beta, gamma, times_length: bool) -> None:
+    """The kernel of :func:`add_edge_terms_by_face`, from per-face weights (3, m) that it overwrites:
+    ``beta`` the length weights, ``gamma`` the dihedral ones, or (``times_length``) the dihedral
+    ones divided by ``|E|``."""
     e = [sides[:, c] for c in range(3)]  # e_c = x_{c+2} - x_{c+1}, the side opposite corner c: (3, m)
-    beta = np.take(w_length, face_edges_t)  # (3, m): the edge opposite each corner; becomes w_l / (2 |E|)
-    gamma = np.take(w_dihedral, face_edges_t)  # becomes -w_d |E| / (2 |T|)
+    # beta becomes w_l / (2 |E|), gamma -w_d |E| / (2 |T|)
     t = np.empty_like(gamma)  # |E|^2, then t_c
     row = np.empty_like(areas)
     for c in range(3):
@@ -192,6 +218,8 @@ def add_edge_terms_by_face(S: Scatter, normals_t, areas, sides, face_edges_t, w_
         L2 += np.multiply(e[c][2], e[c][2], out=row)
         L2 += np.multiply(e[c][1], e[c][1], out=row)
         L = np.sqrt(L2, out=row)
+        if times_length:
+            gamma[c] *= L  # w_d = s |E|
         gamma[c] *= L
         np.negative(gamma[c], out=gamma[c])
         beta[c] *= 0.5

@@ -43,7 +43,7 @@ from .derivatives import (
     Scatter,
     add_cotangent_terms,
     add_cross_terms,
-    add_edge_terms_by_face,
+    add_jump_terms_by_face,
     add_face_area_terms,
     corner_values,
     mass_form_weights,
@@ -223,11 +223,8 @@ def _jump_terms(mesh, st: CurvatureState, S: Scatter, D, w_face, sigma) -> np.nd
     sigma^T db = sum_E 1/4 (sigma_i + sigma_j) (theta d|E| + |E| dtheta)."""
     topo = mesh.topology
     add_face_area_terms(S, D, w_face, overwrite=True)
-    E = topo.edges
-    s_edge = 0.25 * (np.take(sigma, E[:, 0]) + np.take(sigma, E[:, 1]))
-    w_length = s_edge * st.theta  # theta d|E| ...
-    s_edge *= st.lengths  # ... + |E| dtheta, in place: one (ne,) temporary fewer
-    add_edge_terms_by_face(S, st.normals_t, st.areas, mesh.sides, topo.face_edges_t, w_length, s_edge)
+    add_jump_terms_by_face(S, st.normals_t, st.areas, mesh.sides, topo.face_edges_t, topo.corner_vertices, sigma,
+                           st.theta)
     return S.result()
 
 

@@ -221,6 +221,29 @@ def test_edge_terms_by_face_equal_the_edge_stencil_form(make):
     assert S._edge is None
 
 
+@pytest.mark.parametrize("make", [lambda: helfrich.irregular_torus(3, 1, 12, seed=2),
+                                  lambda: helfrich.irregular_icosphere(3, seed=4)])
+def test_jump_terms_by_face_equal_the_edge_weights_form_to_the_digit(make):
+    """add_jump_terms_by_face makes the weights s_E theta_E and s_E |E| (s_E = (sigma_i + sigma_j)
+    / 4) per face, |E| from the face's own side; add_edge_terms_by_face takes them per edge. The
+    same products of the same numbers: bitwise equal, for a random sigma."""
+    from helfrich.derivatives import add_edge_terms_by_face, add_jump_terms_by_face
+    from helfrich.geometry import dihedral_angles_t, dot_t, edge_vectors_from_sides, face_normals_and_areas_t
+
+    m = make()
+    t = m.topology
+    normals_t, areas = face_normals_and_areas_t(m.sides)
+    e = edge_vectors_from_sides(m.sides, t)
+    lengths = np.sqrt(dot_t(e, e))
+    theta = dihedral_angles_t(normals_t, t, e, lengths)
+    sigma = np.random.default_rng(5).normal(size=m.n_vertices)
+    s_edge = 0.25 * (sigma[t.edges[:, 0]] + sigma[t.edges[:, 1]])
+    ref, S = Scatter(t), Scatter(t)
+    add_edge_terms_by_face(ref, normals_t, areas, m.sides, t.face_edges_t, s_edge * theta, s_edge * lengths)
+    add_jump_terms_by_face(S, normals_t, areas, m.sides, t.face_edges_t, t.corner_vertices, sigma, theta)
+    assert np.array_equal(S.result(), ref.result())
+
+
 @pytest.mark.parametrize("method", ["lumped", "regularized"])
 def test_corner_sums_by_bincount_give_the_same_digits(monkeypatch, method):
     """Large meshes sum per-corner terms with np.bincount instead of sparse products
