@@ -173,7 +173,7 @@ def dihedral_angles_t(normals_t: np.ndarray, topo, edges_t: np.ndarray, lengths:
 
     The products of :func:`cross_t` and :func:`dot_t`, in their order, one (ne,) row at a time:
     the gathered normals and four rows are live instead of nine (3, ne) arrays (fresh temporaries
-    cost page faults with the default allocator; :mod:`helfrich.allocator`)."""
+    cost page faults wherever the heap cannot keep them; :mod:`helfrich.allocator`)."""
     ef = topo.edge_faces_t
     nl, nr = take_t(normals_t, ef[0]), take_t(normals_t, ef[1])
     L = np.sqrt(dot_t(edges_t, edges_t)) if lengths is None else lengths
@@ -243,7 +243,7 @@ def enclosed_volume(V: np.ndarray, F: np.ndarray, corner_vertices: np.ndarray | 
     if normals_t is None or areas is None:
         return float(signed_volume_per_face(V - c, F, corner_vertices).sum())
     first = np.ascontiguousarray(F[:, 0]) if corner_vertices is None else corner_vertices[0]
-    h = np.take(V[:, 0] - c[0], first)  # the height of x_a over the centroid along nu_T
+    h = np.take(V[:, 0] - c[0], first)  # summed over d: the height of x_a over the centroid along nu_T
     h *= normals_t[0]
     for d in (1, 2):
         x = np.take(V[:, d] - c[d], first)
