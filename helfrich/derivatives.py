@@ -260,14 +260,18 @@ def add_cotangent_terms(S: Scatter, areas, cot, w_corner, sides) -> np.ndarray:
     # d cot_k = [d(u.w) - 2 cot_k dA] / (2A)
     w_area = -2.0 * np.einsum("ij,ij->i", w_corner, cot) * inv_2A
     C = S.corner
+    row = np.empty_like(areas)  # the products one row at a time, in place: no (3, m) temporaries
     for k in range(3):
         a, b = (k + 1) % 3, (k + 2) % 3
         # the sides leaving corner k: u = x_a - x_k = e_b, w = x_b - x_k = -e_a
         u, mw = sides[:, b], sides[:, a]
         s = w_corner[:, k] * inv_2A
-        C[:, a] -= s * mw
-        C[:, b] += s * u
-        C[:, k] -= s * (u - mw)
+        for d in range(3):
+            C[d, a] -= np.multiply(s, mw[d], out=row)
+            C[d, b] += np.multiply(s, u[d], out=row)
+            np.subtract(u[d], mw[d], out=row)
+            row *= s
+            C[d, k] -= row
     return w_area
 
 
