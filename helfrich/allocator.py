@@ -89,8 +89,8 @@ def _is_glibc() -> bool:
 
 
 def _glibc():
-    """The C library through ctypes when it is glibc on Linux, else None."""
-    if not sys.platform.startswith("linux"):
+    """The C library through ctypes when it is glibc on Linux (:func:`_is_glibc`), else None."""
+    if not _is_glibc():
         return None
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
@@ -127,9 +127,14 @@ def adapt_malloc_thresholds() -> bool:
     return True
 
 
+def _disabled() -> bool:
+    """The environment sets ``HELFRICH_KEEP_FREED_MEMORY=0``: leave the allocator alone."""
+    return os.environ.get(ENV_VARIABLE, "1").strip() == "0"
+
+
 def adapt_malloc_thresholds_unless_disabled() -> bool:
     """:func:`adapt_malloc_thresholds` unless ``HELFRICH_KEEP_FREED_MEMORY=0`` (what the import calls)."""
-    if os.environ.get(ENV_VARIABLE, "1").strip() == "0":
+    if _disabled():
         return False
     return adapt_malloc_thresholds()
 
@@ -137,6 +142,6 @@ def adapt_malloc_thresholds_unless_disabled() -> bool:
 def keep_freed_memory_unless_disabled() -> bool:
     """:func:`keep_freed_memory` unless the environment sets ``HELFRICH_KEEP_FREED_MEMORY=0``
     (what the command-line tools call at start-up)."""
-    if os.environ.get(ENV_VARIABLE, "1").strip() == "0":
+    if _disabled():
         return False
     return keep_freed_memory()
