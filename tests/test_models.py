@@ -34,17 +34,20 @@ def test_sc_equilibrium_is_a_bc_equilibrium(family, v, H0):
     4 kappa_b H0 and the predicted energy. For the lumped estimator the identity is exact for
     the discrete energies (sum A_i kappa_i = sum b_i = M), so the energy agrees to the solver's
     accuracy, and the BC run's dual gradient norm at the SC equilibrium is the SC run's (measured
-    within 0.9 %): asked for 1.5x that norm, BC stops before its first iteration. (The SC run
-    stops at its redistributions' floor, not at gtol 1e-6: on the 642-vertex oblate 1.6e-5-2.1e-5,
-    by ftol, depending on rounding; a fixed gtol between the two was a coin toss.) lambda_M to
-    1 % (it is the multiplier of a constraint whose gradient is nearly dependent on dA and dV on
-    near-spherical shapes; measured 0.02 %)."""
+    within 0.9 %): asked for 1.5x that norm, BC stops before its first iteration; asked for
+    gtol 1e-5, within a few. (The SC run stops at its redistributions' floor, not at gtol 1e-6:
+    on the 642-vertex oblate at 1.6e-5, by ftol, and at 2.1e-5 with a rounding-level change of
+    the retraction, which then took BC 10 iterations to 1e-5: that check follows the rounding.)
+    lambda_M to 1 % (it is the multiplier of a constraint whose gradient is nearly dependent on
+    dA and dV on near-spherical shapes; measured 0.02 %)."""
     sc, e_pred = sc_and_predicted_bc(branch_start(family, v, 3), v, H0, gtol=1e-6)
     assert sc.converged
     da = sc.terms.reduced_area_difference
-    bc = helfrich.relax(sc.mesh, reduced_volume=v, reduced_area_difference=da, gtol=1.5 * sc.gradient_norm)
-    assert bc.converged and bc.iterations == 0, bc.message
-    assert bc.gradient_norm == pytest.approx(sc.gradient_norm, rel=0.05)
+    at_sc = helfrich.relax(sc.mesh, reduced_volume=v, reduced_area_difference=da, gtol=1.5 * sc.gradient_norm)
+    assert at_sc.converged and at_sc.iterations == 0, at_sc.message
+    assert at_sc.gradient_norm == pytest.approx(sc.gradient_norm, rel=0.05)
+    bc = helfrich.relax(sc.mesh, reduced_volume=v, reduced_area_difference=da, gtol=1e-5)
+    assert bc.converged and bc.iterations <= 5, bc.message
     assert bc.terms.reduced_area_difference == pytest.approx(da, abs=1e-10)
     assert len(bc.multipliers) == 3 and bc.multipliers[2] == pytest.approx(4 * H0, rel=1e-2)
     assert bc.e == pytest.approx(e_pred, rel=1e-6)
