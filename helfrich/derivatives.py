@@ -33,7 +33,7 @@ from .geometry import cross, cross_t, dot_t, rows
 __all__ = ["Scatter", "face_area_derivatives", "add_face_area_terms", "add_edge_length_terms", "add_dihedral_terms",
            "add_edge_terms_by_face", "add_jump_terms_by_face",
            "add_cotangent_terms", "add_volume_terms", "add_cross_terms", "corner_values", "mass_form_weights",
-           "stiffness_form_weights", "scatter_corners", "scatter_faces"]
+           "stiffness_form_weights", "scatter_corners", "scatter_faces", "face_blocks", "FACE_BLOCK"]
 
 
 class Scatter:
@@ -103,6 +103,21 @@ def scatter_faces(topo, P: np.ndarray) -> np.ndarray:
     return out
 
 
+FACE_BLOCK = 32_768
+"""Faces per block of the per-face kernels that make several temporaries (the edge and jump terms):
+each block's rows (256 KiB) stay in cache, and the temporaries, a block's size, are reused from
+the heap instead of being page-faulted anew on large meshes. Every face's arithmetic is the same
+as in one pass, so are the digits. Measured on the 2-core VM, the jump terms alone: at 328k faces
+15.6-16.2 ms against 18.7-19.6 in one pass, at 1.3M faces 62-71 ms against 100 ms (and 300-440 ms
+in the passes that page-faulted their temporaries); blocks of 4096 faces were slower (21-23 and
+82-94 ms), their Python overhead showing."""
+
+
+def face_blocks(m: int):
+    """Slices of at most :data:`FACE_BLOCK` consecutive faces covering range(m)."""
+    return [slice(f, min(f + FACE_BLOCK, m)) for f in range(0, m, FACE_BLOCK)]
+
+
 # --- derivative kernels: each adds sum_entity w * d(quantity)/dX to a Scatter -----------------
 
 
@@ -110,9 +125,10 @@ def face_area_derivatives(normals_t: np.ndarray, sides: np.ndarray) -> np.ndarra
     """``d|T|/dx_a`` for every corner a of every face, (3, 3, m): ``[:, a, T] = 1/2 nu_T x
     (x_c - x_b)``, from the unit normals (3, m) and :attr:`helfrich.Mesh.sides` (3, 3, m)."""
     D = np.empty(sides.shape)
-    half_n = 0.5 * normals_t
-    for a in range(3):
-        D[:, a] = cross_t(half_n, sides[:, a])  # x_c - x_b is the side opposite a
+    for f in face_blocks(normals_t.shape[1]):  # temporaries of a block's size (FACE_BLOCK)
+        half_n = 0.5 * normals_t[:, f]
+        for a in range(3):
+            cross_t(half_n, sides[:, a, f], out=D[:, a, f])  # x_c - x_b is the side opposite a
     return D
 
 
@@ -177,13 +193,16 @@ def add_edge_terms_by_face(S: Scatter, normals_t, areas, sides, face_edges_t, w_
     ``normals_t`` (3, m), ``sides`` (3, 3, m), ``face_edges_t`` (3, m)
     (:attr:`helfrich.mesh.Topology.face_edges_t`), ``w_length`` and ``w_dihedral`` (ne,).
 
-    Three (3, m) arrays and two (m,) rows are live at a time, every product written in place in
-    the order of the formulas above: where the heap cannot keep them (:mod:`helfrich.allocator`),
-    further temporaries of this size are page-faulted anew on every call, which cost as much as
-    the arithmetic (benchmarks/RESULTS.md, "fewer temporaries, and glibc's thresholds at import")."""
-    # (3, m): the edge opposite each corner
-    _edge_terms_by_face(S, normals_t, areas, sides, np.take(w_length, face_edges_t), np.take(w_dihedral, face_edges_t),
-                        times_length=False)
+    The faces go in blocks (:data:`FACE_BLOCK`), each with three (3, b) arrays and two (b,) rows
+    live, every product written in place in the order of the formulas above. Temporaries the size
+    of the mesh were page-faulted anew on every call wherever the heap could not keep them
+    (:mod:`helfrich.allocator`), which cost as much as the arithmetic (benchmarks/RESULTS.md,
+    "fewer temporaries, and glibc's thresholds at import")."""
+    C = S.corner
+    for f in face_blocks(areas.size):
+        fe = face_edges_t[:, f]  # (3, b): the edge opposite each corner
+        _edge_terms_by_face(C[:, :, f], normals_t[:, f], areas[f], sides[:, :, f], np.take(w_length, fe),
+                            np.take(w_dihedral, fe), times_length=False)
 
 
 def add_jump_terms_by_face(S: Scatter, normals_t, areas, sides, face_edges_t, corner_vertices, sigma, theta) -> None:
@@ -193,21 +212,23 @@ def add_jump_terms_by_face(S: Scatter, normals_t, areas, sides, face_edges_t, co
     (the digits of ``lengths``: the same coordinates, squared): two gathers of 3 m values instead
     of two of ne and two of 3 m, and no (ne,) temporaries. ``sigma`` (n,), ``theta`` (ne,),
     ``corner_vertices`` (3, m) (:attr:`helfrich.mesh.Topology.corner_vertices`)."""
-    sc = np.take(sigma, corner_vertices)  # (3, m)
-    s = np.empty_like(sc)
-    for c in range(3):  # side c runs between corners c + 1 and c + 2: s_E = (sigma_i + sigma_j) / 4 either way
-        np.add(sc[(c + 1) % 3], sc[(c + 2) % 3], out=s[c])
-    del sc
-    s *= 0.25
-    w_length = np.take(theta, face_edges_t)
-    w_length *= s
-    _edge_terms_by_face(S, normals_t, areas, sides, w_length, s, times_length=True)
+    C = S.corner
+    for f in face_blocks(areas.size):
+        sc = np.take(sigma, corner_vertices[:, f])  # (3, b)
+        s = np.empty_like(sc)
+        for c in range(3):  # side c runs between corners c + 1 and c + 2: s_E = (sigma_i + sigma_j) / 4 either way
+            np.add(sc[(c + 1) % 3], sc[(c + 2) % 3], out=s[c])
+        del sc
+        s *= 0.25
+        w_length = np.take(theta, face_edges_t[:, f])
+        w_length *= s
+        _edge_terms_by_face(C[:, :, f], normals_t[:, f], areas[f], sides[:, :, f], w_length, s, times_length=True)
 
 
-def _edge_terms_by_face(S: Scatter, normals_t, areas, sides, beta, gamma, times_length: bool) -> None:
-    """The kernel of :func:`add_edge_terms_by_face`, from per-face weights (3, m) that it overwrites:
-    ``beta`` the length weights, ``gamma`` the dihedral ones, or (``times_length``) the dihedral
-    ones divided by ``|E|``."""
+def _edge_terms_by_face(C, normals_t, areas, sides, beta, gamma, times_length: bool) -> None:
+    """The kernel of :func:`add_edge_terms_by_face` on b faces, adding into their corners C (3, 3, b),
+    from per-face weights (3, b) that it overwrites: ``beta`` the length weights, ``gamma`` the
+    dihedral ones, or (``times_length``) the dihedral ones divided by ``|E|``."""
     e = [sides[:, c] for c in range(3)]  # e_c = x_{c+2} - x_{c+1}, the side opposite corner c: (3, m)
     # beta becomes w_l / (2 |E|), gamma -w_d |E| / (2 |T|)
     t = np.empty_like(gamma)  # |E|^2, then t_c
@@ -235,7 +256,6 @@ def _edge_terms_by_face(S: Scatter, normals_t, areas, sides, beta, gamma, times_
         np.negative(row, out=row)
         np.divide(row, t[c], out=t[c])
     del inv_2A
-    C = S.corner
     g = np.empty_like(areas)
     for r in range(3):
         a, b = (r - 1) % 3, (r + 1) % 3  # r is p of the side opposite a, q of the side opposite b

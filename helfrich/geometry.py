@@ -51,11 +51,13 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def cross_t(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of component-major vectors: a, b (3, ...) -> (3, ...). Each component is a
-    contiguous row, so the products run on whole rows (2-3x faster than the (N, 3) form's
-    strided columns); the same arithmetic as :func:`cross`, element by element."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+def cross_t(a: np.ndarray, b: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Cross product of component-major vectors: a, b (3, ...) -> (3, ...), into ``out`` if given
+    (not overlapping a or b). Each component is a contiguous row, so the products run on whole
+    rows (2-3x faster than the (N, 3) form's strided columns); the same arithmetic as
+    :func:`cross`, element by element."""
+    if out is None:
+        out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     np.subtract(a[1] * b[2], a[2] * b[1], out=out[0])
     np.subtract(a[2] * b[0], a[0] * b[2], out=out[1])
     np.subtract(a[0] * b[1], a[1] * b[0], out=out[2])

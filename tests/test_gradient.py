@@ -265,6 +265,26 @@ def test_corner_sums_by_bincount_give_the_same_digits(monkeypatch, method):
         assert np.array_equal(by_product, by_bincount)
 
 
+@pytest.mark.parametrize("method", ["lumped", "regularized", "consistent"])
+def test_face_blocks_give_the_same_digits(monkeypatch, method):
+    """The edge and jump kernels run over blocks of faces (helfrich.derivatives.FACE_BLOCK); each
+    face's arithmetic is that of one pass, so the gradient and dM/dX are bitwise the same. Checked
+    with blocks of 777 faces (uneven, so the last block is short) on a 9600-face torus, against one
+    block."""
+    import helfrich.derivatives as derivatives
+
+    mesh = helfrich.irregular_torus(3, 1, 40, seed=2)
+    assert mesh.n_faces > 5 * 777
+    kw = dict(H0=0.3, method=method, mean_curvature_gradient=True)
+    monkeypatch.setattr(derivatives, "FACE_BLOCK", 10**9)
+    one = helfrich.energy_and_gradient(mesh, **kw)
+    monkeypatch.setattr(derivatives, "FACE_BLOCK", 777)
+    assert len(derivatives.face_blocks(mesh.n_faces)) > 5
+    blocks = helfrich.energy_and_gradient(mesh.with_vertices(mesh.vertices), **kw)
+    assert np.array_equal(one.gradient, blocks.gradient)
+    assert np.array_equal(one.mean_curvature_gradient, blocks.mean_curvature_gradient)
+
+
 def test_single_precision_adjoints_give_the_double_precision_gradient(monkeypatch):
     """The regularized gradient's adjoint solves may iterate in single precision (smooth=False);
     the gradient then matches the all-double one to 1e-8 relative (both solves meet rtol 1e-10
