@@ -94,28 +94,29 @@ class Reordering:
     map : (nnz,) int32 (int64 above 2^31 entries)
         ``A_new.data = A.data[map]`` for any matrix ``A`` with the pattern.
     indptr, indices
-        The renumbered pattern (ascending columns).
+        The renumbered pattern: row k holds old row ``perm[k]``'s entries in their order there,
+        columns renumbered (so not ascending: CSR products do not need them sorted).
     """
 
     def __init__(self, indptr: np.ndarray, indices: np.ndarray, perm: np.ndarray):
-        from .mesh import stable_argsort
-
         n = indptr.size - 1
         self.n = n
         self.perm = np.asarray(perm, dtype=np.int64)
         inv = np.empty(n, dtype=np.int64)
         inv[self.perm] = np.arange(n)
-        rows = np.take(inv, np.repeat(np.arange(n), np.diff(indptr)))
+        # new row k is old row perm[k], moved whole: its entries keep their order within the row
+        # (a matrix-vector product does not need ascending columns; sorting them cost 0.08-0.15 s
+        # at 4.6M entries, more than building the rest)
+        lengths = np.take(np.diff(indptr), self.perm)
         self.indptr = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(np.bincount(rows, minlength=n), out=self.indptr[1:])
-        cols = np.take(inv, indices).astype(np.int32)
-        # the key (new row, new column) in place of rows, sorted in place: few 8-byte temporaries
-        rows *= np.int64(n)
-        rows += cols
-        order, _ = stable_argsort(rows, n * n - 1, overwrite=True)
-        del rows, _
-        self.indices = np.take(cols, order)
-        self.map = order.astype(np.int32) if indices.size < 2**31 else order
+        np.cumsum(lengths, out=self.indptr[1:])
+        offset = np.take(indptr[:-1], self.perm)
+        offset -= self.indptr[:-1]
+        src = np.repeat(offset, lengths)  # old position of each new entry
+        del offset, lengths
+        src += np.arange(indices.size, dtype=np.int64)
+        self.indices = np.take(inv, np.take(indices, src)).astype(np.int32)
+        self.map = src.astype(np.int32) if indices.size < 2**31 else src
         self._source = (indptr, indices)
 
     @classmethod

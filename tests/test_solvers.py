@@ -110,8 +110,9 @@ def scrambled_sphere(level=3, seed=0):
 
 
 def test_reordering_is_the_symmetric_permutation():
-    """The renumbered matrix is P A P^T entry by entry (against SciPy's fancy indexing), with
-    ascending columns; vectors go forward and back unchanged; another pattern is refused."""
+    """The renumbered matrix is P A P^T entry by entry (against SciPy's fancy indexing); each row
+    keeps its source row's order (its columns renumbered, not sorted); vectors go forward and back
+    unchanged; another pattern is refused."""
     from helfrich.solvers import Reordering
 
     m = scrambled_sphere()
@@ -124,8 +125,15 @@ def test_reordering_is_the_symmetric_permutation():
     ref = A[R.perm][:, R.perm].tocsr()
     ref.sort_indices()
     np.testing.assert_array_equal(Ap.indptr, ref.indptr)
-    np.testing.assert_array_equal(Ap.indices, ref.indices)
-    np.testing.assert_array_equal(Ap.data, ref.data)
+    Ap_sorted = Ap.copy()
+    Ap_sorted.sort_indices()
+    np.testing.assert_array_equal(Ap_sorted.indices, ref.indices)
+    np.testing.assert_array_equal(Ap_sorted.data, ref.data)
+    inv = np.argsort(R.perm)
+    for k in (0, 1, m.n_vertices // 2, m.n_vertices - 1):  # row k is old row perm[k], in its order
+        old = slice(A.indptr[R.perm[k]], A.indptr[R.perm[k] + 1])
+        np.testing.assert_array_equal(Ap.indices[Ap.indptr[k]:Ap.indptr[k + 1]], inv[A.indices[old]])
+        np.testing.assert_array_equal(Ap.data[Ap.indptr[k]:Ap.indptr[k + 1]], A.data[old])
     x = np.random.default_rng(1).normal(size=m.n_vertices)
     np.testing.assert_array_equal(R.backward(R.forward(x)), x)
     # the bandwidth of the renumbered pattern is far below the scrambled one's
