@@ -206,14 +206,15 @@ class Topology:
     @cached_property
     def cg_reordering(self):
         """The :class:`helfrich.solvers.Reordering` of the P1 pattern that the conjugate-gradient
-        solves of meshes above :data:`helfrich.solvers.REORDER_MIN_UNKNOWNS` vertices run on
-        (reverse Cuthill-McKee; computed once per connectivity), or None below."""
+        solves of meshes above :data:`helfrich.solvers.REORDER_MIN_UNKNOWNS` vertices run on, or
+        None: below that size, or where the mesh's own numbering is local enough
+        (:meth:`helfrich.solvers.Reordering.for_cg`; computed once per connectivity)."""
         from .solvers import REORDER_MIN_UNKNOWNS, Reordering  # solvers imports this module
 
         if self.n_vertices < REORDER_MIN_UNKNOWNS:
             return None
         p = self.pattern
-        return Reordering.reverse_cuthill_mckee(p.indptr, p.indices)
+        return Reordering.for_cg(p.indptr, p.indices, self.faces)
 
     @cached_property
     def edge_corners(self) -> np.ndarray:

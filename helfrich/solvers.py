@@ -17,8 +17,9 @@ from threadpoolctl import ThreadpoolController
 
 from .errors import SolverError
 
-__all__ = ["SPDSolver", "Reordering", "DIRECT_MAX_UNKNOWNS", "REUSED_DIRECT_MAX_UNKNOWNS", "REORDER_MIN_UNKNOWNS",
-           "SINGLE_PRECISION_MIN_RTOL", "stiffness_solver_method"]
+__all__ = ["SPDSolver", "Reordering", "numbering_locality", "first_appearance", "LOCAL_LINES_PER_ENTRY",
+           "DIRECT_MAX_UNKNOWNS", "REUSED_DIRECT_MAX_UNKNOWNS", "REORDER_MIN_UNKNOWNS", "SINGLE_PRECISION_MIN_RTOL",
+           "stiffness_solver_method"]
 
 SINGLE_PRECISION_MIN_RTOL = 1e-9
 """CG solves to a tolerance this loose or looser (the analysis solves of
@@ -36,11 +37,45 @@ RELIABLE_UPDATE = 0.01
 solve at 1e-8; 0.1 and 0.001 measured the same iterations)."""
 
 REORDER_MIN_UNKNOWNS = 100_000
-"""Smallest system whose CG solves run on a reverse Cuthill-McKee renumbering of the unknowns.
-Jacobi-CG is bound by the matrix-vector products' scattered reads of x once the vectors no
-longer fit in cache: at 655k unknowns one regularized-lifting solve took 6.5 s on a randomly
-renumbered mesh, 2.2-2.7 s in the icosphere's own numbering and 1.7 s after RCM (0.41 s to
-compute, once per connectivity; benchmarks/RESULTS.md)."""
+"""Smallest system whose CG solves may run on a renumbering of the unknowns
+(:meth:`Reordering.for_cg`). Jacobi-CG is bound by the matrix-vector products' scattered reads
+of x once the vectors no longer fit in cache: at 655k unknowns one regularized-lifting solve
+took 6.5 s on a randomly renumbered mesh, 2.2-2.7 s in the icosphere's own numbering and 1.7 s
+after RCM (0.41 s to compute, once per connectivity; benchmarks/RESULTS.md)."""
+
+LOCAL_LINES_PER_ENTRY = 0.1
+"""Largest :func:`numbering_locality` that CG solves run on as it is. Measured on the 2-core VM
+at 655k unknowns, both regularized-lifting solves in single precision to 1e-8 against the same
+after RCM: the generated meshes' own numbering (0.069) 0.80-0.84 s against 0.73-0.87 s, the same;
+2 % of the vertices swapped at random (0.091) 0.89-1.00 against 0.79-0.86; 5 % (0.122) 0.95-1.03
+against 0.73-0.87; 20 % (0.279) 1.30-1.35 against 0.94-0.97; all of them (0.749) 1.54-1.66
+against 0.82-0.85. RCM with its renumbered matrix costs about 0.3 s, once per connectivity."""
+
+
+def numbering_locality(indptr: np.ndarray, indices: np.ndarray, perm: np.ndarray | None = None) -> float:
+    """How scattered a product by a matrix with this CSR pattern reads x: the distinct 64-byte
+    lines of a single-precision x (16 entries each) that 2048 consecutive rows read, per entry,
+    pooled over 32 such blocks spread evenly over the rows (deterministic, a few ms at 655k
+    rows). For the P1 pattern at 655k vertices: 0.018 after RCM, 0.069 in a generated icosphere's
+    own numbering, 0.75 in a random one.
+    ``perm``: judge the numbering in which unknown ``perm[k]`` becomes k instead (new-to-old)."""
+    n = indptr.size - 1
+    block = min(2048, n)
+    samples = 32
+    rows = (np.linspace(0, n - block, samples).astype(np.int64)[:, None] + np.arange(block)).ravel()
+    if perm is not None:
+        inv = np.empty(n, dtype=np.int64)
+        inv[perm] = np.arange(n)
+        rows = np.take(perm, rows)
+    lengths = np.diff(indptr)[rows]
+    src = np.repeat(indptr[rows] - np.cumsum(lengths) + lengths, lengths) + np.arange(lengths.sum())
+    cols = np.take(indices, src).astype(np.int64)
+    if perm is not None:
+        cols = np.take(inv, cols)
+    key = np.repeat(np.repeat(np.arange(samples, dtype=np.int64), block), lengths) << 40
+    key |= cols >> 4
+    key.sort()
+    return float((np.count_nonzero(np.diff(key)) + 1) / key.size)
 
 DIRECT_MAX_UNKNOWNS = 250_000
 """Largest stiffness-dominated system factored directly for a few solves (the fairing of a
@@ -76,6 +111,18 @@ def stiffness_solver_method(n: int, reused: bool = False) -> str:
     which Jacobi-CG needs thousands of iterations (3695 for one H1-metric solve at 655k
     vertices) and smoothed-aggregation AMG a few tens (benchmarks/RESULTS.md)."""
     return "direct" if n <= (REUSED_DIRECT_MAX_UNKNOWNS if reused else DIRECT_MAX_UNKNOWNS) else "amg"
+
+
+def first_appearance(faces: np.ndarray, n: int) -> np.ndarray:
+    """The vertices (n,) in the order in which the rows of ``faces`` (m, 3) first name them
+    (new-to-old; every vertex must occur)."""
+    from .mesh import stable_argsort
+
+    corner, vertex = stable_argsort(faces.reshape(-1).astype(np.int64), n - 1, overwrite=True)
+    first = corner[np.flatnonzero(np.r_[True, vertex[1:] != vertex[:-1]])]  # per vertex, ascending
+    if first.size != n:
+        raise ValueError(f"the faces name {first.size} of the {n} vertices")
+    return np.argsort(first)
 
 
 class Reordering:
@@ -118,6 +165,21 @@ class Reordering:
         self.indices = np.take(inv, np.take(indices, src)).astype(np.int32)
         self.map = src.astype(np.int32) if indices.size < 2**31 else src
         self._source = (indptr, indices)
+
+    @classmethod
+    def for_cg(cls, indptr: np.ndarray, indices: np.ndarray, faces: np.ndarray) -> Reordering | None:
+        """The numbering the CG solves of a P1 pattern run on: None (the mesh's own) if its
+        :func:`numbering_locality` is at most :data:`LOCAL_LINES_PER_ENTRY`; else the vertices in
+        the order in which ``faces`` (m, 3) first name them, if that one is local (a mesh whose
+        vertices were numbered at random, as by hashing, with its faces in order); else reverse
+        Cuthill-McKee. The first costs a few ms, the second 0.07 s, RCM 0.1-0.2 s at 655k
+        vertices; each renumbering costs 0.08 s more to set up."""
+        if numbering_locality(indptr, indices) <= LOCAL_LINES_PER_ENTRY:
+            return None
+        perm = first_appearance(faces, indptr.size - 1)
+        if numbering_locality(indptr, indices, perm) <= LOCAL_LINES_PER_ENTRY:
+            return cls(indptr, indices, perm)
+        return cls.reverse_cuthill_mckee(indptr, indices)
 
     @classmethod
     def reverse_cuthill_mckee(cls, indptr: np.ndarray, indices: np.ndarray) -> Reordering:

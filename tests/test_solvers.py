@@ -154,6 +154,7 @@ def test_reordered_cg_gives_the_same_solutions(monkeypatch):
     assert m.topology.cg_reordering is None  # 642 vertices: below REORDER_MIN_UNKNOWNS
     plain = helfrich.curvature_state(m, "regularized")
     monkeypatch.setattr(solvers, "REORDER_MIN_UNKNOWNS", 0)
+    monkeypatch.setattr(solvers, "LOCAL_LINES_PER_ENTRY", -1.0)  # 642 vertices are all in cache: no numbering is
     m2 = helfrich.Mesh(m.vertices, m.faces)
     assert m2.topology.cg_reordering is not None
     for method in ("regularized", "consistent"):
@@ -236,3 +237,72 @@ def test_a_solve_that_need_not_be_smooth_may_iterate_in_single_precision():
     np.testing.assert_allclose(y, x, rtol=0, atol=1e-8 * np.abs(x).max())
     Y = s.solve(np.column_stack([b, -b]), smooth=False)
     np.testing.assert_allclose(Y[:, 1], -Y[:, 0], rtol=0, atol=1e-8 * np.abs(x).max())
+
+
+def test_numbering_locality_counts_the_cache_lines_that_blocks_of_rows_read():
+    """Against a direct count (Python sets of column // 16 per block of 2048 rows, 32 blocks spread
+    evenly): a banded pattern reads about 1/16 of a line per entry more than its own rows, a
+    random renumbering of it ten times more, and ``perm`` judges the renumbered
+    pattern without building it."""
+    from helfrich.solvers import numbering_locality
+
+    n = 100_000
+    A = sp.diags([np.ones(n - 3), np.ones(n), np.ones(n - 3)], [-3, 0, 3], format="csr")
+    A.sort_indices()
+    rng = np.random.default_rng(0)
+    perm = rng.permutation(n)
+    B = A[perm][:, perm].tocsr()
+
+    def direct(M):
+        starts = np.linspace(0, n - 2048, 32).astype(np.int64)
+        lines = sum(len({c // 16 for r in range(s, s + 2048) for c in M.indices[M.indptr[r]:M.indptr[r + 1]]})
+                    for s in starts)
+        entries = sum(M.indptr[s + 2048] - M.indptr[s] for s in starts)
+        return lines / entries
+
+    banded = numbering_locality(A.indptr, A.indices)
+    assert banded == pytest.approx(direct(A), rel=1e-12)
+    assert 1 / 48 < banded < 1 / 40  # 2054 columns in 129 lines per 6144 entries
+    scattered = numbering_locality(B.indptr, B.indices)
+    assert scattered == pytest.approx(direct(B), rel=1e-12) and scattered > 10 * banded
+    inv = np.argsort(perm)  # B renumbered by inv is A again: judged as A
+    assert numbering_locality(B.indptr, B.indices, inv) == pytest.approx(banded, rel=1e-12)
+
+
+def test_first_appearance_and_its_errors():
+    from helfrich.solvers import first_appearance
+
+    F = np.array([[2, 0, 4], [4, 0, 1], [3, 1, 4]])
+    np.testing.assert_array_equal(first_appearance(F, 5), [2, 0, 4, 1, 3])
+    with pytest.raises(ValueError, match="4 of the 6 vertices"):
+        first_appearance(np.array([[0, 1, 2], [2, 1, 5]]), 6)
+
+
+def test_cg_numbering_is_the_own_the_faces_or_rcm():
+    """Above REORDER_MIN_UNKNOWNS: a generated icosphere's own numbering is local, so its solves
+    run on it (no renumbering to set up); with its vertices renumbered at random but its faces in
+    order, the order in which the faces name the vertices is local again and is taken; with the
+    faces shuffled as well, reverse Cuthill-McKee (scipy's permutation), whose numbering is local."""
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    from helfrich.solvers import LOCAL_LINES_PER_ENTRY, REORDER_MIN_UNKNOWNS, numbering_locality
+
+    m = helfrich.icosphere(7)
+    assert m.n_vertices >= REORDER_MIN_UNKNOWNS
+    assert m.topology.cg_reordering is None
+    rng = np.random.default_rng(3)
+    perm = rng.permutation(m.n_vertices)
+    inv = np.argsort(perm)
+    F = inv[m.faces]
+    scrambled = helfrich.Mesh(m.vertices[perm], F)
+    p = scrambled.topology.pattern
+    assert numbering_locality(p.indptr, p.indices) > 0.5
+    R = scrambled.topology.cg_reordering
+    np.testing.assert_array_equal(R.perm, helfrich.solvers.first_appearance(F, m.n_vertices))
+    assert numbering_locality(R.indptr, R.indices) <= LOCAL_LINES_PER_ENTRY
+    shuffled = helfrich.Mesh(m.vertices[perm], F[rng.permutation(F.shape[0])])
+    R = shuffled.topology.cg_reordering
+    p = shuffled.topology.pattern
+    graph = sp.csr_matrix((np.ones(p.indices.size), p.indices, p.indptr), shape=(m.n_vertices,) * 2)
+    np.testing.assert_array_equal(R.perm, reverse_cuthill_mckee(graph, symmetric_mode=True))
+    assert numbering_locality(R.indptr, R.indices) <= LOCAL_LINES_PER_ENTRY
