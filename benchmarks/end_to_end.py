@@ -8,8 +8,10 @@ Rows: structured and irregular icospheres (level 8: 1.3M faces), and the irregul
 vertices renumbered at random ("scrambled": what a mesh from another tool often looks like, with
 no locality in its numbering; ``--kinds`` picks rows). Columns: Mesh construction
 alone; end to end for the regularized (default) and lumped estimators; libigl's cotangent H and
-its energy (cotmatrix + Voronoi massmatrix, no validation of the mesh); ratios to libigl; the
-peak Python heap of the regularized job (tracemalloc). Medians of --repeat; BLAS one thread.
+its energy (cotmatrix + Voronoi massmatrix, no validation of the mesh); ratios to libigl (of the
+medians, and the range of the ratios within a round); the peak Python heap of the regularized job
+(tracemalloc). Medians of --repeat rounds, each of which runs every job once, interleaved; BLAS
+one thread.
 Writes end_to_end.json.
 """
 
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 from pathlib import Path
 
 import numpy as np
@@ -55,13 +58,23 @@ def main(argv=None):
                 if kind == "scrambled":
                     perm = np.random.default_rng(0).permutation(V.shape[0])
                     V, F = V[perm], np.argsort(perm)[F]
-                row = {"mesh": kind, "faces": int(F.shape[0]),
-                       "mesh_s": median_time(lambda: helfrich.Mesh(V, F), args.repeat)}
-                for method in ("regularized", "lumped"):
-                    row[method] = median_time(user_job(V, F, method), args.repeat)
-                row["peak_MiB"] = peak_mib(user_job(V, F, "regularized"))
+                jobs = {"mesh_s": lambda: helfrich.Mesh(V, F), "regularized": user_job(V, F, "regularized"),
+                        "lumped": user_job(V, F, "lumped")}
                 if igl_here:
-                    row["igl"] = median_time(igl_cotan_job(V, F), args.repeat)
+                    jobs["igl"] = igl_cotan_job(V, F)
+                # interleaved rounds, each job once per round: the machine's slow and fast phases
+                # (tens of seconds, +-30 %) then meet every job alike
+                times = {name: [] for name in jobs}
+                for _ in range(args.repeat):
+                    for name, job in jobs.items():
+                        times[name].append(median_time(job, 1))
+                row = {"mesh": kind, "faces": int(F.shape[0]), **{k: statistics.median(v) for k, v in times.items()}}
+                if igl_here:
+                    for method in ("regularized", "lumped"):
+                        ratios = [a / b for a, b in zip(times[method], times["igl"])]
+                        row[f"{method}_over_igl_rounds"] = [min(ratios), max(ratios)]
+                row["rounds"] = times
+                row["peak_MiB"] = peak_mib(user_job(V, F, "regularized"))
                 rows.append(row)
                 print(row, flush=True)
     out = Path(args.out)
@@ -69,13 +82,16 @@ def main(argv=None):
     (out / "end_to_end.json").write_text(json.dumps({"meta": machine(keep_freed_memory=kept, repeat=args.repeat), "rows": rows}, indent=1))
     print()
     print("| mesh | faces | Mesh() s | regularized end to end s | lumped end to end s | peak MiB |"
-          + (" libigl s | regularized / libigl | lumped / libigl |" if igl_here else ""))
-    print("|---|---|---|---|---|---|" + ("---|---|---|" if igl_here else ""))
+          + (" libigl s | regularized / libigl | per round | lumped / libigl | per round |" if igl_here else ""))
+    print("|---|---|---|---|---|---|" + ("---|---|---|---|---|" if igl_here else ""))
     for r in rows:
         line = (f"| {r['mesh']} | {r['faces']} | {r['mesh_s']:.2f} | {r['regularized']:.2f} | {r['lumped']:.2f} | "
                 f"{r['peak_MiB']:.0f} |")
         if igl_here:
-            line += f" {r['igl']:.2f} | {r['regularized'] / r['igl']:.1f} | {r['lumped'] / r['igl']:.1f} |"
+            lo, hi = r["regularized_over_igl_rounds"]
+            lo2, hi2 = r["lumped_over_igl_rounds"]
+            line += (f" {r['igl']:.2f} | {r['regularized'] / r['igl']:.1f} | {lo:.1f}-{hi:.1f} |"
+                     f" {r['lumped'] / r['igl']:.1f} | {lo2:.1f}-{hi2:.1f} |")
         print(line)
 
 
