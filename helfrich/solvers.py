@@ -122,7 +122,13 @@ def first_appearance(faces: np.ndarray, n: int) -> np.ndarray:
     first = corner[np.flatnonzero(np.r_[True, vertex[1:] != vertex[:-1]])]  # per vertex, ascending
     if first.size != n:
         raise ValueError(f"the faces name {first.size} of the {n} vertices")
-    return np.argsort(first)
+    # the vertices by ascending first corner: first corners are distinct, so mark them instead of
+    # sorting them
+    marked = np.zeros(vertex.size, dtype=bool)
+    marked[first] = True
+    at = np.empty(vertex.size, dtype=np.int64)
+    at[first] = np.arange(n)
+    return at[marked]
 
 
 class Reordering:
