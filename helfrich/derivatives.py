@@ -275,12 +275,20 @@ def _edge_terms_by_face(C, normals_t, areas, sides, beta, gamma, times_length: b
 def add_cotangent_terms(S: Scatter, areas, cot, w_corner, sides) -> np.ndarray:
     """Add sum_{T,k} w_Tk dcot_Tk/dX except its ``d|T|`` part, which is returned as face
     weights (m,) for :func:`add_face_area_terms`; ``w_corner`` and ``cot`` (m, 3), ``sides``
-    (3, 3, m)."""
+    (3, 3, m). In blocks of faces (:data:`FACE_BLOCK`)."""
+    C = S.corner
+    w_area = np.empty_like(areas)
+    for f in face_blocks(areas.size):
+        w_area[f] = _cotangent_terms(C[:, :, f], areas[f], cot[f], w_corner[f], sides[:, :, f])
+    return w_area
+
+
+def _cotangent_terms(C, areas, cot, w_corner, sides) -> np.ndarray:
+    """:func:`add_cotangent_terms` on b faces, adding into their corners C (3, 3, b)."""
     inv_2A = 1.0 / (2.0 * areas)
     # d cot_k = [d(u.w) - 2 cot_k dA] / (2A)
     w_area = -2.0 * np.einsum("ij,ij->i", w_corner, cot) * inv_2A
-    C = S.corner
-    row = np.empty_like(areas)  # the products one row at a time, in place: no (3, m) temporaries
+    row = np.empty_like(areas)  # the products one row at a time, in place: no (3, b) temporaries
     for k in range(3):
         a, b = (k + 1) % 3, (k + 2) % 3
         # the sides leaving corner k: u = x_a - x_k = e_b, w = x_b - x_k = -e_a
@@ -315,7 +323,15 @@ def corner_values(topo, u: np.ndarray) -> np.ndarray:
 
 def mass_form_weights(pairs) -> np.ndarray:
     """Face weights w_T with sum_pairs c u^T dM v = sum_T w_T ``d|T|``; pairs of (c, u, v) with
-    u, v the fields' :func:`corner_values` (3, m)."""
+    u, v the fields' :func:`corner_values` (3, m). In blocks of faces (:data:`FACE_BLOCK`)."""
+    m = pairs[0][1].shape[1]
+    w = np.empty(m)
+    for f in face_blocks(m):
+        w[f] = _mass_form_block([(c, u[:, f], v[:, f]) for c, u, v in pairs])
+    return w
+
+
+def _mass_form_block(pairs) -> np.ndarray:
     w = None
     for c, u, v in pairs:
         dot = u[0] * v[0]
@@ -335,14 +351,17 @@ def mass_form_weights(pairs) -> np.ndarray:
 def stiffness_form_weights(pairs, m: int) -> np.ndarray:
     """Corner weights (m, 3) with sum_pairs c u^T dK v = sum_{T,k} w_Tk dcot_Tk.
 
-    u, v: :func:`corner_values` (3, m) or (3, m, d) (then the form is summed over components)."""
+    u, v: :func:`corner_values` (3, m) or (3, m, d) (then the form is summed over components).
+    In blocks of faces (:data:`FACE_BLOCK`)."""
     w = np.zeros((3, m))
-    for c, u, v in pairs:
-        for k in range(3):
-            a, b = (k + 1) % 3, (k + 2) % 3
-            du, dv = u[a] - u[b], v[a] - v[b]
-            prod = du * dv if du.ndim == 1 else np.einsum("ij,ij->i", du, dv)
-            w[k] += 0.5 * c * prod
+    for f in face_blocks(m):
+        wf = w[:, f]
+        for c, u, v in pairs:
+            for k in range(3):
+                a, b = (k + 1) % 3, (k + 2) % 3
+                du, dv = u[a][f] - u[b][f], v[a][f] - v[b][f]
+                prod = du * dv if du.ndim == 1 else np.einsum("ij,ij->i", du, dv)
+                wf[k] += 0.5 * c * prod
     return np.ascontiguousarray(w.T)  # (m, 3) C-ordered: einsum over it sums in the usual order
 
 

@@ -265,9 +265,9 @@ def test_corner_sums_by_bincount_give_the_same_digits(monkeypatch, method):
         assert np.array_equal(by_product, by_bincount)
 
 
-@pytest.mark.parametrize("method", ["lumped", "regularized", "consistent"])
+@pytest.mark.parametrize("method", ["lumped", "regularized", "consistent", "cotan"])
 def test_face_blocks_give_the_same_digits(monkeypatch, method):
-    """The edge and jump kernels run over blocks of faces (helfrich.derivatives.FACE_BLOCK); each
+    """The per-face kernels run over blocks of faces (helfrich.derivatives.FACE_BLOCK); each
     face's arithmetic is that of one pass, so the gradient and dM/dX are bitwise the same. Checked
     with blocks of 777 faces (uneven, so the last block is short) on a 9600-face torus, against one
     block."""
