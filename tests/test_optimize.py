@@ -216,8 +216,11 @@ def test_refinement_levels_take_newton_steps_to_the_same_equilibrium():
     assert second["optimizer"] == "newton" and second["status"] == "converged" and second["iterations"] <= 5
     coarse = helfrich.relax(start, reduced_volume=0.8, stability=False, gtol=1e-6)
     assert coarse.e == first["e"]  # the same first level, run alone
-    lbfgs = helfrich.relax(loop_subdivide(coarse.mesh), stability=False, gtol=1e-6, volume=coarse.mesh.volume,
-                           area=coarse.mesh.area)
+    # the targets the levels solve for, resolved once on the start (the coarse result's own area
+    # and volume differ from them at rounding level, enough to move e by 1e-11 on some machines)
+    targets = helfrich.RelaxOptions(reduced_volume=0.8).targets(start)
+    lbfgs = helfrich.relax(loop_subdivide(coarse.mesh), stability=False, gtol=1e-6, volume=targets.volume,
+                           area=targets.area)
     assert lbfgs.converged and lbfgs.iterations > 5 * second["iterations"]
     assert r.e == pytest.approx(lbfgs.e, rel=1e-4)
     # asked for, the levels keep the optimizer
