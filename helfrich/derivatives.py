@@ -104,7 +104,8 @@ def scatter_faces(topo, P: np.ndarray) -> np.ndarray:
 
 
 FACE_BLOCK = 32_768
-"""Faces per block of the per-face kernels that make several temporaries (the edge and jump terms):
+"""Faces per block of the per-face kernels that make several temporaries (edge, jump, face-area,
+cotangent, mass- and stiffness-form terms):
 each block's rows (256 KiB) stay in cache, and the temporaries, a block's size, are reused from
 the heap instead of being page-faulted anew on large meshes. Every face's arithmetic is the same
 as in one pass, so are the digits. Measured on the 2-core VM, the jump terms alone: at 328k faces
