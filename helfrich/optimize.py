@@ -82,6 +82,10 @@ STALL_ANGLE_DEG = 5.0
 CYCLES = 2
 CYCLE_FTOL = 1e-6
 CYCLE_GTOL = 10.0
+# a run out of iterations whose energy fell across this many redistributions, each time by more than
+# CYCLE_FTOL and less than DRIFT_MAX_FALL (relative), was drifting slowly rather than still descending
+DRIFT_PERIODS = 4
+DRIFT_MAX_FALL = 1e-3
 CREASE_DEG = 40.0  # a stalled run on an input with sharper dihedral angles is restarted once ...
 FAIRED_DEG = 30.0  # ... from a smooth stand-in (fairing, for non-star-shaped inputs, stops below this)
 # an adaptive run remeshes when more than this fraction of its edges left the band the size
@@ -576,20 +580,10 @@ class Relaxation:
         falls 0.08 % as its smallest angle goes to 0); each redistribution undoes that, so the
         gradient norm settles at 2-5 gtol while the shape no longer changes. The energies at the
         same phase of each period show that."""
-        ends = []
-        for rec in reversed(self.history):
-            if not rec.get("at_target"):
-                break
-            if "remesh" in rec:  # an adaptive remesh: the energy before it belongs to the old mesh
-                break
-            if rec["energy_before_redistribution"] is not None:
-                ends.append(rec["energy_before_redistribution"])
-                if len(ends) == CYCLES + 1:
-                    break
-        if len(ends) < CYCLES + 1:
+        ends = energies_before_redistributions(self.history, CYCLES + 1)
+        if ends.size < CYCLES + 1:
             return math.inf
-        ends = np.array(ends)
-        return float(np.max(np.abs(np.diff(ends))) / max(abs(ends[0]), 1e-300))
+        return float(np.max(np.abs(np.diff(ends))) / max(abs(ends[-1]), 1e-300))
 
     def direction(self, cg: ConstrainedGradient):
         """Descent direction p (n, 3) and its slope <gc, p> < 0."""
@@ -1063,7 +1057,8 @@ class Relaxation:
             polished_from=self.polished_from,
             # an interrupted run is not at an equilibrium: the estimators' disagreement says nothing there
             warnings=self.notes + _result_warnings(terms.e, e_check if status != "interrupted" else math.nan, q,
-                                                   crossings, adaptive=o.adaptive), options=o)
+                                                   crossings, adaptive=o.adaptive)
+            + [w for w in [drift_warning(self.history, status, o.adaptive)] if w], options=o)
 
 
 def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, checkpoint=None, resume=None,
@@ -1285,6 +1280,46 @@ def unresolved_edge(quality: dict) -> bool:
 def cross_check_method(method: str) -> str:
     """The estimator whose e cross-checks a run that minimized ``method`` (``RelaxResult.e_check``)."""
     return "regularized" if method != "regularized" else "lumped"
+
+
+def energies_before_redistributions(history: list, k: int) -> np.ndarray:
+    """The energies just before the last (up to) ``k`` redistributions, oldest first, counted back
+    from the end of ``history`` while the run stays at the targets on one connectivity (an
+    adaptive remesh or a point off the targets ends the count)."""
+    ends = []
+    for rec in reversed(history):
+        if not rec.get("at_target"):
+            break
+        if "remesh" in rec:  # an adaptive remesh: the energy before it belongs to the old mesh
+            break
+        if rec["energy_before_redistribution"] is not None:
+            ends.append(rec["energy_before_redistribution"])
+            if len(ends) == k:
+                break
+    return np.array(ends[::-1], dtype=float)
+
+
+def drift_warning(history: list, status: str, adaptive: bool) -> str | None:
+    """The warning for a run that ran out of iterations while its energy was still falling slowly
+    across redistributions on one mesh: the energy before each of the last DRIFT_PERIODS + 1 lower
+    than the one before by more than CYCLE_FTOL and less than DRIFT_MAX_FALL (relative). On a
+    coarse mesh that can be the mesh lowering its discrete energy by degrading (docs/relax.md
+    item 6) rather than the shape converging. None otherwise."""
+    if status != "max_iterations":
+        return None
+    ends = energies_before_redistributions(history, DRIFT_PERIODS + 1)
+    if ends.size < DRIFT_PERIODS + 1:
+        return None
+    falls = -np.diff(ends) / np.abs(ends[1:])
+    if not (np.all(falls > CYCLE_FTOL) and np.all(falls < DRIFT_MAX_FALL)):
+        return None
+    remedy = ("a finer size field (a smaller edge_angle or h_max) converges where a coarse one drifts"
+              if adaptive else "more iterations (max_iter), or a finer mesh")
+    return (f"the energy was still falling slowly when the iterations ran out: by {falls.min():.1e} to "
+            f"{falls.max():.1e} (relative) per redistribution period over the last {DRIFT_PERIODS} on this mesh, at "
+            f"a dual gradient norm of {history[-1]['gradient_norm']:.1e}; on a coarse mesh that can be the mesh "
+            "lowering its discrete energy by degrading its triangles rather than the shape converging (the "
+            f"relaxation docs, item 6): {remedy}")
 
 
 def _result_warnings(e, e_check, q, n_crossing: int = 0, adaptive: bool = False) -> list:

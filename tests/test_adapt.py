@@ -205,6 +205,8 @@ def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_erro
     because descent between redistributions lowers the discrete energy partly by degrading the
     triangles and each redistribution undoes that."""
     r = adaptive_prolate
+    if r.status == "max_iterations":  # the coarse run's drift (its fixture) is reported as such
+        assert any("still falling slowly" in w and "smaller edge_angle" in w for w in r.warnings), r.warnings
     other, _ = adapt(r.mesh, SizeField(edge_angle=0.25, h_min=0.01, h_max=0.3))
     assert other.n_vertices != r.mesh.n_vertices
     again = helfrich.relax(other, reduced_volume=0.85, max_iter=600, stability=False)

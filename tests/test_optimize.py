@@ -393,6 +393,42 @@ def test_change_across_redistributions():
     assert change([rec(10.0), rec(10.0), rec(None, at_target=False), rec(10.0), rec(10.0)]) == math.inf
 
 
+def test_drift_warning():
+    """A run out of iterations whose energy before each of the last DRIFT_PERIODS + 1
+    redistributions on one mesh fell by more than CYCLE_FTOL and less than DRIFT_MAX_FALL is
+    told so, with the remedy for its kind of mesh; a run that converged, one whose energy rose
+    once, fell fast (still descending) or too little, or has too few periods on its last mesh is
+    not."""
+    from helfrich.optimize import CYCLE_FTOL, DRIFT_MAX_FALL, DRIFT_PERIODS, drift_warning
+
+    def history(ends, remesh_at=None):
+        out = []
+        for i, e in enumerate(ends):
+            out.append({"energy_before_redistribution": None, "at_target": True, "gradient_norm": 2e-3})
+            rec = {"energy_before_redistribution": e, "at_target": True, "gradient_norm": 2e-3}
+            if i == remesh_at:
+                rec["remesh"] = {}
+            out.append(rec)
+        out.append({"energy_before_redistribution": None, "at_target": True, "gradient_norm": 2e-3})
+        return out
+
+    assert DRIFT_PERIODS == 4 and CYCLE_FTOL < 1e-5 < DRIFT_MAX_FALL
+    falling = [32.0 * (1 - 1e-5 * k) for k in range(6)]  # 1e-5 relative per period
+    w = drift_warning(history(falling), "max_iterations", adaptive=True)
+    assert w is not None and "1.0e-05" in w and "smaller edge_angle" in w and "2.0e-03" in w
+    assert "max_iter" in drift_warning(history(falling), "max_iterations", adaptive=False)
+    assert drift_warning(history(falling), "converged", adaptive=True) is None
+    rose = falling[:3] + [falling[2] * (1 + 1e-6)] + falling[4:]
+    assert drift_warning(history(rose), "max_iterations", adaptive=True) is None
+    fast = [32.0 * (1 - 2e-3 * k) for k in range(6)]
+    assert drift_warning(history(fast), "max_iterations", adaptive=True) is None
+    flat = [32.0 * (1 - 1e-7 * k) for k in range(6)]
+    assert drift_warning(history(flat), "max_iterations", adaptive=True) is None
+    # an adaptive remesh two periods from the end: only the periods on the last mesh count
+    assert drift_warning(history(falling, remesh_at=3), "max_iterations", adaptive=True) is None
+    assert drift_warning(history(falling[:DRIFT_PERIODS]), "max_iterations", adaptive=True) is None
+
+
 def test_non_finite_stops_with_status_and_last_good_mesh(monkeypatch):
     import helfrich.optimize as O
 
