@@ -1057,8 +1057,8 @@ class Relaxation:
             polished_from=self.polished_from,
             # an interrupted run is not at an equilibrium: the estimators' disagreement says nothing there
             warnings=self.notes + _result_warnings(terms.e, e_check if status != "interrupted" else math.nan, q,
-                                                   crossings, adaptive=o.adaptive)
-            + [w for w in [drift_warning(self.history, status, o.adaptive)] if w], options=o)
+                                                   crossings, adaptive=o.adaptive, history=self.history,
+                                                   status=status), options=o)
 
 
 def relax(mesh, options: RelaxOptions | dict | None = None, *, callback=None, checkpoint=None, resume=None,
@@ -1322,11 +1322,14 @@ def drift_warning(history: list, status: str, adaptive: bool) -> str | None:
             f"relaxation docs, item 6): {remedy}")
 
 
-def _result_warnings(e, e_check, q, n_crossing: int = 0, adaptive: bool = False) -> list:
+def _result_warnings(e, e_check, q, n_crossing: int = 0, adaptive: bool = False, history: list | None = None,
+                     status: str | None = None) -> list:
     """Honest flags: estimators that disagree point at a mesh that cannot resolve the shape
     (creases left from a sharp-edged start, necks narrower than a few triangles); crossing
     faces mean the membrane passes through itself (the local fold checks cannot see that); one
-    edge far sharper than the rest is a crease or cone on which the estimators can agree."""
+    edge far sharper than the rest is a crease or cone on which the estimators can agree; with
+    the run's ``history`` and ``status``, an energy still drifting down when the iterations ran
+    out (:func:`drift_warning`)."""
     out = []
     if n_crossing:
         out.append(f"the surface intersects itself ({n_crossing} pairs of crossing faces, see "
@@ -1344,6 +1347,9 @@ def _result_warnings(e, e_check, q, n_crossing: int = 0, adaptive: bool = False)
                    "may be a mesh artefact; "
                    + ("refine the size field (a smaller edge_angle, h_max or h_min)" if adaptive
                       else "refine the start, or relax with adaptive=True (--adaptive)"))
+    drift = drift_warning(history, status, adaptive) if history is not None else None
+    if drift:
+        out.append(drift)
     return out
 
 
