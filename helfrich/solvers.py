@@ -52,6 +52,20 @@ against 0.73-0.87; 20 % (0.279) 1.30-1.35 against 0.94-0.97; all of them (0.749)
 against 0.82-0.85. RCM with its renumbered matrix costs about 0.3 s, once per connectivity."""
 
 
+def _row_entries(indptr: np.ndarray, rows: np.ndarray, dtype=np.int64) -> tuple[np.ndarray, np.ndarray]:
+    """The CSR positions of the entries of ``rows`` (k,), row after row, each row's in its order:
+    (indptr (k + 1,) int64 of the rows taken together, positions (nnz_k,) of ``dtype``)."""
+    lengths = np.take(np.diff(indptr), rows)
+    new_indptr = np.zeros(rows.size + 1, dtype=np.int64)
+    np.cumsum(lengths, out=new_indptr[1:])
+    offset = np.take(indptr[:-1], rows)
+    offset -= new_indptr[:-1]
+    src = np.repeat(offset.astype(dtype), lengths)  # each entry's row start, shifted ...
+    del offset, lengths
+    src += np.arange(src.size, dtype=dtype)  # ... by its place among the taken entries
+    return new_indptr, src
+
+
 def numbering_locality(indptr: np.ndarray, indices: np.ndarray, perm: np.ndarray | None = None) -> float:
     """How scattered a product by a matrix with this CSR pattern reads x: the distinct 64-byte
     lines of a single-precision x (16 entries each) that 2048 consecutive rows read, per entry,
@@ -67,15 +81,15 @@ def numbering_locality(indptr: np.ndarray, indices: np.ndarray, perm: np.ndarray
         inv = np.empty(n, dtype=np.int64)
         inv[perm] = np.arange(n)
         rows = np.take(perm, rows)
-    lengths = np.diff(indptr)[rows]
-    src = np.repeat(indptr[rows] - np.cumsum(lengths) + lengths, lengths) + np.arange(lengths.sum())
+    row_ptr, src = _row_entries(indptr, rows)
     cols = np.take(indices, src).astype(np.int64)
     if perm is not None:
         cols = np.take(inv, cols)
-    key = np.repeat(np.repeat(np.arange(samples, dtype=np.int64), block), lengths) << 40
+    key = np.repeat(np.arange(samples, dtype=np.int64), np.diff(row_ptr[::block])) << 40
     key |= cols >> 4
     key.sort()
     return float((np.count_nonzero(np.diff(key)) + 1) / key.size)
+
 
 DIRECT_MAX_UNKNOWNS = 250_000
 """Largest stiffness-dominated system factored directly for a few solves (the fairing of a
@@ -162,14 +176,7 @@ class Reordering:
         # new row k is old row perm[k], moved whole: its entries keep their order within the row
         # (a matrix-vector product does not need ascending columns; sorting them cost 0.08-0.15 s
         # at 4.6M entries, more than building the rest)
-        lengths = np.take(np.diff(indptr), self.perm)
-        self.indptr = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(lengths, out=self.indptr[1:])
-        offset = np.take(indptr[:-1], self.perm)
-        offset -= self.indptr[:-1]
-        src = np.repeat(offset.astype(idx), lengths)  # old position of each new entry
-        del offset, lengths
-        src += np.arange(indices.size, dtype=idx)
+        self.indptr, src = _row_entries(indptr, self.perm, idx)  # src: old position of each new entry
         cols = np.take(indices, src)
         self.indices = np.take(inv, cols, out=cols) if cols.dtype == idx else np.take(inv, cols).astype(np.int32)
         self.map = src
