@@ -5,13 +5,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.sparse as sp
 
 from .assembly import mass_matrix, stiffness_matrix
 from .geometry import corner_angles, dihedral_angles, edge_lengths, face_normals_and_areas, sum_at_vertices, vertex_areas, vertex_normals
 from .mesh import Mesh
 from .solvers import SPDSolver, stiffness_solver_method
 
-__all__ = ["quality", "redistribute_tangentially", "fair", "onto_moment_ellipsoid", "max_dihedral_deg", "loop_subdivide",
+__all__ = ["quality", "redistribute_tangentially", "redistribute_implicitly", "fair", "onto_moment_ellipsoid", "max_dihedral_deg", "loop_subdivide",
            "delaunay_flips"]
 
 
@@ -59,6 +60,88 @@ def redistribute_tangentially(mesh, sweeps: int = 3, rate: float = 0.5, size=Non
         nv = vertex_normals(V, F)
         u -= np.einsum("ij,ij->i", u, nv)[:, None] * nv
         V += rate * u
+    return mesh.with_vertices(V)
+
+
+def _tangent_bases(normals: np.ndarray) -> np.ndarray:
+    """Orthonormal bases (n, 3, 2) of the planes normal to unit ``normals`` (n, 3)."""
+    helper = np.zeros_like(normals)
+    helper[np.arange(normals.shape[0]), np.where(np.abs(normals[:, 0]) < 0.9, 0, 1)] = 1.0
+    t1 = np.cross(normals, helper)
+    t1 /= np.linalg.norm(t1, axis=1)[:, None]
+    return np.stack([t1, np.cross(normals, t1)], axis=2)
+
+
+def redistribute_implicitly(mesh, tau: float, size=None, steps: int = 2, max_move: float | None = None):
+    """Backward-Euler steps of the smoothing flow whose explicit steps are
+    :func:`redistribute_tangentially`'s sweeps, within the tangent planes.
+
+    The sweeps move vertex i by ``rate`` (t_i - x_i), t_i the centroid of its faces' centroids
+    weighted by w_f (area, or area / h_f^2 with ``size``). That is a Jacobi-scaled gradient step
+    on E(x) = sum_f (w_f / 3) sum over the face's edges |x_a - x_b|^2, whose gradient at i is
+    2 W_i (x_i - t_i) with W_i the sum of w_f around i. Sweeps damp short-wavelength
+    irregularities at once but a smooth one (a slow slide of the vertices along the surface)
+    only by about ``rate`` times its small Laplacian eigenvalue per sweep, so a descent that
+    keeps pushing the vertices that way outruns them. One implicit step with time step ``tau``
+    (in units of a sweep at rate 1) solves, for tangential moves a_i in bases T_i::
+
+        (diag(W) / tau + T^T (L ⊗ I) T) a = -T^T (L ⊗ I) x,
+
+    L the weighted graph Laplacian of E (weights frozen at the step's start), and damps every
+    mode by 1 / (1 + tau mu) instead of (1 - rate mu)^sweeps. Rigid slides of a surface of
+    revolution about its axis (mu = 0) are not forced. ``steps`` repeats it with fresh weights
+    and tangent planes. Jacobi-preconditioned CG: the matrix's condition is about 1 + 1.5 tau.
+
+    Parameters
+    ----------
+    mesh : Mesh
+    tau : float
+        Time step, > 0 (sweeps at rate 1; three sweeps at 0.5 are about 1.5 for short waves).
+    size : (n,) array_like, optional
+        Target edge lengths, as in :func:`redistribute_tangentially`.
+    steps : int
+        Implicit steps.
+
+    Returns
+    -------
+    Mesh
+        Same connectivity, vertices moved within their tangent planes.
+    """
+    V = mesh.vertices.copy()
+    F = mesh.faces
+    n = V.shape[0]
+    topo = mesh.topology
+    a, b = topo.edges[:, 0], topo.edges[:, 1]
+    left, right = topo.edge_faces[:, 0], topo.edge_faces[:, 1]
+    inv_h2 = None if size is None else 1.0 / np.asarray(size, dtype=float)[F].mean(axis=1) ** 2
+    rows2 = np.stack([2 * a, 2 * a, 2 * a + 1, 2 * a + 1], axis=1)  # (ne, 4): the 2x2 block at (a, b)
+    cols2 = np.stack([2 * b, 2 * b + 1, 2 * b, 2 * b + 1], axis=1)
+    diag2 = np.arange(2 * n)
+    if max_move is not None:
+        reach = np.asarray(size, dtype=float) if size is not None else np.full(n, math.sqrt(mesh.area / mesh.n_faces))
+    for _ in range(steps):
+        _, w = face_normals_and_areas(V, F)
+        if inv_h2 is not None:
+            w = w * inv_h2
+        omega = (w[left] + w[right]) / 3.0  # (ne,) spring constants of E
+        T = _tangent_bases(vertex_normals(V, F))  # (n, 3, 2)
+        G = np.einsum("eki,ekj->eij", T[a], T[b]).reshape(-1, 4)  # T_a^T T_b, (ne, 4) row-major
+        Lw = np.bincount(a, omega, n) + np.bincount(b, omega, n)  # L's diagonal
+        W = sum_at_vertices(F, w, n)
+        A = sp.csr_matrix((np.concatenate([(-omega[:, None] * G).ravel(), (-omega[:, None] * G).ravel(),
+                                           np.repeat(Lw + W / tau, 2)]),
+                           (np.concatenate([rows2.ravel(), cols2.ravel(), diag2]),
+                            np.concatenate([cols2.ravel(), rows2.ravel(), diag2]))), shape=(2 * n, 2 * n))
+        LV = Lw[:, None] * V
+        for d in range(3):
+            LV[:, d] -= np.bincount(a, omega * V[b, d], n) + np.bincount(b, omega * V[a, d], n)
+        rhs = -np.einsum("nki,nk->ni", T, LV).ravel()
+        move = np.einsum("nki,ni->nk", T, SPDSolver(A, "cg", rtol=1e-8).solve(rhs).reshape(n, 2))
+        if max_move is not None:
+            length = np.linalg.norm(move, axis=1)
+            cap = max_move * reach
+            move *= np.minimum(1.0, cap / np.maximum(length, 1e-300))[:, None]
+        V += move
     return mesh.with_vertices(V)
 
 
