@@ -59,6 +59,7 @@ from .remesh import (
     max_dihedral_deg,
     onto_moment_ellipsoid,
     quality,
+    redistribute_implicitly,
     redistribute_tangentially,
 )
 from .solvers import SPDSolver, stiffness_solver_method
@@ -102,6 +103,20 @@ FIXED_NECK_EDGES = 0.5
 FIXED_NECK_EVERY = 5  # iterations between neck checks on a fixed mesh
 QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribution on demand)
 REDISTRIBUTION_RATES = (0.5, 0.25, 0.1, 0.0)  # tried in turn until one turns no face away (0: flips only)
+# Drift control: once an adaptive run's energy before each redistribution has fallen slowly over
+# DRIFT_CONTROL_PERIODS periods on one mesh (slow_falls), its redistributions first take one implicit
+# step of the sweeps' smoothing flow (remesh.redistribute_implicitly) of this time step per unit
+# rate, each vertex moved by at most IMPLICIT_MAX_MOVE of its target edge length, so that the
+# vertices cannot slide away from the size field's distribution faster than the sweeps bring them
+# back. Rotated starts of the coarse v = 0.85 prolate converged 34 of 36 times against 30
+# (docs/relax.md item 6; benchmarks/rotated_starts.py). Not from the start: on the graded mesh of
+# the c0 = 3 dumbbell the implicit step moves most vertices by a quarter of their size at every
+# redistribution and deepens its cycle (e 19 % below the surface of revolution against 12 %), and
+# the adaptive discocyte at v = 0.6 took 659 iterations instead of 152, ending further below its
+# surface of revolution.
+DRIFT_CONTROL_PERIODS = 3
+IMPLICIT_TAU_PER_RATE = 60.0
+IMPLICIT_MAX_MOVE = 0.25
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
 CHECKPOINT_KEYS = ("vertices", "faces", "A_t", "V_t", "iteration", "history", "targets", "options", "input_sha256")
@@ -176,6 +191,10 @@ class RelaxResult:
     """When an adaptive run went back to its lowest state at the targets after converging above
     it, and descended from there with the scheduled redistributions off (docs/relax.md item 3),
     that state's iteration; None otherwise."""
+    drift_control_from: int | None = None
+    """The iteration from which an adaptive run's redistributions took an implicit smoothing step
+    first, because the energy before each of them kept falling slowly (docs/relax.md item 6);
+    None when they did not."""
     neck: dict | None = None
     """Of a ``budded`` run: ``radius``, ``centre``, ``axis``, ``compartments`` (area, volume and
     reduced volume of each side; 1 for a sphere), ``limit_e`` (two spheres with the same area and volume, e = sum of (1 - H0 R)^2)
@@ -368,6 +387,8 @@ class Relaxation:
         self.best: _Best | None = None  # the lowest state at the targets on the current connectivity
         self.returned_iteration: int | None = None
         self.polished_from: int | None = None  # the lowest state's iteration, once the run went back to it
+        self.polish_abandoned: tuple[int, int] | None = None  # (polished_from, iteration) once polishing degraded the mesh
+        self.drift_control_from: int | None = None  # the iteration from which redistributions take an implicit step
         self._crossings = None  # (mesh, crossing face pairs) of the last mesh counted
         self.metric, self.metric_it = None, self.it0
         # the sparse factor costs ~n^1.5 against ~n for an iteration: refactor less often on large
@@ -640,6 +661,13 @@ class Relaxation:
         smallest = np.degrees(corner_angles(X.vertices, X.faces).min())  # one angle check for both tests
         if not (scheduled or smallest < (5.0 if closing else 10.0)):  # a collapsing triangle forces one
             return None
+        if self.polished_from is not None:
+            # polishing runs without the scheduled redistributions, and here its descent has
+            # degraded a triangle: it is drifting, not settling (measured on an adaptive v = 0.85
+            # prolate at edge_angle 0.2: 1100 iterations of quality remeshings, ending
+            # max_iterations 1.2e-4 below the other starts' e). Back to the schedule, and not again
+            self.polish_abandoned = (self.polished_from, it)
+            self.polished_from = None
         size = None
         if self.size_field is not None:
             targets = target_edge_lengths(X, self.size_field)
@@ -647,6 +675,10 @@ class Relaxation:
             if poor or (not closing and it >= self.next_adapt and out_of_band(X, targets[0]) > ADAPT_FRACTION):
                 return self.adapt(it, targets, reason="quality" if poor else "size")
             size = targets[0]  # the mesh fits its size field: only redistribute, keeping the grading
+            if self.drift_control_from is None and slow_falls(self.history, DRIFT_CONTROL_PERIODS) is not None:
+                self.drift_control_from = it
+                logger.info("iteration %d: the energy before each redistribution keeps falling slowly; "
+                            "redistributions take an implicit smoothing step from now on", it)
         # gentler moves when the full one turns a face away from the surface: around a neck a few
         # edges wide, three sweeps at rate 0.5 rotate faces by more than 60 degrees (measured on a
         # 642-vertex stomatocyte: every full redistribution refused from iteration 245 on while its
@@ -670,6 +702,8 @@ class Relaxation:
     def _redistributed(self, X, size, rate: float, it: int):
         """The mesh X redistributed at ``rate`` (0: not moved) and, where allowed, Delaunay-flipped,
         with its number of flips; (None, 0) when that changes nothing."""
+        if rate > 0 and size is not None and self.drift_control_from is not None:
+            X = redistribute_implicitly(X, IMPLICIT_TAU_PER_RATE * rate, size=size, max_move=IMPLICIT_MAX_MOVE)
         Xr = redistribute_tangentially(X, size=size, rate=rate) if rate > 0 else X
         nflips = 0
         # flips change the lumped energy by up to ~1e-2 (connectivity dependence) and break
@@ -926,8 +960,9 @@ class Relaxation:
     def polish_from_best(self) -> bool:
         """Once per adaptive run: go back to the lowest state at the targets on this connectivity
         when it is below the converged one, and descend from there without scheduled
-        redistributions (triangles below 10 degrees still force one, and below 15 degrees a
-        remesh), so that the run ends no higher than it. Measured on an adaptive prolate at
+        redistributions, so that the run ends no higher than it. A triangle below 10 degrees still
+        forces a redistribution (below 15 a remesh), and that ends the polish: the descent is then
+        degrading the mesh, and the schedule comes back (:meth:`abandoned_note`). Measured on an adaptive prolate at
         v = 0.85 (1522 vertices): the run had converged 2.4e-5 above its lowest state, which lay
         just before a redistribution (dual norm 1.4e-2); from there it converged 145 iterations
         later, 1.6e-6 below that state, smallest angle 32 degrees. Not on fixed meshes: there the
@@ -935,7 +970,7 @@ class Relaxation:
         mesh further (a 642-vertex discocyte at v = 0.6 went on to e = 1.928, 1.5 % below
         Seifert's, at 13 degrees; docs/relax.md item 6)."""
         b = self.best
-        if (self.size_field is None or self.polished_from is not None or b is None
+        if (self.size_field is None or self.polished_from is not None or self.polish_abandoned is not None or b is None
                 or b.mesh.topology is not self.mesh.topology
                 or not self.at_target() or not b.W < self.objective(self.current)):
             return False
@@ -943,6 +978,19 @@ class Relaxation:
         self._forget()
         self.polished_from = b.iteration
         return True
+
+    def redistribution_notes(self) -> str:
+        """The message's account of drift control and of a polish that degraded the mesh, or ""."""
+        out = ""
+        if self.drift_control_from is not None:
+            out += (f"; from iteration {self.drift_control_from} the energy before each redistribution kept falling "
+                    "slowly (the vertices sliding along the surface), so each redistribution took an implicit "
+                    "smoothing step first")
+        if self.polish_abandoned is not None:
+            start, stop = self.polish_abandoned
+            out += (f"; polishing from the lowest state at the targets (iteration {start}) degraded a triangle and "
+                    f"was abandoned at iteration {stop}")
+        return out
 
     # --- driving ---------------------------------------------------------------------------------
 
@@ -963,6 +1011,7 @@ class Relaxation:
                 return None
             if self.polished_from is not None:
                 restored += f"; polished from the lowest state at the targets, iteration {self.polished_from}"
+            restored += self.redistribution_notes()
             done = self.second_order(it, stop[1] + restored)
             if done is None:  # stepped off a saddle: the run goes on, its end decides what is returned
                 self.returned_iteration = None
@@ -1020,6 +1069,7 @@ class Relaxation:
                 message += self.cycle_note() + self.restore_best()
                 if self.polished_from is not None:
                     message += f"; polishing from the lowest state at the targets, iteration {self.polished_from}"
+                message += self.redistribution_notes()
             self.save_checkpoint(it)
             result = self.result(status, message)
         if late and result.status != "interrupted":
@@ -1055,6 +1105,7 @@ class Relaxation:
             stability=self.stability, escapes=list(self.escapes), neck=self.neck,
             returned_iteration=self.returned_iteration,
             polished_from=self.polished_from,
+            drift_control_from=self.drift_control_from,
             # an interrupted run is not at an equilibrium: the estimators' disagreement says nothing there
             warnings=self.notes + _result_warnings(terms.e, e_check if status != "interrupted" else math.nan, q,
                                                    crossings, adaptive=o.adaptive, history=self.history,
@@ -1299,19 +1350,25 @@ def energies_before_redistributions(history: list, k: int) -> np.ndarray:
     return np.array(ends[::-1], dtype=float)
 
 
+def slow_falls(history: list, periods: int = DRIFT_PERIODS) -> np.ndarray | None:
+    """The relative falls (periods,) of the energy before each of the last ``periods`` + 1
+    redistributions on one mesh when every one is above CYCLE_FTOL and below DRIFT_MAX_FALL (the
+    run is drifting slowly rather than converging or still descending); None otherwise."""
+    ends = energies_before_redistributions(history, periods + 1)
+    if ends.size < periods + 1:
+        return None
+    falls = -np.diff(ends) / np.abs(ends[1:])
+    return falls if np.all(falls > CYCLE_FTOL) and np.all(falls < DRIFT_MAX_FALL) else None
+
+
 def drift_warning(history: list, status: str, adaptive: bool) -> str | None:
     """The warning for a run that ran out of iterations while its energy was still falling slowly
     across redistributions on one mesh: the energy before each of the last DRIFT_PERIODS + 1 lower
     than the one before by more than CYCLE_FTOL and less than DRIFT_MAX_FALL (relative). On a
     coarse mesh that can be the mesh lowering its discrete energy by degrading (docs/relax.md
     item 6) rather than the shape converging. None otherwise."""
-    if status != "max_iterations":
-        return None
-    ends = energies_before_redistributions(history, DRIFT_PERIODS + 1)
-    if ends.size < DRIFT_PERIODS + 1:
-        return None
-    falls = -np.diff(ends) / np.abs(ends[1:])
-    if not (np.all(falls > CYCLE_FTOL) and np.all(falls < DRIFT_MAX_FALL)):
+    falls = slow_falls(history) if status == "max_iterations" else None
+    if falls is None:
         return None
     remedy = ("a finer size field (a smaller edge_angle or h_max) converges where a coarse one drifts"
               if adaptive else "more iterations (max_iter), or a finer mesh")

@@ -153,25 +153,28 @@ FINE = {**COARSE, "edge_angle": 0.2, "h_max": 0.25}
 
 @pytest.fixture(scope="module")
 def adaptive_prolate():
-    """An adaptive relaxation to v = 0.85 from a coarse 162-vertex sphere (~650 vertices, 20 s).
+    """An adaptive relaxation to v = 0.85 from a coarse 162-vertex sphere (~650 vertices, 10 s).
 
-    Whether it converges within its 1500 iterations follows the rounding: on an AVX-512 machine
-    (2026-12-21) 4 of 6 starts rotated at random did, and 2 drifted on their last mesh, e falling
-    about 1e-4 relative per redistribution period while the edge lengths' spread doubled
-    (benchmarks/RESULTS.md, "Runs that follow the rounding"). The tests that use it do not ask."""
+    Before drift control, whether it converged within its 1500 iterations followed the rounding:
+    on an AVX-512 machine (2026-12-21) 9 of 12 starts rotated at random did, and this one and two
+    others drifted on their last mesh, e falling about 1e-4 relative per redistribution period
+    while the edge lengths' spread doubled (docs/relax.md, item 6). With it, 11 of 12 converge;
+    this one in 405 iterations, drift control on from iteration 325
+    (benchmarks/rotated_starts.py)."""
     return helfrich.relax(helfrich.icosphere(2), reduced_volume=0.85, max_iter=1500, **COARSE)
 
 
 @pytest.fixture(scope="module")
 def adaptive_prolate_fine():
-    """The same at a finer size field (~1500 vertices, 10-25 s): converged from 6 of 6 rotated
-    starts on the machine where the coarse one converged from 4."""
+    """The same at a finer size field (~1500 vertices, 10-25 s): 12 of 12 rotated starts converge
+    (11 of 12 before a polish that degrades a triangle was abandoned, docs/relax.md item 3)."""
     return helfrich.relax(helfrich.icosphere(2), reduced_volume=0.85, max_iter=1500, **FINE)
 
 
 @pytest.mark.slow
-def test_adaptive_relax_converges_on_a_new_mesh(adaptive_prolate_fine):
-    r = adaptive_prolate_fine
+@pytest.mark.parametrize("run", ["adaptive_prolate", "adaptive_prolate_fine"])
+def test_adaptive_relax_converges_on_a_new_mesh(run, request):
+    r = request.getfixturevalue(run)
     assert r.status == "converged", r.message
     assert r.mesh.n_vertices > 3 * 162
     assert abs(r.reduced_volume - 0.85) < 1e-6
@@ -196,6 +199,25 @@ def test_adaptive_relax_converges_on_a_new_mesh(adaptive_prolate_fine):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 4])
+def test_a_coarse_adaptive_prolate_converges_from_rotated_starts(seed):
+    """Two rotated starts of the coarse prolate (the fixture's size field) on which drift control
+    came on (at iterations 325 and 350, AVX-512 machine, 2026-12-21) and which then converged
+    (550 and 525 iterations, 10 s), near the unrotated run's e: how near is a discretisation
+    error (converged rotated starts of this size field end between 1.28435 and 1.28466, against
+    1.285676 for the surface of revolution). The final triangles stay above 20 degrees."""
+    rng = np.random.default_rng(seed)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    q[:, 0] *= np.sign(np.linalg.det(q))
+    start = helfrich.icosphere(2)
+    r = helfrich.relax(start.with_vertices(start.vertices @ q.T), reduced_volume=0.85, max_iter=1500, **COARSE)
+    assert r.status == "converged", r.message
+    assert abs(r.reduced_volume - 0.85) < 1e-6
+    assert abs(r.e / 1.285676 - 1) < 2e-3  # the coarse size field's own error: 8e-4 to 1.0e-3 below
+    assert r.quality["min_angle_deg"] > 20
+
+
+@pytest.mark.slow
 def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_error(adaptive_prolate,
                                                                                   adaptive_prolate_fine):
     """Remesh the converged prolate to another size field and relax again (fixed mesh): e moves
@@ -205,8 +227,7 @@ def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_erro
     because descent between redistributions lowers the discrete energy partly by degrading the
     triangles and each redistribution undoes that."""
     r = adaptive_prolate
-    if r.status == "max_iterations":  # the coarse run's drift (its fixture) is reported as such
-        assert any("still falling slowly" in w and "smaller edge_angle" in w for w in r.warnings), r.warnings
+    assert r.status == "converged", r.message
     other, _ = adapt(r.mesh, SizeField(edge_angle=0.25, h_min=0.01, h_max=0.3))
     assert other.n_vertices != r.mesh.n_vertices
     again = helfrich.relax(other, reduced_volume=0.85, max_iter=600, stability=False)

@@ -429,6 +429,42 @@ def test_drift_warning():
     assert drift_warning(history(falling[:DRIFT_PERIODS]), "max_iterations", adaptive=True) is None
 
 
+@pytest.mark.parametrize("drifting", [True, False])
+def test_drift_control_starts_when_the_energy_before_redistributions_falls_slowly(drifting, monkeypatch):
+    """An adaptive run whose energy before each of its last DRIFT_CONTROL_PERIODS + 1
+    redistributions on one mesh fell slowly (as drift_warning counts it) redistributes with an
+    implicit smoothing step first from then on, and its message and result say from when; a run
+    whose energy before them rose once does not."""
+    import helfrich.optimize as optimize
+    from helfrich.optimize import DRIFT_CONTROL_PERIODS, Relaxation, RelaxOptions
+
+    opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, max_iter=200, adaptive=True,
+                               edge_angle=0.5, h_min=0.05, h_max=0.5)
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    rel = Relaxation(start, opts, opts.targets(start))
+    for it in range(1, 11):
+        assert rel.iterate(it) is None
+    ends = [32.0 * (1 - 1e-5 * k) for k in range(DRIFT_CONTROL_PERIODS + 1)]
+    if not drifting:
+        ends[-1] = ends[-2] * (1 + 1e-6)
+    rel.history = [{"energy_before_redistribution": e, "at_target": True, "gradient_norm": 2e-3} for e in ends]
+    calls = []
+    implicit = optimize.redistribute_implicitly
+    monkeypatch.setattr(optimize, "redistribute_implicitly", lambda *a, **kw: calls.append(kw) or implicit(*a, **kw))
+    monkeypatch.setattr(optimize, "out_of_band", lambda X, h: 0.0)  # the mesh fits its size field: no remesh
+    every = opts.redistribute_every
+    assert rel.remesh(2 * every) is not None  # scheduled
+    if not drifting:
+        assert rel.drift_control_from is None and not calls and rel.redistribution_notes() == ""
+        return
+    assert rel.drift_control_from == 2 * every and len(calls) == 1
+    assert calls[0]["max_move"] == optimize.IMPLICIT_MAX_MOVE and calls[0]["size"] is not None
+    rel.history = []  # once on, it stays on
+    assert rel.remesh(3 * every) is not None and len(calls) == 2
+    assert f"from iteration {2 * every} the energy before each redistribution kept falling" in rel.redistribution_notes()
+    assert rel.result("max_iterations", "test").drift_control_from == 2 * every
+
+
 def test_non_finite_stops_with_status_and_last_good_mesh(monkeypatch):
     import helfrich.optimize as O
 
@@ -686,6 +722,37 @@ def test_an_adaptive_run_polishes_from_a_lower_less_stationary_state_once(adapti
     # no scheduled redistribution while polishing (the triangles are fine: none is forced)
     every = opts.redistribute_every
     assert rel.remesh(every * (it // every + 1)) is None and rel.mesh is best_mesh
+
+
+def test_a_polish_that_degrades_a_triangle_is_abandoned(monkeypatch):
+    """Polishing descends without the scheduled redistributions. When a triangle falls below the
+    angle that forces a redistribution (10 degrees) or a remeshing (15), the descent is drifting
+    (the discrete energy falling by degrading the mesh), not settling: the polish ends there, the
+    schedule comes back, the run does not polish again, and its message says so."""
+    import helfrich.optimize as optimize
+    from helfrich.optimize import Relaxation, RelaxOptions
+
+    opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, max_iter=200, adaptive=True,
+                               edge_angle=0.5, h_min=0.05, h_max=0.5)
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    rel = Relaxation(start, opts, opts.targets(start))
+    for it in range(1, 11):
+        assert rel.iterate(it) is None
+    rel.keep_best(it)
+    rel.polished_from = 4  # as polish_from_best leaves it
+    every = opts.redistribute_every
+    quiet = every + optimize.QUALITY_EVERY  # a quality check, not a scheduled redistribution
+    assert quiet % every and (quiet + optimize.QUALITY_EVERY) % every
+    assert rel.remesh(quiet) is None and rel.polished_from == 4  # triangles fine: the polish goes on
+    angles = optimize.corner_angles
+    monkeypatch.setattr(optimize, "corner_angles", lambda V, F: np.minimum(angles(V, F), np.radians(8.0)))
+    rel.remesh(quiet + 5)  # an 8-degree triangle forces a remeshing (kept or not: the mesh fits its size field)
+    assert rel.polished_from is None and rel.polish_abandoned == (4, quiet + 5)
+    assert rel.polish_from_best() is False  # not again
+    note = rel.redistribution_notes()
+    assert "iteration 4" in note and f"abandoned at iteration {quiet + 5}" in note
+    monkeypatch.setattr(optimize, "corner_angles", angles)
+    assert rel.remesh(every * (quiet // every + 1)) is not None  # the schedule is back
 
 
 def test_the_result_and_its_summary_say_where_a_polish_started():

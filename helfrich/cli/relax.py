@@ -455,6 +455,7 @@ class _Run:
             "stability": res.stability_summary(), "escapes": res.escapes, "neck": res.neck,
             "returned_iteration": res.returned_iteration,
             "polished_from": res.polished_from,
+            "drift_control_from": res.drift_control_from,
             "fitted_curvature": fit_summary,
         })
         write_json(self.summary_path, summary)
