@@ -388,7 +388,8 @@ class Relaxation:
         self.returned_iteration: int | None = None
         self.polished_from: int | None = None  # the lowest state's iteration, once the run went back to it
         self.polish_abandoned: tuple[int, int] | None = None  # (polished_from, iteration) once polishing degraded the mesh
-        self.drift_control_from: int | None = None  # the iteration from which redistributions take an implicit step
+        # the iteration from which redistributions take an implicit step (a resumed run's history says)
+        self.drift_control_from: int | None = next((h["iteration"] for h in self.history if h.get("drift_control")), None)
         self._crossings = None  # (mesh, crossing face pairs) of the last mesh counted
         self.metric, self.metric_it = None, self.it0
         # the sparse factor costs ~n^1.5 against ~n for an iteration: refactor less often on large
@@ -815,6 +816,8 @@ class Relaxation:
             self.adapt_report = None
         if it % 10 == 0 or it == self.it0 + 1 or "remesh" in rec:
             rec.update(quality(self.mesh))
+        if it == self.drift_control_from:  # in the history, so that a resumed run keeps it on
+            rec["drift_control"] = True
         self.history.append(rec)
         return rec
 
@@ -962,7 +965,7 @@ class Relaxation:
         when it is below the converged one, and descend from there without scheduled
         redistributions, so that the run ends no higher than it. A triangle below 10 degrees still
         forces a redistribution (below 15 a remesh), and that ends the polish: the descent is then
-        degrading the mesh, and the schedule comes back (:meth:`abandoned_note`). Measured on an adaptive prolate at
+        degrading the mesh, and the schedule comes back (:meth:`redistribution_notes`). Measured on an adaptive prolate at
         v = 0.85 (1522 vertices): the run had converged 2.4e-5 above its lowest state, which lay
         just before a redistribution (dual norm 1.4e-2); from there it converged 145 iterations
         later, 1.6e-6 below that state, smallest angle 32 degrees. Not on fixed meshes: there the

@@ -430,11 +430,11 @@ def test_drift_warning():
 
 
 @pytest.mark.parametrize("drifting", [True, False])
-def test_drift_control_starts_when_the_energy_before_redistributions_falls_slowly(drifting, monkeypatch):
+def test_drift_control_starts_when_the_energy_before_redistributions_falls_slowly(drifting, monkeypatch, tmp_path):
     """An adaptive run whose energy before each of its last DRIFT_CONTROL_PERIODS + 1
     redistributions on one mesh fell slowly (as drift_warning counts it) redistributes with an
-    implicit smoothing step first from then on, and its message and result say from when; a run
-    whose energy before them rose once does not."""
+    implicit smoothing step first from then on, and its message, result and history say from
+    when (a resumed run keeps it on); a run whose energy before them rose once does not."""
     import helfrich.optimize as optimize
     from helfrich.optimize import DRIFT_CONTROL_PERIODS, Relaxation, RelaxOptions
 
@@ -463,6 +463,15 @@ def test_drift_control_starts_when_the_energy_before_redistributions_falls_slowl
     assert rel.remesh(3 * every) is not None and len(calls) == 2
     assert f"from iteration {2 * every} the energy before each redistribution kept falling" in rel.redistribution_notes()
     assert rel.result("max_iterations", "test").drift_control_from == 2 * every
+    # the onset is in the history, so a run resumed from a checkpoint keeps it on
+    rel.history = []
+    rel.record(2 * every, 1.0, None)
+    assert rel.history[-1]["drift_control"] is True
+    rel.checkpoint = tmp_path / "drift.npz"
+    rel.save_checkpoint(2 * every)
+    again = Relaxation(start, opts, opts.targets(start), resume=rel.checkpoint)
+    assert again.drift_control_from == 2 * every
+    assert Relaxation(start, opts, opts.targets(start)).drift_control_from is None
 
 
 def test_non_finite_stops_with_status_and_last_good_mesh(monkeypatch):
