@@ -12,8 +12,8 @@ from .geometry import corner_angles, dihedral_angles, edge_lengths, face_normals
 from .mesh import Mesh
 from .solvers import SPDSolver, stiffness_solver_method
 
-__all__ = ["quality", "redistribute_tangentially", "redistribute_implicitly", "fair", "onto_moment_ellipsoid", "max_dihedral_deg", "loop_subdivide",
-           "delaunay_flips"]
+__all__ = ["quality", "redistribute_tangentially", "redistribute_implicitly", "fair", "onto_moment_ellipsoid",
+           "max_dihedral_deg", "loop_subdivide", "delaunay_flips"]
 
 
 def quality(mesh) -> dict:
@@ -90,7 +90,9 @@ def redistribute_implicitly(mesh, tau: float, size=None, steps: int = 2, max_mov
     L the weighted graph Laplacian of E (weights frozen at the step's start), and damps every
     mode by 1 / (1 + tau mu) instead of (1 - rate mu)^sweeps. Rigid slides of a surface of
     revolution about its axis (mu = 0) are not forced. ``steps`` repeats it with fresh weights
-    and tangent planes. Jacobi-preconditioned CG: the matrix's condition is about 1 + 1.5 tau.
+    and tangent planes. Jacobi-preconditioned CG to 1e-8; the matrix's condition grows like tau:
+    at tau = 30, about 50 iterations per step at 2.5k-41k vertices (two steps: 0.03 s at 2.5k,
+    0.3 s at 41k, about 4.5 times three sweeps).
 
     Parameters
     ----------
@@ -101,6 +103,9 @@ def redistribute_implicitly(mesh, tau: float, size=None, steps: int = 2, max_mov
         Target edge lengths, as in :func:`redistribute_tangentially`.
     steps : int
         Implicit steps.
+    max_move : float, optional
+        Cap on each vertex's move per step, as a fraction of its target edge length (``size``) or
+        of the mean edge length: a vertex whose solved move is longer is moved that far along it.
 
     Returns
     -------

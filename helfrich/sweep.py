@@ -133,7 +133,8 @@ def _run_point(out_dir: str, p: dict, resolution: int, previous: str | None, opt
              "warnings": r.warnings, "n_vertices": r.mesh.n_vertices, "warm_start": previous is not None,
              "branch": classify_shape(r.mesh, r.H), "reduced_area_difference": r.terms.reduced_area_difference,
              "multipliers": list(r.multipliers), "stability": r.stability_summary(), "escapes": r.escapes,
-             "returned_iteration": r.returned_iteration, "polished_from": r.polished_from, "drift_control_from": r.drift_control_from, "quality": r.quality,
+             "returned_iteration": r.returned_iteration, "polished_from": r.polished_from,
+             "drift_control_from": r.drift_control_from, "quality": r.quality,
              "faceted": unresolved_edge(r.quality)}
     except Exception as exc:  # a failing point is recorded, never fatal for the sweep
         folder.mkdir(parents=True, exist_ok=True)
