@@ -78,8 +78,8 @@ def redistribute_implicitly(mesh, tau: float, size=None, steps: int = 2, max_mov
 
     The sweeps move vertex i by ``rate`` (t_i - x_i), t_i the centroid of its faces' centroids
     weighted by w_f (area, or area / h_f^2 with ``size``). That is a Jacobi-scaled gradient step
-    on E(x) = sum_f (w_f / 3) sum over the face's edges |x_a - x_b|^2, whose gradient at i is
-    2 W_i (x_i - t_i) with W_i the sum of w_f around i. Sweeps damp short-wavelength
+    on ``E(x) = sum_f (w_f / 3) sum_edges |x_a - x_b|^2`` (the inner sum over the face's edges),
+    whose gradient at i is 2 W_i (x_i - t_i) with W_i the sum of w_f around i. Sweeps damp short-wavelength
     irregularities at once but a smooth one (a slow slide of the vertices along the surface)
     only by about ``rate`` times its small Laplacian eigenvalue per sweep, so a descent that
     keeps pushing the vertices that way outruns them. One implicit step with time step ``tau``
