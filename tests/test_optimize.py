@@ -429,6 +429,20 @@ def test_drift_warning():
     assert drift_warning(history(falling[:DRIFT_PERIODS]), "max_iterations", adaptive=True) is None
 
 
+def adaptive_relaxation_after(iterations: int):
+    """(Relaxation, options, start): an adaptive run to v = 0.9 from a 162-vertex ellipsoid, on a
+    coarse size field, after ``iterations`` iterations (none of which ends it)."""
+    from helfrich.optimize import Relaxation, RelaxOptions
+
+    opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, max_iter=200, adaptive=True,
+                               edge_angle=0.5, h_min=0.05, h_max=0.5)
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    rel = Relaxation(start, opts, opts.targets(start))
+    for it in range(1, iterations + 1):
+        assert rel.iterate(it) is None
+    return rel, opts, start
+
+
 @pytest.mark.parametrize("drifting", [True, False])
 def test_drift_control_starts_when_the_energy_before_redistributions_falls_slowly(drifting, monkeypatch, tmp_path):
     """An adaptive run whose energy before each of its last DRIFT_CONTROL_PERIODS + 1
@@ -436,14 +450,9 @@ def test_drift_control_starts_when_the_energy_before_redistributions_falls_slowl
     implicit smoothing step first from then on, and its message, result and history say from
     when (a resumed run keeps it on); a run whose energy before them rose once does not."""
     import helfrich.optimize as optimize
-    from helfrich.optimize import DRIFT_CONTROL_PERIODS, Relaxation, RelaxOptions
+    from helfrich.optimize import DRIFT_CONTROL_PERIODS, Relaxation
 
-    opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, max_iter=200, adaptive=True,
-                               edge_angle=0.5, h_min=0.05, h_max=0.5)
-    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
-    rel = Relaxation(start, opts, opts.targets(start))
-    for it in range(1, 11):
-        assert rel.iterate(it) is None
+    rel, opts, start = adaptive_relaxation_after(10)
     ends = [32.0 * (1 - 1e-5 * k) for k in range(DRIFT_CONTROL_PERIODS + 1)]
     if not drifting:
         ends[-1] = ends[-2] * (1 + 1e-6)
@@ -739,15 +748,9 @@ def test_a_polish_that_degrades_a_triangle_is_abandoned(monkeypatch):
     (the discrete energy falling by degrading the mesh), not settling: the polish ends there, the
     schedule comes back, the run does not polish again, and its message says so."""
     import helfrich.optimize as optimize
-    from helfrich.optimize import Relaxation, RelaxOptions
 
-    opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, max_iter=200, adaptive=True,
-                               edge_angle=0.5, h_min=0.05, h_max=0.5)
-    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
-    rel = Relaxation(start, opts, opts.targets(start))
-    for it in range(1, 11):
-        assert rel.iterate(it) is None
-    rel.keep_best(it)
+    rel, opts, _ = adaptive_relaxation_after(10)
+    rel.keep_best(10)
     rel.polished_from = 4  # as polish_from_best leaves it
     every = opts.redistribute_every
     quiet = every + optimize.QUALITY_EVERY  # a quality check, not a scheduled redistribution
