@@ -63,6 +63,7 @@ def test_fit_curvature_point_data(tmp_path, capsys):
     s, back = json.loads(relaxed.with_suffix(".json").read_text()), helfrich.read(relaxed)
     assert s["fitted_curvature"]["degree"] == 3
     assert "polished_from" in s and s["polished_from"] is None  # a fixed mesh never polishes
+    assert "drift_control_from" in s and s["drift_control_from"] is None  # drift control is for adaptive runs
     np.testing.assert_allclose(back.point_data["H_fit"], helfrich.fit_curvature(back, 3).mean, rtol=1e-12)
 
 

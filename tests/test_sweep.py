@@ -322,6 +322,7 @@ def test_points_record_stability_and_saddles_are_kept_and_drawn_open(tmp_path, m
     assert by["prolate"]["status"] == "converged" and by["prolate"]["stability"]["n_negative"] == 0
     assert by["oblate"]["status"] == "saddle" and by["oblate"]["stability"]["n_negative"] == 1
     assert all(r["polished_from"] is None for r in recs.values())  # recorded; fixed meshes never polish
+    assert all(r["drift_control_from"] is None for r in recs.values())  # recorded; fixed meshes have no drift control
     drawn = []
     monkeypatch.setattr(S, "phase_diagram_chart", lambda pts, path, title=None, notes=(): drawn.extend(pts))
     table = S.sweep_report(tmp_path, chart=str(tmp_path / "phase.png"))
