@@ -79,8 +79,13 @@ STATUSES = ("converged", "saddle", "budded", "max_iterations", "stalled", "line_
 STALL_GNORM = 0.1
 STALL_ANGLE_DEG = 5.0
 # converged at the redistribution's resolution: the energy just before each of the last CYCLES
-# redistributions within CYCLE_FTOL (relative) and the dual gradient norm below CYCLE_GTOL gtol
+# redistributions within CYCLE_FTOL (relative) of the one CYCLE_LAGS periods before, and the dual
+# gradient norm below CYCLE_GTOL gtol. Lag 2 is a run whose redistributions alternate between two
+# vertex distributions (measured: a rotated coarse v = 0.85 prolate whose energy before each
+# redistribution alternated between two levels 1.2e-6 apart for 500 iterations, each level
+# repeating to 2e-7, until max_iterations; a slow fall of d per period changes by 2 d over two)
 CYCLES = 2
+CYCLE_LAGS = (1, 2)
 CYCLE_FTOL = 1e-6
 CYCLE_GTOL = 10.0
 # a run out of iterations whose energy fell across this many redistributions, each time by more than
@@ -584,28 +589,39 @@ class Relaxation:
         # just after a redistribution, with the gradient from before it (the redistribution perturbs it)
         if (last is not None and last["energy_before_redistribution"] is not None
                 and last["gradient_norm"] < CYCLE_GTOL * o.gtol):
-            change = self.change_across_redistributions()
+            change, lag = self.change_across_redistributions()
             if change < CYCLE_FTOL:
-                return "converged", (f"the energy before each of the last {CYCLES} redistributions changed by at most "
-                                     f"{change:.1e} relative (< {CYCLE_FTOL:g}), with the dual gradient norm at "
+                within = (f"changed by at most {change:.1e} relative (< {CYCLE_FTOL:g})" if lag == 1 else
+                          f"was within {change:.1e} relative (< {CYCLE_FTOL:g}) of the one {lag} periods before "
+                          "(the redistributions alternate between two vertex distributions)")
+                return "converged", (f"the energy before each of the last {CYCLES} redistributions {within}, "
+                                     "with the dual gradient norm at "
                                      f"{last['gradient_norm']:.2e}: stationary at the redistribution's resolution "
                                      "(each redistribution moves the discrete problem, which keeps the gradient above "
                                      f"gtol {o.gtol:g})")
         return None
 
-    def change_across_redistributions(self) -> float:
-        """Largest relative change of the energy just before consecutive redistributions, over the
-        last CYCLES periods on one connectivity and at the targets (inf when there are fewer).
+    def change_across_redistributions(self) -> tuple[float, int]:
+        """(change, lag): the largest relative change of the energy just before each of the last
+        CYCLES redistributions against the one ``lag`` periods before, on one connectivity and at
+        the targets, for the lag in CYCLE_LAGS that gives the smallest (inf, 1 when there are
+        too few periods for any).
 
         Descent between redistributions lowers the discrete energy partly by degrading the
         triangles (measured: without redistribution a converged adaptive prolate's lumped energy
         falls 0.08 % as its smallest angle goes to 0); each redistribution undoes that, so the
         gradient norm settles at 2-5 gtol while the shape no longer changes. The energies at the
-        same phase of each period show that."""
-        ends = energies_before_redistributions(self.history, CYCLES + 1)
-        if ends.size < CYCLES + 1:
-            return math.inf
-        return float(np.max(np.abs(np.diff(ends))) / max(abs(ends[-1]), 1e-300))
+        same phase of each period show that; where the redistributions alternate between two
+        vertex distributions, the same phase recurs every second period."""
+        ends = energies_before_redistributions(self.history, CYCLES + max(CYCLE_LAGS))
+        best = (math.inf, 1)
+        for lag in CYCLE_LAGS:
+            if ends.size < CYCLES + lag:
+                break
+            tail = ends[-(CYCLES + lag):]
+            change = float(np.max(np.abs(tail[lag:] - tail[:-lag])) / max(abs(ends[-1]), 1e-300))
+            best = min(best, (change, lag))
+        return best
 
     def direction(self, cg: ConstrainedGradient):
         """Descent direction p (n, 3) and its slope <gc, p> < 0."""

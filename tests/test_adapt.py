@@ -199,13 +199,16 @@ def test_adaptive_relax_converges_on_a_new_mesh(run, request):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 4])
+@pytest.mark.parametrize("seed", [1, 3, 4])
 def test_a_coarse_adaptive_prolate_converges_from_rotated_starts(seed):
-    """Two rotated starts of the coarse prolate (the fixture's size field) on which drift control
-    came on (at iterations 325 and 350, AVX-512 machine, 2026-12-21) and which then converged
-    (550 and 525 iterations, 10 s), near the unrotated run's e: how near is a discretisation
-    error (converged rotated starts of this size field end between 1.28435 and 1.28466, against
-    1.285676 for the surface of revolution). The final triangles stay above 20 degrees."""
+    """Three rotated starts of the coarse prolate (the fixture's size field). On seeds 1 and 4
+    drift control came on (at iterations 325 and 350, AVX-512 machine, 2026-12-21) and they then
+    converged (550 and 525 iterations, 10 s). On seed 3 the redistributions came to alternate
+    between two vertex distributions (the energy before them between two levels 1.2e-6 apart):
+    it converged at 1125 by the two-period test, and ran to max_iterations before it. Each ends
+    near the unrotated run's e: how near is a discretisation error (converged rotated starts of
+    this size field end between 1.28435 and 1.28466, against 1.285676 for the surface of
+    revolution). The final triangles stay above 20 degrees."""
     rng = np.random.default_rng(seed)
     q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
     q[:, 0] *= np.sign(np.linalg.det(q))

@@ -369,11 +369,12 @@ def test_faceted_bilayer_coupling_artefact_is_flagged():
 
 def test_change_across_redistributions():
     """The energies just before consecutive redistributions on one mesh and at the targets: their
-    largest relative step over the last CYCLES periods; inf while there are too few, and an
-    adaptive remesh or a point off the targets starts the count again."""
+    largest relative step over the last CYCLES periods, against the period before or, where that
+    is smaller, the one two periods before (redistributions that alternate); inf while there are
+    too few, and an adaptive remesh or a point off the targets starts the count again."""
     from types import SimpleNamespace
 
-    from helfrich.optimize import CYCLES, Relaxation
+    from helfrich.optimize import CYCLE_LAGS, CYCLES, Relaxation
 
     def rec(before, at_target=True, remesh=False):
         r = {"energy_before_redistribution": before, "at_target": at_target}
@@ -384,13 +385,30 @@ def test_change_across_redistributions():
     def change(history):
         return Relaxation.change_across_redistributions(SimpleNamespace(history=history))
 
-    assert CYCLES == 2
+    assert CYCLES == 2 and CYCLE_LAGS == (1, 2)
     steady = [rec(None), rec(10.0), rec(None), rec(10.00001), rec(None), rec(10.00003), rec(None)]
-    assert change(steady) == pytest.approx(2e-6, rel=1e-4)
-    assert change(steady[:4]) == math.inf
-    assert change([rec(10.0, remesh=True)] + steady[1:]) == pytest.approx(2e-6, rel=1e-4)
-    assert change([rec(10.0), rec(10.0, remesh=True), rec(10.0), rec(10.0)]) == math.inf
-    assert change([rec(10.0), rec(10.0), rec(None, at_target=False), rec(10.0), rec(10.0)]) == math.inf
+    assert change(steady)[1] == 1 and change(steady)[0] == pytest.approx(2e-6, rel=1e-4)
+    assert change(steady[:4]) == (math.inf, 1)
+    assert change([rec(10.0, remesh=True)] + steady[1:])[0] == pytest.approx(2e-6, rel=1e-4)
+    assert change([rec(10.0), rec(10.0, remesh=True), rec(10.0), rec(10.0)])[0] == math.inf
+    assert change([rec(10.0), rec(10.0), rec(None, at_target=False), rec(10.0), rec(10.0)])[0] == math.inf
+    # two levels 1.2e-6 apart, each repeating to 2e-7: a two-period cycle (as measured on a coarse
+    # adaptive prolate); a steady fall of 1e-6 per period changes by 2e-6 over two and stays lag 1
+    alternating = [rec(10.0), rec(10.000012), rec(10.000001), rec(10.000014)]
+    c, lag = change(alternating)
+    assert lag == 2 and c == pytest.approx(2e-7, rel=1e-3)
+    assert change(alternating[1:]) == pytest.approx((1.3e-6, 1), rel=1e-3)  # three: lag 1 only
+    falling = [rec(10.0 * (1 - 1e-6 * k)) for k in range(4)]
+    assert change(falling)[1] == 1 and change(falling)[0] == pytest.approx(1e-6, rel=1e-3)
+    # the stop test says which it found
+    rel, opts, _ = adaptive_relaxation_after(10)
+    rel.at_target, rel.relative_change = (lambda: True), math.nan
+    cg = SimpleNamespace(norm=2 * opts.gtol)
+    rel.history = [dict(r, gradient_norm=2 * opts.gtol) for r in alternating]
+    status, message = rel.stop_reason(cg)
+    assert status == "converged" and "of the one 2 periods before" in message and "alternate" in message
+    rel.history[-1]["gradient_norm"] = 20 * opts.gtol  # above CYCLE_GTOL gtol: not stationary
+    assert rel.stop_reason(cg) is None
 
 
 def test_drift_warning():
