@@ -113,12 +113,12 @@ REDISTRIBUTION_RATES = (0.5, 0.25, 0.1, 0.0)  # tried in turn until one turns no
 # step of the sweeps' smoothing flow (remesh.redistribute_implicitly) of this time step per unit
 # rate, each vertex moved by at most IMPLICIT_MAX_MOVE of its target edge length, so that the
 # vertices cannot slide away from the size field's distribution faster than the sweeps bring them
-# back. Rotated starts of the coarse v = 0.85 prolate converged 34 of 36 times against 30
-# (docs/relax.md item 6; benchmarks/rotated_starts.py). Not from the start: on the graded mesh of
-# the c0 = 3 dumbbell the implicit step moves most vertices by a quarter of their size at every
-# redistribution and deepens its cycle (e 19 % below the surface of revolution against 12 %), and
-# the adaptive discocyte at v = 0.6 took 659 iterations instead of 152, ending further below its
-# surface of revolution.
+# back. Rotated starts of the coarse v = 0.85 prolate converged 34 of 36 times against 30, 35 with
+# the two-period stop of CYCLE_LAGS (docs/relax.md item 6; benchmarks/rotated_starts.py). Not from
+# the start: on the graded mesh of the c0 = 3 dumbbell the implicit step moves most vertices by a
+# quarter of their size at every redistribution and deepens its cycle (e 19 % below the surface
+# of revolution against 12 %), and the adaptive discocyte at v = 0.6 took 659 iterations instead
+# of 152, ending further below its surface of revolution.
 DRIFT_CONTROL_PERIODS = 3
 IMPLICIT_TAU_PER_RATE = 60.0
 IMPLICIT_MAX_MOVE = 0.25
