@@ -122,6 +122,13 @@ REDISTRIBUTION_RATES = (0.5, 0.25, 0.1, 0.0)  # tried in turn until one turns no
 DRIFT_CONTROL_PERIODS = 3
 IMPLICIT_TAU_PER_RATE = 60.0
 IMPLICIT_MAX_MOVE = 0.25
+# A polish (an adaptive run's descent from its lowest state without the scheduled redistributions)
+# that has not converged after this many redistribution periods is sliding, not settling: it is
+# abandoned as one that degrades a triangle is. Measured: a rotated v = 0.6 discocyte at
+# edge_angle 0.2 polished for 860 Newton iterations (340 s) while e fell by 1e-4 and the dual
+# norm grew from 5e-4 to 2e-3, its smallest angle held at 15.0 degrees, just above the forcing
+# angle; its unrotated start's run took 145 iterations in all
+POLISH_PERIODS = 4
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
 CHECKPOINT_KEYS = ("vertices", "faces", "A_t", "V_t", "iteration", "history", "targets", "options", "input_sha256")
@@ -392,7 +399,9 @@ class Relaxation:
         self.best: _Best | None = None  # the lowest state at the targets on the current connectivity
         self.returned_iteration: int | None = None
         self.polished_from: int | None = None  # the lowest state's iteration, once the run went back to it
-        self.polish_abandoned: tuple[int, int] | None = None  # (polished_from, iteration) once polishing degraded the mesh
+        self.polish_began: int | None = None  # the iteration at which the polish went back to that state
+        # (polished_from, iteration, why) once a polish degraded the mesh or did not settle
+        self.polish_abandoned: tuple[int, int, str] | None = None
         # the iteration from which redistributions take an implicit step (a resumed run's history says)
         self.drift_control_from: int | None = next((h["iteration"] for h in self.history if h.get("drift_control")), None)
         self._crossings = None  # (mesh, crossing face pairs) of the last mesh counted
@@ -671,6 +680,8 @@ class Relaxation:
         # was an event forced at the last iteration by a triangle below 10 degrees). There only a
         # triangle below 5 degrees forces one. redistribute_every = 0 turns both off
         closing = self.it0 + o.max_iter - it < o.redistribute_every
+        if self.polished_from is not None and it - self.polish_began >= POLISH_PERIODS * max(o.redistribute_every, 1):
+            self.abandon_polish(it, f"had not settled after {it - self.polish_began} iterations")
         scheduled = (bool(o.redistribute_every) and self.polished_from is None and not closing
                      and it % o.redistribute_every == 0)
         if not o.redistribute_every or not (scheduled or it % QUALITY_EVERY == 0):
@@ -683,8 +694,7 @@ class Relaxation:
             # degraded a triangle: it is drifting, not settling (measured on an adaptive v = 0.85
             # prolate at edge_angle 0.2: 1100 iterations of quality remeshings, ending
             # max_iterations 1.2e-4 below the other starts' e). Back to the schedule, and not again
-            self.polish_abandoned = (self.polished_from, it)
-            self.polished_from = None
+            self.abandon_polish(it, "degraded a triangle")
         size = None
         if self.size_field is not None:
             targets = target_edge_lengths(X, self.size_field)
@@ -976,12 +986,19 @@ class Relaxation:
                 f"(--edge-angle, now {self.options.edge_angle:g}) or h_max (--h-max, now {self.options.h_max:g}) "
                 f"shrinks the cycle")
 
-    def polish_from_best(self) -> bool:
+    def abandon_polish(self, it: int, why: str) -> None:
+        """End the polish at iteration ``it``: the scheduled redistributions come back, and the run
+        does not polish again (:meth:`redistribution_notes` gives ``why``)."""
+        self.polish_abandoned = (self.polished_from, it, why)
+        self.polished_from = self.polish_began = None
+
+    def polish_from_best(self, it: int) -> bool:
         """Once per adaptive run: go back to the lowest state at the targets on this connectivity
         when it is below the converged one, and descend from there without scheduled
         redistributions, so that the run ends no higher than it. A triangle below 10 degrees still
         forces a redistribution (below 15 a remesh), and that ends the polish: the descent is then
-        degrading the mesh, and the schedule comes back (:meth:`redistribution_notes`). Measured on an adaptive prolate at
+        degrading the mesh, and the schedule comes back (:meth:`redistribution_notes`); so does a
+        polish still descending after POLISH_PERIODS redistribution periods. Measured on an adaptive prolate at
         v = 0.85 (1522 vertices): the run had converged 2.4e-5 above its lowest state, which lay
         just before a redistribution (dual norm 1.4e-2); from there it converged 145 iterations
         later, 1.6e-6 below that state, smallest angle 32 degrees. Not on fixed meshes: there the
@@ -995,7 +1012,7 @@ class Relaxation:
             return False
         self.mesh, self.current = b.mesh, self.evaluate(b.mesh)
         self._forget()
-        self.polished_from = b.iteration
+        self.polished_from, self.polish_began = b.iteration, it
         return True
 
     def redistribution_notes(self) -> str:
@@ -1006,8 +1023,8 @@ class Relaxation:
                     "slowly (the vertices sliding along the surface), so each redistribution took an implicit "
                     "smoothing step first")
         if self.polish_abandoned is not None:
-            start, stop = self.polish_abandoned
-            out += (f"; polishing from the lowest state at the targets (iteration {start}) degraded a triangle and "
+            start, stop, why = self.polish_abandoned
+            out += (f"; polishing from the lowest state at the targets (iteration {start}) {why} and "
                     f"was abandoned at iteration {stop}")
         return out
 
@@ -1026,7 +1043,7 @@ class Relaxation:
         stop = self.stop_reason(cg)
         if stop and stop[0] == "converged":
             restored = self.restore_best()
-            if not restored and self.polish_from_best():
+            if not restored and self.polish_from_best(it):
                 return None
             if self.polished_from is not None:
                 restored += f"; polished from the lowest state at the targets, iteration {self.polished_from}"
@@ -1034,7 +1051,7 @@ class Relaxation:
             done = self.second_order(it, stop[1] + restored)
             if done is None:  # stepped off a saddle: the run goes on, its end decides what is returned
                 self.returned_iteration = None
-                self.polished_from = None  # and redistributes on schedule again: it may travel far
+                self.polished_from = self.polish_began = None  # and redistributes on schedule again: it may travel far
             return done
         if stop:  # stalled: a closing neck is the likelier reason
             return self.check_neck() or stop

@@ -749,12 +749,13 @@ def test_an_adaptive_run_polishes_from_a_lower_less_stationary_state_once(adapti
     rel.constrained_gradient()
     rel.gradient_norm = 0.0
     assert rel.restore_best() == ""  # less stationary than the "converged" state: not returned
-    assert rel.polish_from_best() is adaptive
+    assert rel.polish_from_best(it) is adaptive
     if not adaptive:
         assert rel.mesh is moved and rel.polished_from is None
         return
     assert rel.mesh is best_mesh and rel.objective(rel.current) == best_W and rel.polished_from == rel.best.iteration
-    assert rel.polish_from_best() is False  # once per run
+    assert rel.polish_began == it
+    assert rel.polish_from_best(it + 1) is False  # once per run
     # no scheduled redistribution while polishing (the triangles are fine: none is forced)
     every = opts.redistribute_every
     assert rel.remesh(every * (it // every + 1)) is None and rel.mesh is best_mesh
@@ -769,7 +770,7 @@ def test_a_polish_that_degrades_a_triangle_is_abandoned(monkeypatch):
 
     rel, opts, _ = adaptive_relaxation_after(10)
     rel.keep_best(10)
-    rel.polished_from = 4  # as polish_from_best leaves it
+    rel.polished_from, rel.polish_began = 4, 10  # as polish_from_best leaves them
     every = opts.redistribute_every
     quiet = every + optimize.QUALITY_EVERY  # a quality check, not a scheduled redistribution
     assert quiet % every and (quiet + optimize.QUALITY_EVERY) % every
@@ -777,12 +778,38 @@ def test_a_polish_that_degrades_a_triangle_is_abandoned(monkeypatch):
     angles = optimize.corner_angles
     monkeypatch.setattr(optimize, "corner_angles", lambda V, F: np.minimum(angles(V, F), np.radians(8.0)))
     rel.remesh(quiet + 5)  # an 8-degree triangle forces a remeshing (kept or not: the mesh fits its size field)
-    assert rel.polished_from is None and rel.polish_abandoned == (4, quiet + 5)
-    assert rel.polish_from_best() is False  # not again
+    assert rel.polished_from is None and rel.polish_abandoned == (4, quiet + 5, "degraded a triangle")
+    assert rel.polish_from_best(quiet + 6) is False  # not again
     note = rel.redistribution_notes()
-    assert "iteration 4" in note and f"abandoned at iteration {quiet + 5}" in note
+    assert "iteration 4) degraded a triangle" in note and f"abandoned at iteration {quiet + 5}" in note
     monkeypatch.setattr(optimize, "corner_angles", angles)
     assert rel.remesh(every * (quiet // every + 1)) is not None  # the schedule is back
+
+
+def test_a_polish_that_does_not_settle_is_abandoned(monkeypatch):
+    """A polish still descending POLISH_PERIODS redistribution periods after it began is sliding,
+    not settling (a rotated discocyte polished for 860 iterations with its smallest angle held just
+    above the forcing angle): it ends as one that degrades a triangle does, the schedule comes back
+    at once, and the message says why."""
+    import helfrich.optimize as optimize
+
+    rel, opts, _ = adaptive_relaxation_after(10)
+    rel.keep_best(10)
+    rel.polished_from, rel.polish_began = 4, 10
+    monkeypatch.setattr(optimize, "out_of_band", lambda X, h: 0.0)  # the mesh fits its size field: no remesh
+    every = opts.redistribute_every
+    limit = 10 + optimize.POLISH_PERIODS * every
+    last_quiet = limit - optimize.QUALITY_EVERY
+    assert last_quiet % every and limit % every  # neither is a scheduled iteration
+    assert rel.remesh(last_quiet) is None and rel.polished_from == 4  # within the limit: the polish goes on
+    scheduled = every * (last_quiet // every)  # no scheduled redistribution while it polishes
+    assert scheduled > 10 and rel.remesh(scheduled) is None and rel.polished_from == 4
+    assert rel.remesh(limit) is None  # not a scheduled iteration: the polish only ends
+    why = f"had not settled after {optimize.POLISH_PERIODS * every} iterations"
+    assert rel.polished_from is None and rel.polish_abandoned == (4, limit, why)
+    assert f"iteration 4) {why} and was abandoned at iteration {limit}" in rel.redistribution_notes()
+    assert rel.remesh(every * (limit // every + 1)) is not None  # the schedule is back
+    assert rel.polish_from_best(limit + every) is False  # not again
 
 
 def test_the_result_and_its_summary_say_where_a_polish_started():
