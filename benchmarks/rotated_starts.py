@@ -17,7 +17,8 @@ The last two default to the coarse size field 0.3:0.35 (the remeshing tests' own
 compared with the case's surface of revolution (helfrich.axisymmetric). Prints, per size field,
 how many starts converged, their iterations and e, and one row per run (status, iterations,
 final vertices, e, the remeshing events as iteration and reason); writes rotated_starts.json
-(prolate) or rotated_starts_<case>.json.
+(prolate) or rotated_starts_<case>.json, with the size fields appended to the name when they are
+not the case's default (rotated_starts_discocyte_0.2-0.25.json).
 """
 
 from __future__ import annotations
@@ -102,7 +103,8 @@ def main(argv=None):
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     case = CASES[args.case]
-    fields = [tuple(float(x) for x in f.split(":")) for f in (args.size_fields or case.size_fields).split(",")]
+    fields_text = args.size_fields or case.size_fields
+    fields = [tuple(float(x) for x in f.split(":")) for f in fields_text.split(",")]
     jobs = [(case.name, s, ea, hm) for ea, hm in fields for s in seeds(args.seeds)]
     with ProcessPoolExecutor(args.workers) as pool:
         rows = list(pool.map(run, jobs))
@@ -127,7 +129,10 @@ def main(argv=None):
               f"{r['iterations']} | {r['vertices']} | {r['e']:.6f} | {r['seconds']:.0f} | {ev} |")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    name = "rotated_starts.json" if case.name == "prolate" else f"rotated_starts_{case.name}.json"
+    name = "rotated_starts" + ("" if case.name == "prolate" else f"_{case.name}")
+    if fields_text != case.size_fields:  # a run on other size fields keeps the default one's file
+        name += "_" + fields_text.replace(":", "-").replace(",", "_")
+    name += ".json"
     tmp = out / (name + ".tmp")
     tmp.write_text(json.dumps({"machine": machine(), "case": case.name, "rows": rows}, indent=1))
     tmp.replace(out / name)
