@@ -125,7 +125,7 @@ IMPLICIT_MAX_MOVE = 0.25
 # A polish (an adaptive run's descent from its lowest state without the scheduled redistributions)
 # that has not converged after this many redistribution periods is sliding, not settling: it is
 # abandoned as one that degrades a triangle is. Measured: a rotated v = 0.6 discocyte at
-# edge_angle 0.2 polished for 860 Newton iterations (340 s) while e fell by 1e-4 and the dual
+# edge_angle 0.2 polished for 860 Newton iterations (379 s) while e fell by 1e-4 and the dual
 # norm grew from 5e-4 to 2e-3, its smallest angle held at 15.0 degrees, just above the forcing
 # angle; its unrotated start's run took 145 iterations in all
 POLISH_PERIODS = 4
