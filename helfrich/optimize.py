@@ -680,7 +680,9 @@ class Relaxation:
         # was an event forced at the last iteration by a triangle below 10 degrees). There only a
         # triangle below 5 degrees forces one. redistribute_every = 0 turns both off
         closing = self.it0 + o.max_iter - it < o.redistribute_every
-        if self.polished_from is not None and it - self.polish_began >= POLISH_PERIODS * max(o.redistribute_every, 1):
+        # with redistribute_every = 0 there is no schedule for a polish to hold back, so no limit
+        if (self.polished_from is not None and o.redistribute_every
+                and it - self.polish_began >= POLISH_PERIODS * o.redistribute_every):
             self.abandon_polish(it, f"had not settled after {it - self.polish_began} iterations")
         scheduled = (bool(o.redistribute_every) and self.polished_from is None and not closing
                      and it % o.redistribute_every == 0)

@@ -810,6 +810,11 @@ def test_a_polish_that_does_not_settle_is_abandoned(monkeypatch):
     assert f"iteration 4) {why} and was abandoned at iteration {limit}" in rel.redistribution_notes()
     assert rel.remesh(every * (limit // every + 1)) is not None  # the schedule is back
     assert rel.polish_from_best(limit + every) is False  # not again
+    # without scheduled redistributions (redistribute_every = 0) a polish holds nothing back: no limit
+    import dataclasses
+    rel.options = dataclasses.replace(opts, redistribute_every=0)
+    rel.polished_from, rel.polish_began, rel.polish_abandoned = 4, 10, None
+    assert rel.remesh(limit) is None and rel.polished_from == 4 and rel.polish_abandoned is None
 
 
 def test_the_result_and_its_summary_say_where_a_polish_started():
