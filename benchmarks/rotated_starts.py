@@ -26,9 +26,10 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -47,19 +48,14 @@ class Case:
     max_iter: int
     size_fields: str  # the default --size-fields
     surface_of_revolution_e: float  # helfrich.axisymmetric at this v (docs/relax.md, tests/test_adapt.py)
-
-    def start(self) -> helfrich.Mesh:
-        if self.name == "prolate":
-            return helfrich.icosphere(2)
-        if self.name == "discocyte":
-            return branch_start("oblate", self.reduced_volume, resolution=2)
-        return stomatocyte(self.reduced_volume, edge=0.16)
+    start: Callable[[], helfrich.Mesh]
 
 
 CASES = {c.name: c for c in (
-    Case("prolate", 0.85, "lbfgs", 1500, "0.3:0.35,0.25:0.35,0.2:0.25", 1.285676),
-    Case("discocyte", 0.6, "newton", 1500, "0.3:0.35", 1.955680),
-    Case("stomatocyte", 0.55, "newton", 600, "0.3:0.35", 1.983866),
+    Case("prolate", 0.85, "lbfgs", 1500, "0.3:0.35,0.25:0.35,0.2:0.25", 1.285676, lambda: helfrich.icosphere(2)),
+    Case("discocyte", 0.6, "newton", 1500, "0.3:0.35", 1.955680,
+         lambda: branch_start("oblate", 0.6, resolution=2)),
+    Case("stomatocyte", 0.55, "newton", 600, "0.3:0.35", 1.983866, lambda: stomatocyte(0.55, edge=0.16)),
 )}
 
 
