@@ -48,19 +48,19 @@ class Case:
     max_iter: int
     size_fields: str  # the default --size-fields
     surface_of_revolution_e: float  # helfrich.axisymmetric at this v (docs/relax.md, tests/test_adapt.py)
-    start: Callable[[], helfrich.Mesh]
+    start: Callable[[float], helfrich.Mesh]  # the start mesh, given the reduced volume
 
 
 CASES = {c.name: c for c in (
-    Case("prolate", 0.85, "lbfgs", 1500, "0.3:0.35,0.25:0.35,0.2:0.25", 1.285676, lambda: helfrich.icosphere(2)),
+    Case("prolate", 0.85, "lbfgs", 1500, "0.3:0.35,0.25:0.35,0.2:0.25", 1.285676, lambda v: helfrich.icosphere(2)),
     Case("discocyte", 0.6, "newton", 1500, "0.3:0.35", 1.955680,
-         lambda: branch_start("oblate", 0.6, resolution=2)),
-    Case("stomatocyte", 0.55, "newton", 600, "0.3:0.35", 1.983866, lambda: stomatocyte(0.55, edge=0.16)),
+         lambda v: branch_start("oblate", v, resolution=2)),
+    Case("stomatocyte", 0.55, "newton", 600, "0.3:0.35", 1.983866, lambda v: stomatocyte(v, edge=0.16)),
 )}
 
 
 def rotated_start(seed: int, case: Case = CASES["prolate"]):
-    start = case.start()
+    start = case.start(case.reduced_volume)
     if seed == 0:
         return start
     q, _ = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
