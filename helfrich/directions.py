@@ -13,8 +13,9 @@ registering it in :data:`DIRECTIONS`; the option ``optimizer`` and ``--optimizer
     or halve it.
 :class:`Newton` (``"newton"``)
     Truncated Newton-Krylov: preconditioned conjugate gradients on the Hessian of the Lagrangian
-    (:class:`helfrich.hessian.LagrangianHessian`) in the tangent space of the constraints,
-    preconditioned by the H1 metric projected onto that space, stopped by an Eisenstat-Walker
+    (:class:`helfrich.hessian.LagrangianHessian`) in the tangent space of the constraints, without
+    the rigid motions (which cost no energy, so the Hessian does not resist them), preconditioned
+    by the H1 metric projected onto that space, stopped by an Eisenstat-Walker
     forcing term or at negative curvature (Steihaug); the line search starts from the full step.
 """
 
@@ -28,13 +29,25 @@ import numpy as np
 from .geometry import vertex_areas
 from .hessian import LagrangianHessian
 
-__all__ = ["Direction", "LBFGS", "Gradient", "Newton", "DIRECTIONS", "make_direction"]
+__all__ = ["Direction", "LBFGS", "Gradient", "Newton", "DIRECTIONS", "make_direction", "RigidMotions"]
 
 NEWTON_MAX_CG = 60  # conjugate-gradient iterations per Newton step (each: two gradient evaluations)
+# eigenvalues of the excluded directions' Gram matrix (unit columns) below this fraction of the
+# largest are dependent ones and are dropped
+GRAM_CUTOFF = 1e-10
 
 
 class Direction(Protocol):
-    """What the relaxation needs from an optimizer."""
+    """What the relaxation needs from an optimizer.
+
+    ``rigid_free``: whether the relaxation takes the rigid motions out of the gradient, the
+    constraints' gradients and every direction (:class:`RigidMotions`). An optimizer whose
+    directions nothing else bounds along them needs it (Newton: the Hessian does not resist a
+    rigid motion); in the H1 metric of L-BFGS and of the plain descent the mass term M / R0^2
+    bounds them already, and their runs are left as they were.
+    """
+
+    rigid_free: bool
 
     def direction(self, run, cg) -> np.ndarray:
         """A direction p (n, 3) for the constrained gradient ``cg`` of ``run``'s current mesh."""
@@ -71,6 +84,7 @@ class LBFGS:
     """
 
     name = "lbfgs"
+    rigid_free = False
 
     def __init__(self, memory: int):
         self.memory = memory
@@ -134,6 +148,7 @@ class LBFGS:
 
 class Gradient:
     name = "gradient"
+    rigid_free = False
 
     def __init__(self):
         self.step = None
@@ -164,30 +179,47 @@ class Newton:
     """
 
     name = "newton"
+    rigid_free = True
 
     def __init__(self):
         self.cg_iterations: list = []
 
     def _preconditioner(self, run):
-        """r -> T r projected onto the constraints' tangent space, (T - T C (C^T T C)^-1 C^T T) r
-        (symmetric; it keeps the iterates tangent), with T = B^-1 A B^-1, A the lumped mass: the
-        inverse of the biharmonic operator that dominates the Hessian at high frequencies, so the
-        CG iterations do not grow as the mesh is refined (with T = B^-1 they grow like 1/h)."""
+        """r -> T r projected onto the complement of the excluded directions C,
+        (T - T C (C^T T C)^+ C^T T) r (symmetric; it keeps every iterate p with C^T p = 0), with
+        T = B^-1 A B^-1, A the lumped mass: the inverse of the biharmonic operator that dominates
+        the Hessian at high frequencies, so the CG iterations do not grow as the mesh is refined
+        (with T = B^-1 they grow like 1/h).
+
+        C holds the constraints' gradients (the step stays tangent to them) and the rigid motions'
+        dual fields (:class:`RigidMotions`): the energy does not change under a translation
+        or rotation, so the Hessian has no stiffness against them, and a CG solve on it can return
+        a large rigid component. With normal motion that component is not even rigid: a vertex
+        that moves only along its normal translates the surface by sliding across it, so the
+        triangles shear (measured: a coarse discocyte's volume centroid moved by 0.4 R0 between
+        two remeshings, its smallest angle falling from 30 to 11 degrees).
+        """
         a = vertex_areas(run.mesh.vertices, run.mesh.faces)[:, None]
 
         def T(r):
             return run.metric.solve(a * run.metric.solve(r))
 
-        cons = [] if run.penalty else run.constraint_gradients(run.current)
+        cons = [] if run.penalty else list(run.constraint_gradients(run.current))
+        cons += RigidMotions(run.mesh.vertices, a[:, 0], run.metric.project).duals
+        # unit columns, so that one relative cutoff drops what depends on the others (the rotation
+        # about an axis of symmetry has no normal field) whatever the units of each
+        cons = [c / np.linalg.norm(c) for c in cons if np.linalg.norm(c) > 0]
         TC = [T(c) for c in cons]
-        gram = np.array([[np.sum(c * z) for z in TC] for c in cons]) if cons else None
+        gram = np.array([[np.sum(c * z) for z in TC] for c in cons])
+        w, Q = np.linalg.eigh(gram)
+        keep = w > GRAM_CUTOFF * w.max()
+        pinv = (Q[:, keep] / w[keep]) @ Q[:, keep].T
 
         def apply(r):
             z = T(r)
-            if cons:
-                mu = np.linalg.solve(gram, [np.sum(c * z) for c in cons])
-                for m, tc in zip(mu, TC):
-                    z = z - m * tc
+            mu = pinv @ np.array([np.sum(c * z) for c in cons])
+            for m, tc in zip(mu, TC):
+                z = z - m * tc
             return z
         return apply
 
@@ -241,6 +273,51 @@ def make_direction(options) -> Direction:
     """The direction object of ``options.optimizer``."""
     cls = DIRECTIONS[options.optimizer]
     return cls(options.memory) if cls is LBFGS else cls()
+
+
+class RigidMotions:
+    """The six rigid motions as a relaxation can make them, on one mesh.
+
+    ``fields`` are (P u)_i for the translations u = e_k and the rotations u = e_k x (X_i - centroid),
+    each (n, 3), with P the motion's projection (the metric's: onto the vertex normals with
+    ``normal_motion``, else the identity); ``duals`` are ``areas_i (P u)_i``, so that
+    ``d . duals[k] = 0`` says that a displacement d has no component along the k-th field in the
+    lumped L2 product. The rotation about an axis of symmetry has no normal field: its column of
+    the Gram matrix is (nearly) zero, and it is dropped, not divided by.
+    """
+
+    def __init__(self, V: np.ndarray, areas: np.ndarray, project):
+        """V (n, 3) vertex positions, areas (n,) lumped vertex areas, project: P on (n, 3) arrays."""
+        X = V - V.mean(axis=0)
+        raw = [np.broadcast_to(e, V.shape) for e in np.eye(3)] + [np.cross(e, X) for e in np.eye(3)]
+        self.fields = [project(np.ascontiguousarray(u)) for u in raw]
+        self.areas = areas[:, None]
+        gram = np.array([[np.sum(self.areas * d * f) for f in self.fields] for d in self.fields])
+        scale = np.sqrt(np.maximum(np.diag(gram), 0.0))
+        live = scale > GRAM_CUTOFF * scale.max()
+        inv = np.where(live, 1.0 / np.where(live, scale, 1.0), 0.0)
+        w, Q = np.linalg.eigh(gram * np.outer(inv, inv))  # unit diagonal: one cutoff for all
+        keep = w > GRAM_CUTOFF * w.max()
+        self._pinv = inv[:, None] * ((Q[:, keep] / w[keep]) @ Q[:, keep].T) * inv[None, :]
+
+    def annihilating(self, G: np.ndarray) -> np.ndarray:
+        """G - sum_k mu_k duals[k] (n, 3) with ``(G - ...) . fields[j] = 0`` for every motion j: a
+        gradient that does nothing along the rigid motions (for the exact gradient of an energy
+        that does not change under them, and without normal motion, mu is rounding)."""
+        mu = self._pinv @ np.array([np.sum(G * f) for f in self.fields])
+        return G - self.areas * sum(m * f for m, f in zip(mu, self.fields))
+
+    def orthogonal(self, P: np.ndarray) -> np.ndarray:
+        """P - sum_k nu_k fields[k] (n, 3) with ``(P - ...) . duals[j] = 0`` for every motion j: a
+        displacement without rigid part. Along it an annihilated gradient has the slope of the
+        gradient it came from (their difference is a combination of the duals)."""
+        nu = self._pinv @ np.array([np.sum(self.areas * f * P) for f in self.fields])
+        return P - sum(m * f for m, f in zip(nu, self.fields))
+
+    @property
+    def duals(self) -> list:
+        """``areas_i fields[k]_i``, each (n, 3) (made on demand: six (n, 3) arrays)."""
+        return [self.areas * f for f in self.fields]
 
 
 def _two_loop(g, z, s_list, y_list, zy_list, metric, exact: bool) -> np.ndarray:

@@ -3,7 +3,9 @@
 Each iteration:
 
 1. Evaluate W and dW/dX (:func:`helfrich.energy_and_gradient`), and ``d|S|``, ``d|Omega|``.
-2. Riesz map in the surface H^1 metric B = K + M / R0^2 (per component), and Lagrange
+2. With the Newton direction, the rigid motions taken out of g, dA and dV
+   (:class:`helfrich.directions.RigidMotions`: each then does nothing along them); the Riesz map in the surface H^1 metric
+   B = K + M / R0^2 (per component), and Lagrange
    multipliers (lambda_A, lambda_V) that make the direction tangent to the constraints:
    ``g_c = g - lambda_A dA - lambda_V dV`` with ``<dA, B^-1 g_c> = <dV, B^-1 g_c> = 0``.
    The reported gradient norm is the dual norm ``R0 sqrt(g_c . B^-1 g_c) / (8 pi kappa_b)``.
@@ -42,10 +44,11 @@ from .adapt import AdaptReport, adapt, out_of_band, target_edge_lengths
 from .assembly import mass_matrix, stiffness_matrix
 from .branches import classify_shape, find_neck, limit_energy
 from .constraints import Targets, retract
-from .directions import make_direction
+from .directions import RigidMotions, make_direction
 from .energy import EnergyTerms, ade_energy, energy
 from .errors import CheckpointError, MeshError, SolverError
-from .geometry import corner_angles, edge_lengths, face_normals_and_areas, reduced_area_difference, vertex_normals
+from .geometry import (corner_angles, edge_lengths, face_normals_and_areas, reduced_area_difference, vertex_areas,
+                       vertex_normals)
 from .gradient import energy_and_gradient
 from .interrupts import deferred_interrupts
 from .intersections import self_intersections
@@ -129,6 +132,12 @@ IMPLICIT_MAX_MOVE = 0.25
 # norm grew from 5e-4 to 2e-3, its smallest angle held at 15.0 degrees, just above the forcing
 # angle; its unrotated start's run took 145 iterations in all
 POLISH_PERIODS = 4
+# remeshing events an adaptive run may take when it meets gtol on a mesh that no longer fits its
+# size field (more than ADAPT_FRACTION of the edges out of band). A shape that travels far after
+# its last event (a discocyte from the oblate start: 67 % of the edges out of band when it
+# converged at iteration 22, on the mesh adapted at iteration 10) would otherwise end on a mesh
+# resolved for another shape; the limit keeps a size field that chases its own mesh from looping
+FITS_AT_CONVERGENCE = 3
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
 CHECKPOINT_KEYS = ("vertices", "faces", "A_t", "V_t", "iteration", "history", "targets", "options", "input_sha256")
@@ -311,9 +320,11 @@ def _atomic_save_npz(path: Path, **arrays) -> None:
 class ConstrainedGradient:
     """The gradient of one accepted mesh, made tangent to the constraints.
 
-    ``W`` objective; ``g`` its gradient (n, 3); ``gc = g - lam_A dA - lam_V dV`` and
-    ``zc = B^-1 gc`` its constrained form and Riesz representer; ``norm`` the dual norm
-    ``R0 sqrt(gc . zc) / (8 pi kappa_b)``.
+    ``W`` objective; ``g`` its gradient (n, 3), with the rigid motions taken out for an
+    optimizer that needs it (``Direction.rigid_free``);
+    ``gc = g - lam_A dA - lam_V dV`` and ``zc = B^-1 gc`` its constrained form and Riesz
+    representer; ``norm`` the dual norm ``R0 sqrt(gc . zc) / (8 pi kappa_b)``; ``motions`` the
+    mesh's rigid motions, which directions are made orthogonal to (None otherwise).
     """
 
     W: float
@@ -321,6 +332,7 @@ class ConstrainedGradient:
     gc: np.ndarray
     zc: np.ndarray
     norm: float
+    motions: RigidMotions | None
 
 
 @dataclass
@@ -381,7 +393,9 @@ class Relaxation:
         self.R0 = math.sqrt(targets.area / (4 * math.pi))
         self.size_field = options.size_field(self.R0) if options.adaptive else None
         self.adapt_report: AdaptReport | None = None  # of the last remeshing event that changed the mesh
-        self.adapt_reason = "size"  # why that event happened: "size" or "quality"
+        self.adapt_reason = "size"  # why that event happened: "size", "quality" or "fit"
+        self.fit_now = False  # the run met gtol on a mesh that no longer fits its size field
+        self.fits = 0  # such events so far (at most FITS_AT_CONVERGENCE)
         self.budget_warned = False
         self.neck = None  # of a budded run
         self.adapt_interval = self.next_adapt = options.redistribute_every
@@ -564,6 +578,16 @@ class Relaxation:
         if not (np.isfinite(W) and np.all(np.isfinite(g))):
             return None
         cons = self.constraint_gradients(cur)
+        motions = None
+        if self.stepper.rigid_free:
+            # the rigid motions cost no energy, so what a gradient does along them is the normal
+            # projection of its tangential part (a vertex that moves along its normal translates
+            # the surface only by sliding over it), not a change of shape: taken out of g and of
+            # the constraints' gradients before the Riesz map (exactly 0 without normal motion)
+            motions = RigidMotions(self.mesh.vertices, vertex_areas(self.mesh.vertices, self.mesh.faces),
+                                   self.metric.project)
+            g = motions.annihilating(g)
+            cons = [motions.annihilating(c) for c in cons]
         Z = self.metric.solve(np.concatenate([g] + cons, axis=1))
         Zg, Zc = Z[:, 0:3], [Z[:, 3 * i + 3:3 * i + 6] for i in range(len(cons))]
         self.directions = tuple(Zc)
@@ -578,7 +602,7 @@ class Relaxation:
         h = self.history
         self.relative_change = (abs(h[-10]["energy"] - W) / max(abs(W), 1e-300)
                                 if len(h) >= 10 and h[-10].get("at_target") else math.nan)
-        return ConstrainedGradient(W, g, gc, zc, self.gradient_norm)
+        return ConstrainedGradient(W, g, gc, zc, self.gradient_norm, motions)
 
     def stop_reason(self, cg: ConstrainedGradient):
         """("converged" | "stalled", message) once at the targets, else None."""
@@ -634,11 +658,16 @@ class Relaxation:
 
     def direction(self, cg: ConstrainedGradient):
         """Descent direction p (n, 3) and its slope <gc, p> < 0."""
-        p = self.stepper.direction(self, cg)
+        # without its rigid part, so that the slope of an annihilated gc is the energy's own (the
+        # Newton step has none already, the Riesz gradient of the fallback a little)
+        def rigid_free(p):
+            return p if cg.motions is None else cg.motions.orthogonal(p)
+
+        p = rigid_free(self.stepper.direction(self, cg))
         slope = float(np.sum(cg.gc * p))
         if slope >= 0:  # not a descent direction any more: restart from the Riesz gradient
             self._forget()
-            p = -cg.zc
+            p = rigid_free(-cg.zc)
             slope = float(np.sum(cg.gc * p))
         return p, slope
 
@@ -669,10 +698,29 @@ class Relaxation:
         self.stepper.accepted(self, trial, cg, new)
         self.mesh, self.current = trial.mesh, new
 
+    def unfitted(self, it: int) -> bool:
+        """Whether an adaptive run that has just met its tolerance must first remesh: its mesh no
+        longer fits its size field, there is budget left for the new mesh to relax (not in the last
+        ``redistribute_every`` iterations) and it has taken fewer than FITS_AT_CONVERGENCE such events."""
+        o = self.options
+        # a polish starts only from a converged state that passed this test, on the same mesh
+        if (self.size_field is None or not o.redistribute_every or self.fits >= FITS_AT_CONVERGENCE
+                or self.polished_from is not None or self.it0 + o.max_iter - it < o.redistribute_every):
+            return False
+        if out_of_band(self.mesh, target_edge_lengths(self.mesh, self.size_field)[0]) <= ADAPT_FRACTION:
+            return False
+        self.fits += 1
+        return True
+
     def remesh(self, it: int):
         """Tangential redistribution (and Delaunay flips where triangles degrade), on schedule or
-        early when triangles collapse. Returns the energy before it, or None if it did not run."""
+        early when triangles collapse; or the remeshing event of a run that met its tolerance on
+        a mesh that no longer fits its size field. Returns the energy before it, or None if it did
+        not run."""
         o, X = self.options, self.mesh
+        if self.fit_now:
+            self.fit_now = False
+            return self.adapt(it, target_edge_lengths(X, self.size_field), reason="fit")
         # none on schedule while polishing, nor in the budget's last interval: a redistribution or
         # a remeshing event puts e up (on the c0 = 3 dumbbell's degraded neck: 2x, and 5-40x for an
         # event) and the recovery takes 10-25 iterations, so a run that ended max_iterations just
@@ -750,8 +798,9 @@ class Relaxation:
         """Remesh to the size field (splits, collapses, flips, weighted redistribution) and
         retract; the run restarts its memory and metric on the new connectivity. Returns the
         energy before, or None if the mesh was kept. ``reason`` goes to the history: "size"
-        (the mesh left its size field, on schedule) or "quality" (triangles below 15 degrees,
-        whenever that happens)."""
+        (the mesh left its size field, on schedule), "quality" (triangles below 15 degrees,
+        whenever that happens) or "fit" (the run met its tolerance on a mesh that no longer fits
+        its size field)."""
         X = self.mesh
         Xr, rep = adapt(X, self.size_field, targets=targets)
         self._note_budget(rep)
@@ -1043,6 +1092,8 @@ class Relaxation:
         if cg is None:
             return "non_finite", "energy or gradient is not finite"
         stop = self.stop_reason(cg)
+        if stop and stop[0] == "converged" and self.unfitted(it):
+            stop, self.fit_now = None, True  # this iteration's step, then the event (in remesh)
         if stop and stop[0] == "converged":
             restored = self.restore_best()
             if not restored and self.polish_from_best(it):

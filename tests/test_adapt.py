@@ -22,6 +22,8 @@ from helfrich.branches import find_neck
 from helfrich.generators import branch_start, budded_pear, stomatocyte, surface_of_revolution
 from helfrich.geometry import corner_angles, edge_lengths, face_normals_and_areas
 from helfrich.intersections import self_intersections
+from helfrich.optimize import FITS_AT_CONVERGENCE
+from helfrich.options import RelaxOptions
 from helfrich.testing import energy_monotone
 
 
@@ -190,7 +192,10 @@ def test_adaptive_relax_converges_on_a_new_mesh(run, request):
     # at 25 first)
     its = [h["iteration"] for h in events]
     reasons = [h["remesh"]["reason"] for h in events]
-    assert set(reasons) <= {"size", "quality"} and reasons.count("size") >= 2
+    # "fit": the run met gtol on a mesh out of its size field's band and remeshed first (at most
+    # FITS_AT_CONVERGENCE times)
+    assert set(reasons) <= {"size", "quality", "fit"} and reasons.count("size") >= 2
+    assert reasons.count("fit") <= FITS_AT_CONVERGENCE
     every = helfrich.RelaxOptions().redistribute_every
     for k in range(1, len(events)):
         if reasons[k] == "size":
@@ -394,24 +399,67 @@ def test_cycle_note_names_a_sawtooth_and_nothing_else():
     assert _cycle_note(_history(saw), adaptive=False) == ""
 
 
-@pytest.mark.slow  # about 40 s
-def test_the_c0_three_dumbbell_cycles_on_a_coarse_size_field():
+@pytest.mark.slow  # about 5 s
+def test_the_c0_three_dumbbell_converges_on_a_coarse_size_field():
     """The surface of revolution of c0 = 3, v = 0.70 (helfrich.axisymmetric: e = 0.016391, an open
-    neck of 0.0616) relaxed adaptively at edge_angle 0.2: its neck narrows between remeshing
-    events and e falls 8-17 % below the shape of revolution before each event puts it back
-    (benchmarks/RESULTS.md). The run ends max_iterations, its message says why, and its result
-    is a relaxed state, not one just after a remeshing."""
+    neck of 0.0616) relaxed adaptively at edge_angle 0.2. Until the rigid motions left the Newton
+    step this run cycled: between remeshing events the neck narrowed and e fell 8-17 % below the
+    shape of revolution, each event put it back, and it ended max_iterations after 300
+    iterations (benchmarks/RESULTS.md). Now it converges (measured: 12 iterations, one `fit`
+    event) with the neck open and two equal, round compartments. Its e is 11 % below the shape of
+    revolution: this coarse field's error on an energy that small (the tops of the old cycles,
+    0.0148 here and 0.0159 at edge_angle 0.1, extrapolated at second order to 0.0163)."""
     from helfrich.axisymmetric import axisymmetric_shape
 
     s = axisymmetric_shape(0.70, "prolate", H0=1.5, modes=96)
     r = helfrich.relax(s.mesh(0.06), reduced_volume=0.70, H0=1.5, adaptive=True, h_min=0.005, edge_angle=0.2,
                        optimizer="newton", max_iter=300, stability=False)
-    assert r.status == "max_iterations"
-    assert "the energy cycles between remeshing events" in r.message, r.message
-    assert r.e < s.energy  # the under-resolved neck: below the shape of revolution
-    # nothing remeshes in the budget's last 25 iterations (no triangle fell below 5 degrees),
-    # so the run returns its own descent's last state, not a mesh just put up by an event
-    # (before: e = 0.026 and 0.46 against 0.012)
-    last = [h for h in r.history if h["iteration"] > 275]
-    assert all(h["energy_before_redistribution"] is None and "remesh" not in h for h in last)
-    assert r.e <= min(h["e"] for h in last if h["at_target"]) * (1 + 1e-12)
+    assert r.status == "converged", r.message
+    assert r.iterations <= 100
+    assert -0.15 < r.e / s.energy - 1 < 0  # measured -0.110
+    neck = find_neck(r.mesh)
+    assert neck is not None and 0.04 < neck.radius < 0.0616  # measured 0.055: open, a little narrower
+    assert all(c["reduced_volume"] > 0.98 for c in neck.compartments)  # measured 0.990, 0.990
+    assert abs(neck.compartments[0]["area"] / neck.compartments[1]["area"] - 1) < 0.01
+    assert r.quality["min_angle_deg"] > 25  # measured 32
+
+
+def _volume_centroid(mesh) -> np.ndarray:
+    p0, p1, p2 = (mesh.vertices[mesh.faces[:, k]] for k in range(3))
+    vol = np.einsum("ij,ij->i", p0, np.cross(p1, p2)) / 6.0  # signed tetrahedra on the origin
+    return ((p0 + p1 + p2) / 4.0 * vol[:, None]).sum(axis=0) / vol.sum()
+
+
+@pytest.mark.parametrize("seed", [4, 5])
+def test_a_coarse_adaptive_discocyte_does_not_drift_and_converges_on_a_fitting_mesh(seed):
+    """The coarse discocyte from rotated oblate starts (benchmarks/rotated_starts.py, seeds 4 and
+    5; 5-10 s). Newton steps used to translate the shape through normal motion, which shears the
+    triangles: the volume centroid moved 0.4 R0 between two remeshings while the smallest angle
+    fell from 30 to 11 degrees, a triangle below 15 degrees forced the next remeshing, and these
+    seeds took 489 and 1072 iterations through 9 and 21 such events. With the rigid motions out
+    of the step and of the gradient they converge in 24-28 iterations (measured 2026-12-21).
+    The shape travels far after the start's adaptation, so the run meets gtol first on a mesh
+    resolved for another shape (67 % of its edges out of band): it then remeshes once more
+    ("fit") and converges on a mesh that fits its size field."""
+    rng = np.random.default_rng(seed)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    q[:, 0] *= np.sign(np.linalg.det(q))
+    start = branch_start("oblate", 0.6, resolution=2)
+    start = start.with_vertices(start.vertices @ q.T)
+    centroids = []
+
+    def watch(it, mesh, rec):
+        centroids.append(_volume_centroid(mesh))
+
+    r = helfrich.relax(start, reduced_volume=0.6, optimizer="newton", max_iter=300, callback=watch, **COARSE)
+    assert r.status == "converged" and r.branch == "oblate", r.message
+    assert r.iterations <= 60
+    reasons = [h["remesh"]["reason"] for h in r.history if "remesh" in h]
+    assert reasons.count("quality") <= 1 and "fit" in reasons, reasons
+    R0 = math.sqrt(r.mesh.area / (4 * math.pi))
+    drift = np.linalg.norm(np.array(centroids) - centroids[0], axis=1).max()
+    assert drift < 0.01 * R0
+    size = RelaxOptions.coerce(None, **COARSE).size_field(R0)
+    assert out_of_band(r.mesh, target_edge_lengths(r.mesh, size)[0]) <= 0.05
+    assert r.quality["min_angle_deg"] > 20
+    assert abs(r.e / 1.955680 - 1) < 1e-2  # the coarse field's own error: 4.4-5.9e-3 below

@@ -94,3 +94,71 @@ def test_lbfgs_relaxation_reaches_seifert_prolate(normal_motion):
                        normal_motion=normal_motion, max_iter=1000)
     assert r.status == "converged" or not normal_motion
     assert abs(r.e - 1.192) < 0.02
+
+
+@pytest.mark.parametrize("normal_motion", [True, False])
+def test_newton_steps_have_no_rigid_motion(normal_motion):
+    """The Newton step is lumped-L2 orthogonal to the six rigid motions (as the motion can make
+    them: projected onto the vertex normals with normal motion). The energy does not resist
+    them, so nothing else bounds them: measured on a coarse adaptive discocyte before the
+    deflation, the volume centroid moved 0.4 R0 between two remeshings while its smallest angle
+    fell from 30 to 11 degrees (tests/test_adapt.py checks that run). The step on this mesh,
+    off equilibrium, is not small, so a rigid part would show at its size."""
+    from helfrich.directions import Newton, RigidMotions
+    from helfrich.geometry import vertex_areas
+
+    mesh = helfrich.ellipsoid(1, 1.2, 1.6, resolution=2)
+    opts = RelaxOptions.coerce(None, reduced_volume=0.9, optimizer="newton", normal_motion=normal_motion,
+                               gtol=0, ftol=0, stability=False)
+    run = Relaxation(mesh, opts, opts.targets(mesh))
+    assert run.iterate(1) is None and run.iterate(2) is None  # the homotopy moves the volume first
+    run.refresh_metric(3)
+    cg = run.constrained_gradient()
+    p = Newton().direction(run, cg)
+    V = run.mesh.vertices
+    for d in RigidMotions(V, vertex_areas(V, run.mesh.faces), run.metric.project).duals:
+        # relative to the component the step would have along a unit motion of the same size
+        assert abs(np.sum(d * p)) <= 1e-8 * np.linalg.norm(d) * np.linalg.norm(p)
+    assert np.linalg.norm(p) > 1e-3 * np.sqrt(len(V))  # a real step, not a vanishing one
+
+
+def test_the_constrained_gradient_does_nothing_along_the_rigid_motions():
+    """With the Newton direction the constrained gradient gc annihilates the six rigid motions'
+    fields, and L-BFGS's is the one with the constraints alone. Without normal
+    motion the exact gradient already does (sum g_i = 0, sum X_i x g_i = 0), so the dual norm is
+    the one with the constraints alone, to rounding; with normal motion the gradient with the
+    constraints alone acts on the motions' normal fields (the normal projection of its
+    tangential part), and that part is taken out."""
+    from helfrich.directions import RigidMotions
+    from helfrich.geometry import vertex_areas
+
+    mesh = helfrich.ellipsoid(1, 1.2, 1.6, resolution=2)
+    mesh = mesh.with_vertices(mesh.vertices + 0.01 * np.random.default_rng(0).normal(size=mesh.vertices.shape))
+    norms, leaks = {}, {}
+    for normal_motion in (False, True):
+        opts = RelaxOptions.coerce(None, normal_motion=normal_motion, optimizer="newton", stability=False)
+        run = Relaxation(mesh, opts, opts.targets(mesh))
+        run.refresh_metric(1)
+        cg = run.constrained_gradient()
+        V = run.mesh.vertices
+        motions = RigidMotions(V, vertex_areas(V, run.mesh.faces), run.metric.project)
+        for f in motions.fields:
+            assert abs(np.sum(cg.gc * f)) <= 1e-10 * np.linalg.norm(cg.gc) * np.linalg.norm(f)
+        # the norm with the constraints alone, as before the rigid motions were taken out
+        g = run.objective_gradient(run.current)
+        cons = run.constraint_gradients(run.current)
+        Z = run.metric.solve(np.concatenate([g] + cons, axis=1))
+        Zc = [Z[:, 3 * i + 3:3 * i + 6] for i in range(len(cons))]
+        lam = np.linalg.solve([[np.sum(a * z) for z in Zc] for a in cons], [np.sum(a * Z[:, :3]) for a in cons])
+        gc, zc = g - sum(m * a for m, a in zip(lam, cons)), Z[:, :3] - sum(m * z for m, z in zip(lam, Zc))
+        norms[normal_motion] = (cg.norm, run.R0 * np.sqrt(np.sum(gc * zc)) / run.scale)
+        leaks[normal_motion] = max(abs(np.sum(gc * f)) / (np.linalg.norm(gc) * np.linalg.norm(f))
+                                   for f in motions.fields)
+    assert norms[False][0] == pytest.approx(norms[False][1], rel=1e-8)
+    assert leaks[False] < 1e-8
+    assert leaks[True] > 1e-3  # measured 1.8e-2
+    opts = RelaxOptions.coerce(None, stability=False)  # L-BFGS, normal motion
+    run = Relaxation(mesh, opts, opts.targets(mesh))
+    run.refresh_metric(1)
+    cg = run.constrained_gradient()
+    assert cg.motions is None and cg.norm == pytest.approx(norms[True][1], rel=1e-12)

@@ -353,17 +353,23 @@ def test_unresolved_cone_is_flagged_though_the_estimators_agree():
 @pytest.mark.slow
 def test_faceted_bilayer_coupling_artefact_is_flagged():
     """Found in the bilayer-coupling sweep: near the sphere (v = 0.95, reduced area difference
-    1.03) Newton steps on the 642-vertex prolate start end 'converged' with e = 1.064, below any
-    smooth shape there, on a faceted mesh (vertices crowded into one cap, the rest a few flat
-    faces meeting at 43-degree edges). The P1 estimators agree on that energy, so the
-    cross-check is silent; the sharp-edge warning is not."""
+    1.03) Newton steps on the 642-vertex prolate start end 'converged' with e = 1.174, below any
+    smooth shape there, on a faceted mesh (the normal turns by 29 degrees across one edge, by
+    less than 6.7 across 90 % of them; before the rigid motions left the Newton step: e = 1.064,
+    vertices crowded into one cap, 43-degree edges). The P1 estimators agree on that energy, so
+    the cross-check is silent; the sharp-edge warning is not."""
+    from helfrich.axisymmetric import axisymmetric_shape
     from helfrich.sweep import branch_start
 
     r = helfrich.relax(branch_start("prolate", 0.95, 3), reduced_volume=0.95, reduced_area_difference=1.03,
                        optimizer="newton", max_iter=300, stability=False)
-    # (should a later optimizer reach a smooth shape here instead, e > 1.08 and this test must be
-    # replaced by another run that ends faceted)
-    assert r.e < 1.08 and abs(r.e_check / r.e - 1) < 0.02
+    # the smooth prolate there (surface of revolution): e = 1.2336; L-BFGS on this mesh ends 0.7 %
+    # below it, its discretisation error. Measured: 1.174 (29-degree edges), 1.064 before the rigid
+    # motions left the Newton step. (Should a later optimizer reach a smooth shape here instead,
+    # this test must be replaced by another run that ends faceted.)
+    smooth = axisymmetric_shape(0.95, "prolate", reduced_area_difference=1.03, modes=48)
+    assert smooth.success
+    assert r.e < 0.97 * smooth.energy and abs(r.e_check / r.e - 1) < 0.02
     assert any("crease, cone or collapsed neck" in w for w in r.warnings)
 
 
