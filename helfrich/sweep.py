@@ -232,6 +232,12 @@ class _LocalPool:
             with contextlib.suppress(OSError):
                 proc.terminate()
         self.pool.shutdown(wait=False, cancel_futures=True)
+        # let the executor's manager thread finish closing its wake-up pipe: at exit, Python's
+        # hook writes to that pipe, and racing the close it printed "Exception ignored ...
+        # OSError: Bad file descriptor" after the one-line message (seen in a loaded test run)
+        manager = getattr(self.pool, "_executor_manager_thread", None)
+        if manager is not None:
+            manager.join(timeout=10.0)
 
 
 class _DaskPool:
