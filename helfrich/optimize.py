@@ -4,8 +4,8 @@ Each iteration:
 
 1. Evaluate W and dW/dX (:func:`helfrich.energy_and_gradient`), and ``d|S|``, ``d|Omega|``.
 2. With the Newton direction, the rigid motions taken out of g, dA and dV
-   (:class:`helfrich.directions.RigidMotions`: each then does nothing along them); the Riesz map in the surface H^1 metric
-   B = K + M / R0^2 (per component), and Lagrange
+   (:class:`helfrich.directions.RigidMotions`: each then does nothing along them); the Riesz
+   map in the surface H^1 metric B = K + M / R0^2 (per component), and Lagrange
    multipliers (lambda_A, lambda_V) that make the direction tangent to the constraints:
    ``g_c = g - lambda_A dA - lambda_V dV`` with ``<dA, B^-1 g_c> = <dV, B^-1 g_c> = 0``.
    The reported gradient norm is the dual norm ``R0 sqrt(g_c . B^-1 g_c) / (8 pi kappa_b)``.
