@@ -26,7 +26,6 @@ from typing import Protocol
 
 import numpy as np
 
-from .geometry import vertex_areas
 from .hessian import LagrangianHessian
 
 __all__ = ["Direction", "LBFGS", "Gradient", "Newton", "DIRECTIONS", "make_direction", "RigidMotions"]
@@ -184,7 +183,7 @@ class Newton:
     def __init__(self):
         self.cg_iterations: list = []
 
-    def _preconditioner(self, run):
+    def _preconditioner(self, run, motions: "RigidMotions"):
         """r -> T r projected onto the complement of the excluded directions C,
         (T - T C (C^T T C)^+ C^T T) r (symmetric; it keeps every iterate p with C^T p = 0), with
         T = B^-1 A B^-1, A the lumped mass: the inverse of the biharmonic operator that dominates
@@ -199,21 +198,19 @@ class Newton:
         triangles shear (measured: a coarse discocyte's volume centroid moved by 0.4 R0 between
         two remeshings, its smallest angle falling from 30 to 11 degrees).
         """
-        a = vertex_areas(run.mesh.vertices, run.mesh.faces)[:, None]
+        a = motions.areas  # the lumped vertex areas (n, 1) of this mesh
 
         def T(r):
             return run.metric.solve(a * run.metric.solve(r))
 
         cons = [] if run.penalty else list(run.constraint_gradients(run.current))
-        cons += RigidMotions(run.mesh.vertices, a[:, 0], run.metric.project).duals
+        cons += motions.duals
         # unit columns, so that one relative cutoff drops what depends on the others (the rotation
         # about an axis of symmetry has no normal field) whatever the units of each
-        cons = [c / np.linalg.norm(c) for c in cons if np.linalg.norm(c) > 0]
+        norms = [np.linalg.norm(c) for c in cons]
+        cons = [c / n for c, n in zip(cons, norms) if n > 0]
         TC = [T(c) for c in cons]
-        gram = np.array([[np.sum(c * z) for z in TC] for c in cons])
-        w, Q = np.linalg.eigh(gram)
-        keep = w > GRAM_CUTOFF * w.max()
-        pinv = (Q[:, keep] / w[keep]) @ Q[:, keep].T
+        pinv = _pseudo_inverse(np.array([[np.sum(c * z) for z in TC] for c in cons]))
 
         def apply(r):
             z = T(r)
@@ -225,7 +222,7 @@ class Newton:
 
     def direction(self, run, cg) -> np.ndarray:
         hess = LagrangianHessian(run.mesh, run.options, None if run.penalty else run.lam)
-        prec = self._preconditioner(run)
+        prec = self._preconditioner(run, cg.motions)  # the rigid motions of constrained_gradient
         forcing = min(0.5, max(cg.norm, 0.0))  # quadratic convergence near a minimum
         p = np.zeros_like(cg.gc)
         r = -cg.gc
@@ -296,9 +293,8 @@ class RigidMotions:
         scale = np.sqrt(np.maximum(np.diag(gram), 0.0))
         live = scale > GRAM_CUTOFF * scale.max()
         inv = np.where(live, 1.0 / np.where(live, scale, 1.0), 0.0)
-        w, Q = np.linalg.eigh(gram * np.outer(inv, inv))  # unit diagonal: one cutoff for all
-        keep = w > GRAM_CUTOFF * w.max()
-        self._pinv = inv[:, None] * ((Q[:, keep] / w[keep]) @ Q[:, keep].T) * inv[None, :]
+        # unit diagonal: one cutoff for all
+        self._pinv = inv[:, None] * _pseudo_inverse(gram * np.outer(inv, inv)) * inv[None, :]
 
     def annihilating(self, G: np.ndarray) -> np.ndarray:
         """G - sum_k mu_k duals[k] (n, 3) with ``(G - ...) . fields[j] = 0`` for every motion j: a
@@ -318,6 +314,14 @@ class RigidMotions:
     def duals(self) -> list:
         """``areas_i fields[k]_i``, each (n, 3) (made on demand: six (n, 3) arrays)."""
         return [self.areas * f for f in self.fields]
+
+
+def _pseudo_inverse(gram: np.ndarray) -> np.ndarray:
+    """Pseudo-inverse of a symmetric positive semidefinite Gram matrix (k, k): eigenvalues below
+    GRAM_CUTOFF times the largest belong to dependent columns and are dropped."""
+    w, Q = np.linalg.eigh(gram)
+    keep = w > GRAM_CUTOFF * w.max()
+    return (Q[:, keep] / w[keep]) @ Q[:, keep].T
 
 
 def _two_loop(g, z, s_list, y_list, zy_list, metric, exact: bool) -> np.ndarray:

@@ -707,10 +707,7 @@ class Relaxation:
         if (self.size_field is None or not o.redistribute_every or self.fits >= FITS_AT_CONVERGENCE
                 or self.polished_from is not None or self.it0 + o.max_iter - it < o.redistribute_every):
             return False
-        if out_of_band(self.mesh, target_edge_lengths(self.mesh, self.size_field)[0]) <= ADAPT_FRACTION:
-            return False
-        self.fits += 1
-        return True
+        return out_of_band(self.mesh, target_edge_lengths(self.mesh, self.size_field)[0]) > ADAPT_FRACTION
 
     def remesh(self, it: int):
         """Tangential redistribution (and Delaunay flips where triangles degrade), on schedule or
@@ -1094,6 +1091,7 @@ class Relaxation:
         stop = self.stop_reason(cg)
         if stop and stop[0] == "converged" and self.unfitted(it):
             stop, self.fit_now = None, True  # this iteration's step, then the event (in remesh)
+            self.fits += 1
         if stop and stop[0] == "converged":
             restored = self.restore_best()
             if not restored and self.polish_from_best(it):
