@@ -153,6 +153,14 @@ COARSE = dict(adaptive=True, edge_angle=0.3, h_max=0.35, stability=False)
 FINE = {**COARSE, "edge_angle": 0.2, "h_max": 0.25}
 
 
+def rotated(mesh, seed: int):
+    """The mesh turned by the random rotation of ``seed`` (as benchmarks/rotated_starts.py turns
+    its starts): only the rounding changes."""
+    q, _ = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    q[:, 0] *= np.sign(np.linalg.det(q))  # a rotation, not a reflection
+    return mesh.with_vertices(mesh.vertices @ q.T)
+
+
 @pytest.fixture(scope="module")
 def adaptive_prolate():
     """An adaptive relaxation to v = 0.85 from a coarse 162-vertex sphere (~650 vertices, 10 s).
@@ -214,11 +222,7 @@ def test_a_coarse_adaptive_prolate_converges_from_rotated_starts(seed):
     near the unrotated run's e: how near is a discretisation error (converged rotated starts of
     this size field end between 1.28435 and 1.28466, against 1.285676 for the surface of
     revolution). The final triangles stay above 20 degrees."""
-    rng = np.random.default_rng(seed)
-    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    q[:, 0] *= np.sign(np.linalg.det(q))
-    start = helfrich.icosphere(2)
-    r = helfrich.relax(start.with_vertices(start.vertices @ q.T), reduced_volume=0.85, max_iter=1500, **COARSE)
+    r = helfrich.relax(rotated(helfrich.icosphere(2), seed), reduced_volume=0.85, max_iter=1500, **COARSE)
     assert r.status == "converged", r.message
     assert abs(r.reduced_volume - 0.85) < 1e-6
     assert abs(r.e / 1.285676 - 1) < 2e-3  # the coarse size field's own error: 8e-4 to 1.0e-3 below
@@ -441,11 +445,7 @@ def test_a_coarse_adaptive_discocyte_does_not_drift_and_converges_on_a_fitting_m
     The shape travels far after the start's adaptation, so the run meets gtol first on a mesh
     resolved for another shape (67 % of its edges out of band): it then remeshes once more
     ("fit") and converges on a mesh that fits its size field."""
-    rng = np.random.default_rng(seed)
-    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    q[:, 0] *= np.sign(np.linalg.det(q))
-    start = branch_start("oblate", 0.6, resolution=2)
-    start = start.with_vertices(start.vertices @ q.T)
+    start = rotated(branch_start("oblate", 0.6, resolution=2), seed)
     centroids = []
 
     def watch(it, mesh, rec):
