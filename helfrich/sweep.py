@@ -56,6 +56,11 @@ BRANCH_STARTS = ("prolate", "oblate", "stomatocyte", "pear")  # starts that name
 DONE_STATUSES = ("converged", "saddle")
 POINT_KEYS = ("shape", "H0", "kappa_b", "v", "da", "da0")  # da: Delta a (bilayer coupling), da0: the ADE's Delta a0
 CHAIN_KEYS = ("shape", "H0", "kappa_b", "da", "da0")  # a chain walks v at fixed values of these
+# Python runs a signal's handler in the main thread, but the kernel may deliver the signal to any
+# thread (the executor's manager thread, a queue's feeder): then the main thread learns of it only
+# when it next wakes. Waiting for a point without a timeout could hold a Ctrl-C or SIGTERM back
+# for as long as the points in flight take (seen: a sweep still running 60 s after SIGINT).
+WAIT_POLL_S = 0.5
 RERUN_STATUSES = ("interrupted",)  # points stopped by a signal are not results: the next run redoes them
 
 
@@ -218,9 +223,12 @@ class _LocalPool:
         return self.pool.submit(fn, *args)
 
     def wait_any(self, futures):
-        """(finished, still running): returns as soon as one task has finished."""
-        done, pending = futures_wait(futures, return_when=FIRST_COMPLETED)
-        return done, pending
+        """(finished, still running): returns as soon as one task has finished, waking every
+        WAIT_POLL_S so that a signal can stop the sweep (see there)."""
+        while True:
+            done, pending = futures_wait(futures, timeout=WAIT_POLL_S, return_when=FIRST_COMPLETED)
+            if done:
+                return done, pending
 
     def close(self):
         self.pool.shutdown(wait=True, cancel_futures=True)
@@ -253,10 +261,16 @@ class _DaskPool:
         return self.client.submit(fn, *args, pure=False)
 
     def wait_any(self, futures):
+        import asyncio
+
         from distributed import wait
 
-        done, pending = wait(list(futures), return_when="FIRST_COMPLETED")
-        return done, pending
+        while True:  # woken every WAIT_POLL_S, as the local pool
+            try:
+                done, pending = wait(list(futures), timeout=WAIT_POLL_S, return_when="FIRST_COMPLETED")
+            except (TimeoutError, asyncio.TimeoutError):  # one class from Python 3.11 on
+                continue
+            return done, pending
 
     def close(self):
         if self.own:

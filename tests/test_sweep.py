@@ -406,3 +406,42 @@ def test_faceted_points_are_no_ground_state():
     # nor is it the next branch: the gap is to the oblate
     table = S._ground_state_table(records, ["da"], {"da": "Delta a"})
     assert "| 0.95 | 1.03 | pear | 1.1400 | oblate, +0.0600 |" in table
+
+
+def _sleep(seconds):
+    import time
+
+    time.sleep(seconds)
+    return seconds
+
+
+@pytest.mark.skipif(not hasattr(__import__("signal"), "pthread_kill"), reason="needs pthread_kill")
+def test_a_signal_delivered_to_another_thread_still_stops_the_wait():
+    """The kernel may hand a process's SIGINT or SIGTERM to any of its threads; Python then runs
+    the handler only when the main thread next wakes. Here the signal goes to a helper thread
+    while the main thread waits for a point that takes 30 s: the wait must give the handler its
+    turn within about WAIT_POLL_S (before the poll it waited for the point, and a sweep ran on
+    60 s after SIGINT in a loaded suite)."""
+    import signal
+    import threading
+    import time
+
+    class Woken(Exception):
+        pass
+
+    def handler(signum, frame):
+        raise Woken
+
+    previous = signal.signal(signal.SIGUSR1, handler)
+    pool = S._LocalPool(1)
+    try:
+        fut = pool.submit(_sleep, 30.0)
+        threading.Thread(target=lambda: (time.sleep(0.5), signal.pthread_kill(threading.get_ident(),
+                                                                                signal.SIGUSR1))).start()
+        t = time.perf_counter()
+        with pytest.raises(Woken):
+            pool.wait_any({fut})
+        assert time.perf_counter() - t < 0.5 + 2 * S.WAIT_POLL_S + 1.0
+    finally:
+        signal.signal(signal.SIGUSR1, previous)
+        pool.abort()
