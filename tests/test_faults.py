@@ -317,10 +317,15 @@ def test_killed_sweep_leaves_no_workers(sig, tmp_path):
     SIGKILL (no cleanup possible in the parent), its workers die with it. Before, they computed
     on for minutes."""
     # PYTHONFAULTHANDLER: a sweep that hangs is sent SIGABRT below and prints where its threads are
+    # preexec_fn: the sweep starts with Ctrl-C at its default, as from a terminal. An ignored signal
+    # is inherited through exec, and Python keeps it ignored; in a full xdist suite the pytest
+    # worker had SIGINT ignored by then (/proc status SigIgn 0x1001006: SIGINT and SIGQUIT), so
+    # the sweep ignored the SIGINT below and ran on past the 60 s
     proc = subprocess.Popen([sys.executable, "-m", "helfrich", "sweep", str(tmp_path / "s"), "--reduced-volume",
                              "0.9,0.8,0.7,0.6", "--shapes", "prolate,oblate", "--resolution", "4", "--workers", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(ENV, PYTHONFAULTHANDLER="1"))
+                            env=dict(ENV, PYTHONFAULTHANDLER="1"),
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 60
     workers = []
     while time.time() < deadline and len(workers) < 2:
