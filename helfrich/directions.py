@@ -267,8 +267,8 @@ DIRECTIONS = {"lbfgs": LBFGS, "gradient": Gradient, "newton": Newton}
 
 
 def make_direction(options) -> Direction:
-    """The direction object of ``options.optimizer``."""
-    cls = DIRECTIONS[options.optimizer]
+    """The direction object of ``options.resolved_optimizer``."""
+    cls = DIRECTIONS[options.resolved_optimizer]
     return cls(options.memory) if cls is LBFGS else cls()
 
 

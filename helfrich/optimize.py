@@ -10,9 +10,9 @@ Each iteration:
    ``g_c = g - lambda_A dA - lambda_V dV`` with ``<dA, B^-1 g_c> = <dV, B^-1 g_c> = 0``.
    The reported gradient norm is the dual norm ``R0 sqrt(g_c . B^-1 g_c) / (8 pi kappa_b)``.
 3. Direction (:mod:`helfrich.directions`, one class per optimizer): L-BFGS in the B metric
-   (``optimizer="lbfgs"``, default), truncated Newton-Krylov on the Hessian of the Lagrangian
-   (``"newton"``) or the plain H^1 descent of the original method (``"gradient"``: accept and
-   increase the step, or reject and reduce it).
+   (``optimizer="lbfgs"``, the default on a fixed mesh), truncated Newton-Krylov on the Hessian
+   of the Lagrangian (``"newton"``, the default on an adaptive mesh) or the plain H^1 descent of
+   the original method (``"gradient"``: accept and increase the step, or reject and reduce it).
    With ``normal_motion`` the direction keeps only its component along the vertex
    normals, so vertices do not drift tangentially and triangles do not degenerate.
 4. Backtracking line search on W (Armijo), every trial point retracted onto the exact
@@ -44,7 +44,7 @@ from .adapt import AdaptReport, adapt, out_of_band, target_edge_lengths
 from .assembly import mass_matrix, stiffness_matrix
 from .branches import classify_shape, find_neck, limit_energy
 from .constraints import Targets, retract
-from .directions import RigidMotions, make_direction
+from .directions import Newton, RigidMotions, make_direction
 from .energy import EnergyTerms, ade_energy, energy
 from .errors import CheckpointError, MeshError, SolverError
 from .geometry import (corner_angles, edge_lengths, face_normals_and_areas, reduced_area_difference, vertex_areas,
@@ -108,7 +108,11 @@ NECK_RESOLUTION = 3  # a neck narrower than this many h_min is closed: the run e
 # v = 0.75 after its escape goes from 0.5 to 0.1 mean edges in 10 iterations, then its triangles
 # collapse and the line search fails)
 FIXED_NECK_EDGES = 0.5
-FIXED_NECK_EVERY = 5  # iterations between neck checks on a fixed mesh
+# iterations between neck checks, on fixed and adaptive meshes alike: Newton narrows a bud's neck
+# from above 3 h_min to 0.4 of it within one 25-iteration redistribution period, and the
+# under-resolved neck then puts e up (measured: H0 = 2, v = 0.75 budded 16 % above its two-sphere
+# limit when checked every 25 iterations, 3.4 % when checked every 5)
+NECK_EVERY = 5
 QUALITY_EVERY = 5  # iterations between checks of the smallest angle (redistribution on demand)
 REDISTRIBUTION_RATES = (0.5, 0.25, 0.1, 0.0)  # tried in turn until one turns no face away (0: flips only)
 # Drift control: once an adaptive run's energy before each redistribution has fallen slowly over
@@ -414,6 +418,7 @@ class Relaxation:
         self.returned_iteration: int | None = None
         self.polished_from: int | None = None  # the lowest state's iteration, once the run went back to it
         self.polish_began: int | None = None  # the iteration at which the polish went back to that state
+        self.run_stepper = None  # the run's own optimizer while a polish takes Newton steps
         # (polished_from, iteration, why) once a polish degraded the mesh or did not settle
         self.polish_abandoned: tuple[int, int, str] | None = None
         # the iteration from which redistributions take an implicit step (a resumed run's history says)
@@ -475,6 +480,11 @@ class Relaxation:
 
     def _check_resumed_options(self, path, stored: dict) -> None:
         now = self.options.to_dict()
+        # the optimizer as run: a checkpoint from before the adaptive default (or with it
+        # spelled out) names the same optimizer as None does
+        stored = {**stored, "optimizer": stored.get("optimizer") or RelaxOptions.default_optimizer(
+            bool(stored.get("adaptive", False)))}
+        now["optimizer"] = self.options.resolved_optimizer
         changed = sorted(k for k in now if k not in RUN_LENGTH_OPTIONS and stored.get(k) != now[k])
         if not changed:
             return
@@ -1038,7 +1048,14 @@ class Relaxation:
         """End the polish at iteration ``it``: the scheduled redistributions come back, and the run
         does not polish again (:meth:`redistribution_notes` gives ``why``)."""
         self.polish_abandoned = (self.polished_from, it, why)
+        self.end_polish()
+
+    def end_polish(self) -> None:
+        """The run is no longer polishing: scheduled redistributions, and its own optimizer, again."""
         self.polished_from = self.polish_began = None
+        if self.run_stepper is not None:
+            self.stepper, self.run_stepper = self.run_stepper, None
+            self._forget()
 
     def polish_from_best(self, it: int) -> bool:
         """Once per adaptive run: go back to the lowest state at the targets on this connectivity
@@ -1049,16 +1066,23 @@ class Relaxation:
         polish still descending after POLISH_PERIODS redistribution periods. Measured on an adaptive prolate at
         v = 0.85 (1522 vertices): the run had converged 2.4e-5 above its lowest state, which lay
         just before a redistribution (dual norm 1.4e-2); from there it converged 145 iterations
-        later, 1.6e-6 below that state, smallest angle 32 degrees. Not on fixed meshes: there the
-        lowest states are degraded vertex distributions, and descending from them degrades the
-        mesh further (a 642-vertex discocyte at v = 0.6 went on to e = 1.928, 1.5 % below
-        Seifert's, at 13 degrees; docs/relax.md item 6)."""
+        later, 1.6e-6 below that state, smallest angle 32 degrees. The polish takes Newton steps
+        whatever the run's optimizer (:meth:`end_polish` gives the run its own back): from a state
+        that close to stationary they settle, where L-BFGS's descent could degrade the mesh again
+        and be abandoned above the lowest state (measured on 36 rotated L-BFGS prolates: two ended
+        6.3e-5 and 3.6e-6 above it; with Newton polishes none did, in 3 % fewer iterations in all,
+        benchmarks/RESULTS.md). Not on fixed meshes: there the lowest states are degraded vertex
+        distributions, and descending from them degrades the mesh further (a 642-vertex
+        discocyte at v = 0.6 went on to e = 1.928, 1.5 % below Seifert's, at 13 degrees;
+        docs/relax.md item 6)."""
         b = self.best
         if (self.size_field is None or self.polished_from is not None or self.polish_abandoned is not None or b is None
                 or b.mesh.topology is not self.mesh.topology
                 or not self.at_target() or not b.W < self.objective(self.current)):
             return False
         self.mesh, self.current = b.mesh, self.evaluate(b.mesh)
+        if not isinstance(self.stepper, Newton):
+            self.run_stepper, self.stepper = self.stepper, Newton()
         self._forget()
         self.polished_from, self.polish_began = b.iteration, it
         return True
@@ -1102,7 +1126,7 @@ class Relaxation:
             done = self.second_order(it, stop[1] + restored)
             if done is None:  # stepped off a saddle: the run goes on, its end decides what is returned
                 self.returned_iteration = None
-                self.polished_from = self.polish_began = None  # and redistributes on schedule again: it may travel far
+                self.end_polish()  # and redistributes on schedule again: it may travel far
             return done
         if stop:  # stalled: a closing neck is the likelier reason
             return self.check_neck() or stop
@@ -1119,8 +1143,7 @@ class Relaxation:
         if before_remesh is not None:  # the redistributed (or remeshed) state is a candidate too
             self.keep_best(it)
         o = self.options
-        every = max(o.redistribute_every, 1) if self.size_field is not None else FIXED_NECK_EVERY
-        if it % every == 0:
+        if it % NECK_EVERY == 0:
             stop = self.check_neck()
             if stop:
                 return stop
@@ -1529,9 +1552,9 @@ def relax_coarse_to_fine(mesh, options: RelaxOptions | dict | None = None, *, le
         est = abs(res.e - per_level[-1]["e"]) / 3.0 / res.e if per_level else math.nan
         per_level.append({"level": level, "vertices": res.mesh.n_vertices, "e": res.e, "status": res.status,
                           "iterations": res.iterations, "seconds": res.wall_time_s, "error_estimate": est,
-                          "optimizer": level_opts.optimizer})
+                          "optimizer": level_opts.resolved_optimizer})
         logger.info("level %d: %d vertices, e = %.6f, %s, %d iterations (%s), %.1f s%s", level, res.mesh.n_vertices,
-                    res.e, res.status, res.iterations, level_opts.optimizer, res.wall_time_s,
+                    res.e, res.status, res.iterations, level_opts.resolved_optimizer, res.wall_time_s,
                     f", error ~ {est:.1e}" if per_level[1:] else "")
         if res.status not in ("converged", "max_iterations") or level == levels:
             break

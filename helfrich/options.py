@@ -53,12 +53,15 @@ class RelaxOptions:
         ``method``: the curvature estimator minimized (see :mod:`helfrich.estimators`;
         default ``"lumped"``, coercive); ``smoothing``: c of the regularized lifting.
     Optimizer
-        ``optimizer``: ``"lbfgs"`` (L-BFGS in the H1 metric, default), ``"newton"``
-        (truncated Newton-Krylov on the Hessian of the Lagrangian, :mod:`helfrich.directions`) or ``"gradient"``
-        (plain H1 descent with an adaptive step); ``refine_optimizer``: the optimizer of the
-        refinement levels of :func:`helfrich.relax_coarse_to_fine` that start from a
-        converged coarser level (default ``"newton"``: from the subdivided equilibrium it
-        converges in about two steps); ``memory``: L-BFGS pairs kept;
+        ``optimizer``: ``"lbfgs"`` (L-BFGS in the H1 metric), ``"newton"`` (truncated
+        Newton-Krylov on the Hessian of the Lagrangian, :mod:`helfrich.directions`) or
+        ``"gradient"`` (plain H1 descent with an adaptive step); ``None`` (default) picks
+        Newton on an adaptive mesh and L-BFGS on a fixed one (:attr:`resolved_optimizer`:
+        remeshing keeps up with Newton's large steps, and on a fixed mesh L-BFGS stops at a
+        saddle that Newton would leave through collapsing triangles); ``refine_optimizer``:
+        the optimizer of the refinement levels of :func:`helfrich.relax_coarse_to_fine` that
+        start from a converged coarser level (default ``"newton"``: from the subdivided
+        equilibrium it converges in about two steps); ``memory``: L-BFGS pairs kept;
         ``max_iter``; ``gtol`` (dual norm of the constrained gradient, dimensionless) and
         ``ftol`` (relative energy change over 10 iterations) stop the run; ``max_step`` and
         ``initial_step`` in mean edge lengths; ``volume_rate``: largest relative change of the
@@ -110,7 +113,7 @@ class RelaxOptions:
     c_V: float = 0.0
     method: str = "lumped"
     smoothing: float = DEFAULT_SMOOTHING
-    optimizer: str = "lbfgs"
+    optimizer: str | None = None
     refine_optimizer: str = "newton"
     memory: int = 10
     max_iter: int = 2000
@@ -161,7 +164,8 @@ class RelaxOptions:
         if not isinstance(self.method, str):
             raise ValueError(f"method must be the name of an estimator ({', '.join(METHODS)}), got {self.method!r}")
         get_estimator(self.method, self.smoothing)  # known name; validates the regularized smoothing
-        _choice("optimizer", self.optimizer, OPTIMIZERS)
+        if self.optimizer is not None:
+            _choice("optimizer", self.optimizer, OPTIMIZERS)
         _choice("refine_optimizer", self.refine_optimizer, OPTIMIZERS)
         _choice("constraints", self.constraints, CONSTRAINTS)
         if self.area is not None and self.area_fraction is not None:
@@ -195,6 +199,20 @@ class RelaxOptions:
     @property
     def penalty(self) -> bool:
         return self.constraints == "penalty"
+
+    @property
+    def resolved_optimizer(self) -> str:
+        """The optimizer the run uses: ``optimizer``, or when that is None Newton on an
+        adaptive mesh and L-BFGS on a fixed one (:meth:`default_optimizer`)."""
+        return self.optimizer if self.optimizer is not None else self.default_optimizer(self.adaptive)
+
+    @staticmethod
+    def default_optimizer(adaptive: bool) -> str:
+        """``"newton"`` on an adaptive mesh, ``"lbfgs"`` on a fixed one. Measured on rotated
+        starts (benchmarks/RESULTS.md): adaptive Newton converges the v = 0.85 prolate in 24-34
+        iterations where L-BFGS takes 300-1450, its energy creeping between redistributions; on
+        a fixed mesh Newton follows negative curvature off a saddle and collapses triangles."""
+        return "newton" if adaptive else "lbfgs"
 
     @property
     def estimator(self):

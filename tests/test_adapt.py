@@ -148,6 +148,10 @@ def test_surface_of_revolution_of_a_circle_is_a_sphere():
 # --- relax with an adaptive mesh ------------------------------------------------------------------
 
 COARSE = dict(adaptive=True, edge_angle=0.3, h_max=0.35, stability=False)
+# The prolate runs below test L-BFGS's own machinery on adaptive meshes (drift control, the
+# polish, the two-period stop), so they name it: Newton, the adaptive default, converges those
+# starts in about 30 iterations without any of it (test_the_default_adaptive_prolate_...)
+LBFGS = dict(optimizer="lbfgs")
 
 
 FINE = {**COARSE, "edge_angle": 0.2, "h_max": 0.25}
@@ -171,14 +175,14 @@ def adaptive_prolate():
     while the edge lengths' spread doubled (docs/relax.md, item 6). With it, 11 of 12 converge;
     this one in 405 iterations, drift control on from iteration 325
     (benchmarks/rotated_starts.py)."""
-    return helfrich.relax(helfrich.icosphere(2), reduced_volume=0.85, max_iter=1500, **COARSE)
+    return helfrich.relax(helfrich.icosphere(2), reduced_volume=0.85, max_iter=1500, **COARSE, **LBFGS)
 
 
 @pytest.fixture(scope="module")
 def adaptive_prolate_fine():
     """The same at a finer size field (~1500 vertices, 10-25 s): 12 of 12 rotated starts converge
     (11 of 12 before a polish that degrades a triangle was abandoned, docs/relax.md item 3)."""
-    return helfrich.relax(helfrich.icosphere(2), reduced_volume=0.85, max_iter=1500, **FINE)
+    return helfrich.relax(helfrich.icosphere(2), reduced_volume=0.85, max_iter=1500, **FINE, **LBFGS)
 
 
 @pytest.mark.slow
@@ -212,21 +216,74 @@ def test_adaptive_relax_converges_on_a_new_mesh(run, request):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 3, 4])
+@pytest.mark.parametrize("seed", [1, 3, 4, 8])
 def test_a_coarse_adaptive_prolate_converges_from_rotated_starts(seed):
-    """Three rotated starts of the coarse prolate (the fixture's size field). On seeds 1 and 4
+    """Four rotated L-BFGS starts of the coarse prolate (the fixture's size field). On seeds 1 and 4
     drift control came on (at iterations 325 and 350, AVX-512 machine, 2026-12-21) and they then
     converged (550 and 525 iterations, 10 s). On seed 3 the redistributions came to alternate
     between two vertex distributions (the energy before them between two levels 1.2e-6 apart):
     it converged at 1125 by the two-period test, and ran to max_iterations before it. Each ends
     near the unrotated run's e: how near is a discretisation error (converged rotated starts of
     this size field end between 1.28435 and 1.28466, against 1.285676 for the surface of
-    revolution). The final triangles stay above 20 degrees."""
-    r = helfrich.relax(rotated(helfrich.icosphere(2), seed), reduced_volume=0.85, max_iter=1500, **COARSE)
+    revolution). The final triangles stay above 20 degrees. Each ends at the lowest energy at the
+    targets of its last mesh: seed 8 used to end 6.3e-5 above it, after a polish that degraded
+    a triangle and was abandoned; polishing with Newton steps, it converges at iteration 704
+    (949 before) at that lowest state (benchmarks/rotated_starts.py, Zen 4 machine,
+    2026-12-22)."""
+    r = helfrich.relax(rotated(helfrich.icosphere(2), seed), reduced_volume=0.85, max_iter=1500, **COARSE,
+                       **LBFGS)
     assert r.status == "converged", r.message
     assert abs(r.reduced_volume - 0.85) < 1e-6
     assert abs(r.e / 1.285676 - 1) < 2e-3  # the coarse size field's own error: 8e-4 to 1.0e-3 below
     assert r.quality["min_angle_deg"] > 20
+    assert r.energy <= lowest_on_last_mesh(r.history) * (1 + 1e-12)
+
+
+def lowest_on_last_mesh(history) -> float:
+    """The lowest energy at the targets on the last connectivity of a relax history: every
+    iterate from the last remeshing event on, and every state just before a redistribution."""
+    last = max([i for i, h in enumerate(history) if "remesh" in h] + [0])
+    return min([h["energy"] for h in history[last:] if h["at_target"]]
+               + [h["energy_before_redistribution"] for h in history[last + 1:]
+                  if h["at_target"] and h["energy_before_redistribution"] is not None])
+
+
+@pytest.mark.parametrize("seed", [0, 4, 7])
+def test_the_default_adaptive_prolate_converges_at_the_lowest_state_of_its_mesh(seed):
+    """optimizer=None is Newton on an adaptive mesh. The coarse prolate of the L-BFGS tests above,
+    from rotated starts (benchmarks/rotated_starts.py --optimizer newton, 2026-12-22): 36 of 36
+    runs over three size fields converged in 24-34 iterations (L-BFGS: 300-1450, 35 of 36), each
+    at the lowest energy at the targets of its last mesh; the surface of revolution's e is
+    1.285676, the coarse field's error 8e-4 to 1.3e-3 below it. Each run takes about a second."""
+    r = helfrich.relax(rotated(helfrich.icosphere(2), seed), reduced_volume=0.85, max_iter=1500, **COARSE)
+    assert r.options.resolved_optimizer == "newton"
+    assert r.status == "converged" and r.iterations <= 60, r.message
+    assert abs(r.reduced_volume - 0.85) < 1e-6
+    assert -2e-3 < r.e / 1.285676 - 1 < 0
+    assert r.energy <= lowest_on_last_mesh(r.history) * (1 + 1e-12)
+    assert energy_monotone(r.history)
+    assert r.quality["min_angle_deg"] > 25  # measured 28-35 degrees on the rotated discocytes
+
+
+@pytest.mark.slow  # about 5 s
+def test_a_default_adaptive_run_resumes_after_a_remeshing_event(tmp_path):
+    """Newton on an adaptive mesh, stopped by its callback after its first remeshing event (a
+    quality event at iteration 25, 162 -> ~900 vertices) and resumed from the checkpoint: it goes
+    on from the changed mesh and converges where the run without the stop does. Not to the last
+    bit: the Newton solve's stopping test uses the previous step, which a resume does not carry
+    (measured: e 2e-10 relative apart, the same 32 iterations)."""
+    kw = dict(reduced_volume=0.8, max_iter=60, **COARSE)
+    start = helfrich.icosphere(2)
+    whole = helfrich.relax(start, **kw)
+    ck = tmp_path / "run.npz"
+    first = helfrich.relax(start, checkpoint=ck, callback=lambda it, mesh, rec: it == 27, **kw)
+    assert first.status == "interrupted" and any("remesh" in h for h in first.history)
+    assert first.mesh.n_vertices != start.n_vertices
+    resumed = helfrich.relax(start, resume=ck, **kw)
+    assert resumed.history[:27] == first.history
+    assert whole.status == resumed.status == "converged"
+    assert resumed.mesh.n_vertices == whole.mesh.n_vertices
+    assert resumed.e == pytest.approx(whole.e, rel=1e-8)
 
 
 @pytest.mark.slow
@@ -249,11 +306,8 @@ def test_remeshing_a_converged_prolate_moves_e_less_than_its_discretisation_erro
     # redistribution there: its last iterate (descending from the lowest one when that was less
     # stationary, "polished"), or the lowest one returned instead
     H = fine.history
-    last = max(i for i, h in enumerate(H) if "remesh" in h)
-    best = min([h["energy"] for h in H[last:] if h["at_target"]]
-               + [h["energy_before_redistribution"] for h in H[last + 1:]
-                  if h["at_target"] and h["energy_before_redistribution"] is not None])
-    assert fine.energy <= best * (1 + 1e-12)
+    assert any("remesh" in h for h in H)
+    assert fine.energy <= lowest_on_last_mesh(H) * (1 + 1e-12)
     if fine.returned_iteration is not None:  # the last iterate was above the lowest (measured once: 5.9e-6)
         assert "lowest state" in fine.message and fine.energy < H[-1]["energy"]
     else:
@@ -295,9 +349,9 @@ def test_remeshing_a_converged_discocyte_or_stomatocyte_moves_e_less_than_its_di
 def test_adaptive_checkpoint_resumes_on_the_changed_mesh(tmp_path):
     ck = tmp_path / "run.npz"
     start = helfrich.icosphere(2)
-    first = helfrich.relax(start, reduced_volume=0.95, max_iter=40, checkpoint=ck, **COARSE)
+    first = helfrich.relax(start, reduced_volume=0.95, max_iter=40, checkpoint=ck, **COARSE, **LBFGS)
     assert first.mesh.n_vertices != start.n_vertices
-    resumed = helfrich.relax(start, reduced_volume=0.95, max_iter=20, resume=ck, **COARSE)
+    resumed = helfrich.relax(start, reduced_volume=0.95, max_iter=20, resume=ck, **COARSE, **LBFGS)
     # the run goes on from the checkpoint's mesh (another vertex count than the input's)
     assert resumed.history[:40] == first.history
     assert resumed.history[40]["iteration"] == 41 and len(resumed.history) == 60
@@ -333,6 +387,21 @@ def test_second_spontaneous_curvature_branch_by_continuation_onto_an_adaptive_me
     areas = [c["area"] for c in neck.compartments]
     assert all(c["reduced_volume"] > 0.97 for c in neck.compartments) and abs(areas[0] / areas[1] - 1) < 0.1
     assert np.degrees(corner_angles(r.mesh.vertices, r.mesh.faces).min()) > 15
+
+
+@pytest.mark.slow  # about 20 s
+def test_a_bud_is_caught_as_its_neck_crosses_the_resolution():
+    """H0 = 2, v = 0.75 (R0 = 1) from the pear start with the adaptive defaults (Newton, h_min 0.01).
+    The neck is checked every 5 iterations, so the run ends budded soon after the neck passes
+    3 h_min and before the neck, narrowing below what the mesh resolves, puts e up. Measured:
+    budded at iteration 40, neck radius 0.0247, e 3.4 % above the two-sphere limit; checked every
+    25 iterations, as before, the neck reached 0.0127 and e 16 % above the limit."""
+    r = helfrich.relax(budded_pear(0.75), reduced_volume=0.75, H0=2.0, area=4 * math.pi, adaptive=True,
+                       max_iter=800, stability=False)
+    assert r.status == "budded", r.message
+    assert 2 * 0.01 < r.neck["radius"] < 3 * 0.01
+    assert 0 < r.neck["e_over_limit"] < 0.05
+    assert r.quality["min_angle_deg"] > 20  # measured 27
 
 
 @pytest.mark.slow  # about 10 s

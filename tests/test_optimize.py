@@ -458,8 +458,10 @@ def adaptive_relaxation_after(iterations: int):
     coarse size field, after ``iterations`` iterations (none of which ends it)."""
     from helfrich.optimize import Relaxation, RelaxOptions
 
+    # L-BFGS: these tests drive its drift control and polish (Newton, the adaptive default,
+    # converges this run at iteration 6)
     opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, max_iter=200, adaptive=True,
-                               edge_angle=0.5, h_min=0.05, h_max=0.5)
+                               edge_angle=0.5, h_min=0.05, h_max=0.5, optimizer="lbfgs")
     start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
     rel = Relaxation(start, opts, opts.targets(start))
     for it in range(1, iterations + 1):
@@ -790,6 +792,26 @@ def test_a_polish_that_degrades_a_triangle_is_abandoned(monkeypatch):
     assert "iteration 4) degraded a triangle" in note and f"abandoned at iteration {quiet + 5}" in note
     monkeypatch.setattr(optimize, "corner_angles", angles)
     assert rel.remesh(every * (quiet // every + 1)) is not None  # the schedule is back
+
+
+def test_a_polish_takes_newton_steps_and_gives_the_run_its_optimizer_back():
+    """An L-BFGS run polishes with Newton steps (rigid motions out, as for any Newton direction);
+    when the polish ends the run's own L-BFGS, the same object, takes over again."""
+    import dataclasses
+
+    from helfrich.directions import LBFGS, Newton
+
+    rel, opts, _ = adaptive_relaxation_after(10)
+    own = rel.stepper
+    assert isinstance(own, LBFGS) and not own.rigid_free
+    rel.keep_best(10)
+    rel.best = dataclasses.replace(rel.best, W=rel.best.W * (1 - 1e-6))  # below the current state
+    assert rel.polish_from_best(11)
+    assert isinstance(rel.stepper, Newton) and rel.stepper.rigid_free and rel.polished_from == rel.best.iteration
+    stop = rel.iterate(12)  # a Newton step of the polish
+    assert (stop is None or stop[0] == "converged") and rel.history[-1]["iteration"] == 12
+    rel.abandon_polish(13, "degraded a triangle")
+    assert rel.stepper is own and rel.run_stepper is None and rel.polished_from is None
 
 
 def test_a_polish_that_does_not_settle_is_abandoned(monkeypatch):

@@ -64,3 +64,34 @@ def test_relax_accepts_options_and_changes_alike():
     b = helfrich.relax(start, reduced_volume=0.9, max_iter=15)
     c = helfrich.relax(start, {"reduced_volume": 0.9}, max_iter=15)
     assert a.e == b.e == c.e and a.options == b.options == c.options
+
+
+def test_the_default_optimizer_follows_the_mesh():
+    """optimizer=None: Newton on an adaptive mesh, L-BFGS on a fixed one; a named optimizer is
+    kept either way, and switching adaptive on a default copy switches the optimizer too (the
+    field stays None, so to_dict and a run summary repeat the same choice)."""
+    fixed = RelaxOptions()
+    assert fixed.optimizer is None and fixed.resolved_optimizer == "lbfgs"
+    adaptive = fixed.replace(adaptive=True)
+    assert adaptive.resolved_optimizer == "newton"
+    assert adaptive.replace(adaptive=False).resolved_optimizer == "lbfgs"
+    assert RelaxOptions(adaptive=True, optimizer="lbfgs").resolved_optimizer == "lbfgs"
+    assert RelaxOptions(optimizer="newton").resolved_optimizer == "newton"
+    assert RelaxOptions.from_dict(adaptive.to_dict()) == adaptive and adaptive.to_dict()["optimizer"] is None
+    with pytest.raises(ValueError, match="unknown optimizer 'bfgs'; choose one of lbfgs, gradient, newton"):
+        RelaxOptions(optimizer="bfgs")
+
+
+def test_a_checkpoint_that_names_the_default_optimizer_resumes_under_the_default(tmp_path):
+    """A checkpoint whose options spell the optimizer out (as before the adaptive default, when
+    the field held "lbfgs") resumes under optimizer=None when that resolves to the same one; a
+    different one is still a change of options."""
+    from helfrich.optimize import CheckpointError
+
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=1)
+    ck = tmp_path / "run.npz"
+    helfrich.relax(start, reduced_volume=0.9, max_iter=3, optimizer="lbfgs", checkpoint=ck, stability=False)
+    r = helfrich.relax(start, reduced_volume=0.9, max_iter=6, resume=ck, stability=False)
+    assert r.iterations == 3 + 6 and not any("changed options" in w for w in r.warnings)  # max_iter more
+    with pytest.raises(CheckpointError, match=r"optimizer 'lbfgs' -> 'newton'"):
+        helfrich.relax(start, reduced_volume=0.9, max_iter=6, resume=ck, optimizer="newton", stability=False)

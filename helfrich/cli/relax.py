@@ -122,8 +122,9 @@ def _numerics_arguments(p) -> None:
     num.add_argument("--accuracy", type=finite,
                      help="with --refine: stop refining once the estimated relative error of e is below (e.g. 0.01)")
     num.add_argument("--optimizer", choices=OPTIMIZERS,
-                     help="L-BFGS in the H1 metric (default), Newton-Krylov (truncated CG on the Hessian, H1-preconditioned: "
-                          "quadratic near a minimum) or plain H1 gradient descent with an adaptive step")
+                     help="L-BFGS in the H1 metric, Newton-Krylov (truncated CG on the Hessian, H1-preconditioned: "
+                          "quadratic near a minimum) or plain H1 gradient descent with an adaptive step (default: "
+                          "newton with --adaptive, lbfgs on a fixed mesh)")
     num.add_argument("--refine-optimizer", choices=OPTIMIZERS,
                      help=f"with --refine: the optimizer of every level after a converged one (default "
                           f"{d.refine_optimizer}: from the subdivided equilibrium it converges in about two steps)")
@@ -205,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
             "  helfrich-relax cell.vtu --reduced-volume 0.6 -o relaxed.vtu\n"
             "  helfrich-relax --generate ellipsoid --axes 1,1,2 --resolution 3 --reduced-volume 0.8\n"
             "  helfrich-relax cell.vtu --max-iter 0 -o cell-H.vtu     (curvature and energy only)\n"
-            "  helfrich-relax --generate stomatocyte --reduced-volume 0.55 --adaptive --optimizer newton\n"
+            "  helfrich-relax --generate stomatocyte --reduced-volume 0.55 --adaptive\n"
             "  helfrich-relax --config relaxed.json --gtol 1e-6 -o finer.vtu   (repeat a run, tighter)\n"
             "Outputs: the mesh (VTU point data H of the estimator named in the summary, H_minus_H0,\n"
             "displacement, vertex_area), a JSON summary (with the options, for --config), a JSON-lines\n"
@@ -450,7 +451,7 @@ class _Run:
                             "mean_curvature": res.multipliers[2] if len(res.multipliers) > 2 else None},
             "e_check": res.e_check, "e_check_estimator": cross_check_method(self.options.method),
             "quality": res.quality, "history": str(history_path.resolve()), "checkpoint": str(checkpoint.resolve()),
-            "optimizer": self.options.optimizer, "constraints": self.options.constraints,
+            "optimizer": self.options.resolved_optimizer, "constraints": self.options.constraints,
             "levels": res.levels, "warnings": res.warnings,
             "stability": res.stability_summary(), "escapes": res.escapes, "neck": res.neck,
             "returned_iteration": res.returned_iteration,
