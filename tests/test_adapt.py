@@ -404,6 +404,29 @@ def test_a_bud_is_caught_as_its_neck_crosses_the_resolution():
     assert r.quality["min_angle_deg"] > 20  # measured 27
 
 
+@pytest.mark.slow  # about 25-40 s
+def test_a_bud_at_a_finer_neck_resolution_is_within_two_percent_of_its_limit():
+    """The issue's budding case: H0 = 2, v = 0.75 from the pear start buds within 2 % of the
+    energy of its limit shape (two spheres of the same total area and volume, 0.46253 here,
+    solved for in the test). e approaches the limit about linearly in the neck
+    radius, so this needs h_min = 0.005 (the neck closes to 3 h_min = 0.015): measured budded at
+    iteration 60, neck 0.0108, +1.7 %, smallest angle 15 degrees (benchmarks/adaptive.py
+    --cases budding-fine); the default h_min = 0.01 gives +3.4 %."""
+    r = helfrich.relax(budded_pear(0.75), reduced_volume=0.75, H0=2.0, area=4 * math.pi, adaptive=True,
+                       h_min=0.005, max_iter=800, stability=False)
+    assert r.status == "budded", r.message
+    from scipy.optimize import brentq
+
+    # radii cos t, sin t (in R0) hold the area; cos^3 t + sin^3 t = v holds the volume
+    v = r.reduced_volume
+    t = brentq(lambda t: math.cos(t) ** 3 + math.sin(t) ** 3 - v, 1e-9, math.pi / 4)
+    limit = (1 - 2.0 * math.cos(t)) ** 2 + (1 - 2.0 * math.sin(t)) ** 2
+    assert r.neck["limit_e"] == pytest.approx(limit, rel=1e-9) and limit == pytest.approx(0.46253, abs=1e-5)
+    assert r.neck["radius"] < 3 * 0.005
+    assert 0 < r.neck["e_over_limit"] < 0.02
+    assert np.isfinite(r.mesh.vertices).all() and r.quality["min_angle_deg"] > 5  # the issue's floor
+
+
 @pytest.mark.slow  # about 10 s
 def test_adaptive_pear_lies_on_the_pear_of_revolution():
     """c0 = 2.4, v = 0.75: Seifert, Berndl and Lipowsky's pear range (0.706 < v < 0.80). From the
