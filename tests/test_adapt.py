@@ -262,7 +262,7 @@ def test_the_default_adaptive_prolate_converges_at_the_lowest_state_of_its_mesh(
     assert -2e-3 < r.e / 1.285676 - 1 < 0
     assert r.energy <= lowest_on_last_mesh(r.history) * (1 + 1e-12)
     assert energy_monotone(r.history)
-    assert r.quality["min_angle_deg"] > 25  # measured 28-35 degrees on the rotated discocytes
+    assert r.quality["min_angle_deg"] > 25  # measured 29.3-38.9 degrees over the 36 runs
 
 
 @pytest.mark.slow  # about 5 s
@@ -270,8 +270,9 @@ def test_a_default_adaptive_run_resumes_after_a_remeshing_event(tmp_path):
     """Newton on an adaptive mesh, stopped by its callback after its first remeshing event (a
     quality event at iteration 25, 162 -> ~900 vertices) and resumed from the checkpoint: it goes
     on from the changed mesh and converges where the run without the stop does. Not to the last
-    bit: the Newton solve's stopping test uses the previous step, which a resume does not carry
-    (measured: e 2e-10 relative apart, the same 32 iterations)."""
+    bit: the resumed run factors the H1 metric afresh on the checkpoint's mesh (the other reuses
+    an older factorization between refreshes), and the inexact Newton step depends on its
+    preconditioner (measured: e 2e-10 relative apart, the same 32 iterations)."""
     kw = dict(reduced_volume=0.8, max_iter=60, **COARSE)
     start = helfrich.icosphere(2)
     whole = helfrich.relax(start, **kw)
