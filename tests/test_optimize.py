@@ -741,8 +741,12 @@ def test_an_adaptive_run_polishes_from_a_lower_less_stationary_state_once(adapti
     from helfrich.optimize import Relaxation, RelaxOptions
     from helfrich.remesh import redistribute_tangentially
 
+    # L-BFGS on both meshes: with Newton, the adaptive default, the loop below can stop on ftol,
+    # and the run's own stop then takes its one polish before this test asks for it (seen with
+    # the minimum versions: the polish had been taken at iteration 103)
     extra = dict(adaptive=True, edge_angle=0.5, h_min=0.05, h_max=0.5) if adaptive else {}
-    opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, gtol=1e-14, max_iter=200, **extra)
+    opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, gtol=1e-14, max_iter=200,
+                               optimizer="lbfgs", **extra)
     start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
     rel = Relaxation(start, opts, opts.targets(start))
     assert (rel.size_field is not None) == adaptive
