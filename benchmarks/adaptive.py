@@ -30,6 +30,7 @@ from threadpoolctl import threadpool_limits
 
 import helfrich
 from helfrich.generators import budded_pear, stomatocyte
+from helfrich.options import OPTIMIZERS, RelaxOptions
 from common import machine
 
 CASES = {
@@ -58,8 +59,8 @@ def run(name, optimizer=None):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--cases", default="prolate,stomatocyte,budding,budding-fine")
-    ap.add_argument("--optimizer", choices=("lbfgs", "newton", "gradient"), default=None,
-                    help="default: the adaptive default (newton)")
+    ap.add_argument("--optimizer", choices=OPTIMIZERS, default=None,
+                    help=f"default: the adaptive default ({RelaxOptions.default_optimizer(True)})")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = ap.parse_args(argv)
     rows = []
@@ -74,11 +75,13 @@ def main(argv=None):
         e = f"{r['e']:.5f}"
         if r["neck"]:
             e += f" (limit {r['neck']['limit_e']:.5f}, {100 * r['neck']['e_over_limit']:+.1f} %)"
-        print(f"| {r['case']} | {r['optimizer']} | {r['status']} | {r['branch']} | {r['iterations']} | {r['events']} | {r['seconds']:.0f} | "
+        print(f"| {r['case']} | {r['optimizer']} | {r['status']} | {r['branch']} | {r['iterations']} | {r['events']} | "
+              f"{r['seconds']:.0f} | "
               f"{r['vertices_start']} → {r['vertices']} | {e} | {r['settled_at']} | {r['min_angle_deg']:.1f}° |")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    name = "adaptive" + (f"_{args.optimizer}" if args.optimizer not in (None, "newton") else "") + ".json"
+    other = args.optimizer not in (None, RelaxOptions.default_optimizer(True))
+    name = "adaptive" + (f"_{args.optimizer}" if other else "") + ".json"
     (out / name).write_text(json.dumps({"machine": machine(), "rows": rows}, indent=2))
 
 

@@ -39,6 +39,8 @@ from threadpoolctl import threadpool_limits
 
 import helfrich
 from helfrich.generators import branch_start, stomatocyte
+from helfrich.options import OPTIMIZERS
+from helfrich.testing import lowest_on_last_mesh
 from common import machine
 
 @dataclass(frozen=True)
@@ -71,17 +73,6 @@ def rotated_start(seed: int, case: Case = CASES["prolate"]):
     return start.with_vertices(start.vertices @ q.T)
 
 
-def above_lowest_on_last_mesh(r) -> float:
-    """How far (relative) the result's energy lies above the lowest at the targets on the last
-    connectivity of its history, states just before a redistribution included."""
-    H = r.history
-    last = max([i for i, h in enumerate(H) if "remesh" in h] + [0])
-    low = min([h["energy"] for h in H[last:] if h["at_target"]]
-              + [h["energy_before_redistribution"] for h in H[last + 1:]
-                 if h["at_target"] and h["energy_before_redistribution"] is not None])
-    return r.energy / low - 1
-
-
 def run(job):
     name, seed, edge_angle, h_max, optimizer = job
     case = CASES[name]
@@ -95,7 +86,8 @@ def run(job):
     return {"case": name, "seed": seed, "edge_angle": edge_angle, "h_max": h_max, "status": r.status,
             "iterations": r.iterations, "vertices": r.mesh.n_vertices, "e": r.e, "branch": r.branch,
             "seconds": seconds, "events": events, "optimizer": optimizer,
-            "above_lowest_on_last_mesh": above_lowest_on_last_mesh(r), "min_angle_deg": r.quality["min_angle_deg"], "message": r.message}
+            "above_lowest_on_last_mesh": r.energy / lowest_on_last_mesh(r.history) - 1,
+            "min_angle_deg": r.quality["min_angle_deg"], "message": r.message}
 
 
 def seeds(text: str) -> list[int]:
@@ -108,8 +100,7 @@ def seeds(text: str) -> list[int]:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--case", choices=sorted(CASES), default="prolate")
-    ap.add_argument("--optimizer", choices=("lbfgs", "newton", "gradient"), default=None,
-                    help="the optimizer (default: the case's own)")
+    ap.add_argument("--optimizer", choices=OPTIMIZERS, default=None, help="the optimizer (default: the case's own)")
     ap.add_argument("--seeds", default="0-11")
     ap.add_argument("--size-fields", default=None, help="edge_angle:h_max pairs (default: the case's own)")
     ap.add_argument("--workers", type=int, default=2)

@@ -1,5 +1,5 @@
-"""Checks users can run on their own meshes and runs: Taylor tests of the shape gradient and
-the monotone-energy check of a relaxation history. The deliberately hard meshes and starts
+"""Checks users can run on their own meshes and runs: Taylor tests of the shape gradient, and
+the monotone-energy check and the lowest state of its last mesh of a relaxation history. The deliberately hard meshes and starts
 of the stability suite are in :mod:`helfrich.stress`.
 
 If G is the derivative of J, the remainder ``r(t) = |J(X + tV) - J(X) - t <G, V>|`` falls
@@ -15,7 +15,8 @@ import numpy as np
 from .gradient import energy_and_gradient
 from .geometry import edge_lengths
 
-__all__ = ["TaylorResult", "taylor_test", "smooth_direction", "nodal_direction", "energy_monotone"]
+__all__ = ["TaylorResult", "taylor_test", "smooth_direction", "nodal_direction", "energy_monotone",
+           "lowest_on_last_mesh"]
 
 
 @dataclass
@@ -129,3 +130,14 @@ def energy_monotone(history, rtol: float = 1e-12) -> bool:
             if (rec["energy"] if before is None else before) > prev["energy"] * (1 + rtol):
                 return False
     return True
+
+
+def lowest_on_last_mesh(history) -> float:
+    """The lowest energy W at the targets on the last connectivity of a :func:`helfrich.relax`
+    history: every iterate from the last remeshing event on (the whole run without one) and
+    every state just before a redistribution there. A run ends at its last mesh's lowest state
+    when its ``energy`` is no higher."""
+    last = max([i for i, h in enumerate(history) if "remesh" in h] + [0])
+    return min([h["energy"] for h in history[last:] if h["at_target"]]
+               + [h["energy_before_redistribution"] for h in history[last + 1:]
+                  if h["at_target"] and h["energy_before_redistribution"] is not None])

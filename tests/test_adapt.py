@@ -24,7 +24,7 @@ from helfrich.geometry import corner_angles, edge_lengths, face_normals_and_area
 from helfrich.intersections import self_intersections
 from helfrich.optimize import FITS_AT_CONVERGENCE
 from helfrich.options import RelaxOptions
-from helfrich.testing import energy_monotone
+from helfrich.testing import energy_monotone, lowest_on_last_mesh
 
 
 def _outward(mesh):
@@ -239,13 +239,18 @@ def test_a_coarse_adaptive_prolate_converges_from_rotated_starts(seed):
     assert r.energy <= lowest_on_last_mesh(r.history) * (1 + 1e-12)
 
 
-def lowest_on_last_mesh(history) -> float:
-    """The lowest energy at the targets on the last connectivity of a relax history: every
-    iterate from the last remeshing event on, and every state just before a redistribution."""
-    last = max([i for i, h in enumerate(history) if "remesh" in h] + [0])
-    return min([h["energy"] for h in history[last:] if h["at_target"]]
-               + [h["energy_before_redistribution"] for h in history[last + 1:]
-                  if h["at_target"] and h["energy_before_redistribution"] is not None])
+def test_lowest_on_last_mesh_reads_only_the_last_connectivity_at_the_targets():
+    """helfrich.testing.lowest_on_last_mesh: an earlier mesh's lower energy, a state off the
+    targets and the energy just before the remeshing event itself do not count; the energy
+    just before a later redistribution does; without any event the whole run is one mesh."""
+    def rec(W, at=True, before=None, remesh=False):
+        r = {"energy": W, "at_target": at, "energy_before_redistribution": before}
+        return {**r, "remesh": {"reason": "size"}} if remesh else r
+
+    history = [rec(1.0), rec(0.5), rec(2.0, before=0.4, remesh=True), rec(1.5), rec(0.9, at=False),
+               rec(1.4, before=1.2), rec(1.3)]
+    assert lowest_on_last_mesh(history) == 1.2
+    assert lowest_on_last_mesh(history[:2]) == 0.5
 
 
 @pytest.mark.parametrize("seed", [0, 4, 7])
