@@ -165,7 +165,8 @@ class RelaxResult:
     which), ``budded`` (a neck closed below what the mesh resolves: 3 ``h_min`` in an
     adaptive run, half the mean edge on a fixed mesh; ``neck`` holds its radius, position,
     compartments and limit-shape energy), ``interrupted``.
-    ``history`` has one dict per iteration. ``branch`` names the shape reached, classified from
+    ``history`` has one dict per iteration (with ``neck_radius`` on those that measured a neck,
+    every 5 iterations while the shape has one). ``branch`` names the shape reached, classified from
     the shape (:func:`helfrich.branches.classify_shape`).
     """
 
@@ -402,6 +403,7 @@ class Relaxation:
         self.fits = 0  # such events so far (at most FITS_AT_CONVERGENCE)
         self.budget_warned = False
         self.neck = None  # of a budded run
+        self.neck_wait = None  # (W level, last iteration) of a neck check put off past an event
         self.adapt_interval = self.next_adapt = options.redistribute_every
         X = self._prepare(mesh) if resume is None else self._resume(mesh, resume)
         self.scale = 8 * math.pi * options.kappa_b
@@ -829,14 +831,41 @@ class Relaxation:
         self.next_adapt = it + self.adapt_interval
         return before
 
-    def check_neck(self):
+    def neck_check_due(self, it: int, rec: dict, energy_before_event) -> bool:
+        """Whether iteration ``it`` (its history record ``rec``) checks the neck: every NECK_EVERY
+        iterations, but put off past a remeshing event or redistribution (``energy_before_event``
+        not None) until the descent has taken W back below its value before the event, for at most
+        NECK_EVERY iterations. An event puts e up, a remeshing around a closing neck by a factor
+        (measured: H0 = 1.5, v = 0.71 at h_min = 0.0025, from 0.0147 to 0.0280 at the event of
+        the iteration that budded), and a run that buds just then returned that e."""
+        wait = self.neck_wait
+        if energy_before_event is not None:
+            if wait is None and it % NECK_EVERY == 0:
+                self.neck_wait = (energy_before_event, it + NECK_EVERY)
+            elif wait is not None and it < wait[1]:
+                self.neck_wait = (min(wait[0], energy_before_event), wait[1])
+            elif wait is not None:  # events on end: check after all
+                self.neck_wait = None
+                return True
+            return False
+        if wait is not None:
+            if rec["energy"] > wait[0] and it < wait[1]:
+                return False
+            self.neck_wait = None
+            return True
+        return it % NECK_EVERY == 0
+
+    def check_neck(self, rec: dict | None = None):
         """("budded", message) when the neck along the long axis is narrower than the mesh can
         follow: NECK_RESOLUTION shortest target edges of an adaptive run, FIXED_NECK_EDGES mean
         edges of a fixed mesh. The shape is then at its limit of two compartments joined at a
-        point. Records the neck and the limit energy."""
+        point. Records the neck and the limit energy. ``rec``, this iteration's history record,
+        gets the neck radius (``neck_radius``), so that the history shows a neck closing."""
         neck = find_neck(self.mesh)
         if neck is None:
             return None
+        if rec is not None:
+            rec["neck_radius"] = neck.radius
         if self.size_field is not None:
             limit = NECK_RESOLUTION * self.size_field.h_min
             below = f"below {NECK_RESOLUTION} x h_min = {limit:.3g}"
@@ -1143,8 +1172,8 @@ class Relaxation:
         if before_remesh is not None:  # the redistributed (or remeshed) state is a candidate too
             self.keep_best(it)
         o = self.options
-        if it % NECK_EVERY == 0:
-            stop = self.check_neck()
+        if self.neck_check_due(it, rec, before_remesh):
+            stop = self.check_neck(rec)
             if stop:
                 return stop
         if o.progress_every and it % o.progress_every == 0:

@@ -605,6 +605,35 @@ def test_escaping_a_saddle_lowers_the_energy_and_ends_budded(dumbbell_saddle):
     assert sum(areas) == pytest.approx(r.mesh.area, rel=0.02)
 
 
+def test_the_neck_check_waits_out_a_remeshing_event():
+    """A check due at an iteration with an event (its W before given) waits until W is back
+    below that value, for at most NECK_EVERY iterations, so that a run that buds does not
+    return a just-remeshed state; a second event while waiting keeps the lower level and the
+    deadline; events on end do not hold it back past the deadline."""
+    from types import SimpleNamespace
+
+    from helfrich.optimize import NECK_EVERY, Relaxation
+
+    assert NECK_EVERY == 5
+    run = SimpleNamespace(neck_wait=None)
+
+    def due(it, energy, before=None):
+        return Relaxation.neck_check_due(run, it, {"energy": energy}, before)
+
+    assert [due(it, 1.0) for it in range(1, 6)] == [False] * 4 + [True]  # on schedule
+    assert not due(7, 1.0, before=0.9)  # an event off schedule: nothing to put off
+    assert run.neck_wait is None and not due(8, 1.0)
+    assert not due(10, 1.3, before=1.0)  # due, but just remeshed: W up from 1.0
+    assert not due(11, 1.1)  # still above
+    assert not due(12, 1.05, before=0.98)  # another event: the lower level 0.98 holds
+    assert not due(13, 0.99)
+    assert due(14, 0.97) and run.neck_wait is None  # back below: checked now
+    assert not due(15, 0.97, before=0.96)
+    assert not due(16, 1.5) and not due(19, 1.5, before=1.4)
+    assert due(20, 1.5, before=1.4) and run.neck_wait is None  # events on end: at the deadline after all
+    assert not due(25, 1.0, before=0.9) and due(30, 1.2)  # never recovered: checked at the deadline
+
+
 def test_converged_runs_carry_their_stability():
     r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=2), reduced_volume=0.9, max_iter=500)
     assert r.converged and r.stability is not None and r.stability.checked and r.stability.n_negative == 0
