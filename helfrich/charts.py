@@ -44,7 +44,9 @@ def _save(fig, path) -> Path:
 
 
 def history_chart(history, path, *, title: str | None = None, e_reference: float | None = None) -> Path:
-    """Energy, reduced volume and gradient norm per iteration of a relaxation, as a PNG.
+    """Energy, reduced volume and gradient norm per iteration of a relaxation, as a PNG; a
+    fourth panel shows the neck radius at the iterations that measured one (``neck_radius``),
+    for a run whose shape has a neck.
 
     ``history`` is ``RelaxResult.history`` (or the lines of the CLI's ``.history.jsonl``).
     """
@@ -52,7 +54,11 @@ def history_chart(history, path, *, title: str | None = None, e_reference: float
         raise ValueError("history is empty: nothing to plot")
     plt = _pyplot()
     it = [h["iteration"] for h in history]
-    fig, ax = plt.subplots(1, 3, figsize=(13, 3.8))
+    necks = [(h["iteration"], h["neck_radius"]) for h in history if h.get("neck_radius") is not None]
+    fig, ax = plt.subplots(1, 4 if necks else 3, figsize=(17 if necks else 13, 3.8))
+    if necks:
+        ax[3].semilogy(*zip(*necks), "o-", ms=3, lw=1, color="tab:purple")
+        ax[3].set(xlabel="iteration", ylabel="neck radius (length units)", title="neck")
     ax[0].plot(it, [h["e"] for h in history], lw=1.5)
     if e_reference is not None:
         ax[0].axhline(e_reference, color="k", ls="--", lw=1, label=f"reference {e_reference:g}")

@@ -157,6 +157,19 @@ def test_history_chart(tmp_path):
         history_chart([], tmp_path / "e.png")
 
 
+def test_history_chart_shows_a_closing_neck(tmp_path):
+    """A history whose checks measured a neck (``neck_radius`` every 5 iterations, as relax
+    writes it) gets a fourth panel: the chart is wider than the same history's without it."""
+    from helfrich.charts import history_chart
+
+    hist = [{"iteration": i, "e": 1 - 0.01 * i, "reduced_volume": 0.75, "gradient_norm": 1.0 / i} for i in range(1, 41)]
+    plain = read_png(history_chart(hist, tmp_path / "plain.png"))
+    for h in hist[4::5]:
+        h["neck_radius"] = 0.2 * 0.9 ** h["iteration"]
+    necked = read_png(history_chart(hist, tmp_path / "neck.png"))
+    assert necked.shape[0] == plain.shape[0] and necked.shape[1] > 1.25 * plain.shape[1]
+
+
 def test_cli_snapshot_and_chart(backend, tmp_path):
     from helfrich.cli.relax import main
 
