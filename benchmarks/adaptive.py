@@ -11,8 +11,8 @@ default optimizer, Newton; ``--optimizer lbfgs`` for the other):
   300 iterations;
 - ``budding``: H0 = 2, v = 0.75, A = 4 pi from ``generators.budded_pear(0.75)``, until the neck
   closes (status budded) or 800 iterations; compared with the two-sphere limit;
-- ``budding-fine``: the same with h_min = 0.005 (the neck closes to 3 h_min = 0.015 before the
-  run stops).
+- ``budding-fine``: the same with h_min = 0.005 (the neck closes to 2.5 h_min = 0.0125 before
+  the run stops).
 
 Prints a Markdown table (status, iterations, remeshing events, time, final vertices, e, the
 iteration at which e came within 1e-5 of its final value) and writes adaptive.json.

@@ -142,24 +142,61 @@ def cup_neck(mesh) -> CupNeck | None:
     return CupNeck(float(rho[i]), c + z[i] * axis, axis, int(cut.sum()))
 
 
+MAX_NECK_BINS = 20000  # the finest binning find_neck tries: bins of 1e-4 of the shape's length
+
+
 def find_neck(mesh, min_ratio: float = 2.0) -> Neck | None:
     """The neck of a pear, dumbbell or budded shape, or None.
 
-    Vertices are binned along the long principal axis (bins about one shortest edge wide, at
-    most 400); each bin's radius is its vertices' mean distance from the axis. The neck is the
-    narrowest interior bin whose cross-section is one ring (distances within 30 % of their
-    mean: a cup's section is two rings) and that is ``min_ratio`` times narrower than the
-    widest bins on both sides. Vectorized (bincount over bins).
+    Vertices are binned along the long principal axis; each bin's radius is its vertices' mean
+    distance from the axis. A neck is an interior bin whose cross-section is one ring (distances
+    within 30 % of their mean: a cup's section is two rings) and that is ``min_ratio`` times
+    narrower than the widest bins on both sides; its radius is then measured from the ring's own
+    centroid. The finest bins are about one shortest edge wide
+    (at most ``MAX_NECK_BINS``); coarser binnings, each twice as wide, down to 8 bins, are
+    tried too, and the narrowest neck of all is returned. Fine bins follow a neck far narrower
+    than the shape (bins wider than about half its radius take in its flaring lips, and the
+    ring test fails); coarse ones still see a neck whose vertices are too sparse for the fine
+    bins. Measured on an adaptive c0 = 3 bud at h_min = 0.00125 (span 2.87): with at most 400
+    bins (7 mm) the neck of radius 0.0044 read 0.0052, and five iterations later it was lost
+    (0.053, another cross-section, was reported), so the run never ended budded. Vectorized
+    (bincount over bins).
     """
     X = mesh.vertices
     c, _, evecs = _surface_axes(mesh)
     axis = evecs[:, 2]
     z = (X - c) @ axis
-    d = np.linalg.norm((X - c) - z[:, None] * axis, axis=1)
+    P = (X - c) - z[:, None] * axis  # (n, 3) offsets from the axis
+    d = np.linalg.norm(P, axis=1)
     L = edge_lengths(X, mesh.topology.edges)
     span = z.max() - z.min()
-    nb = int(min(400, max(8, span / max(L.min(), 1e-300))))
-    b = np.minimum(((z - z.min()) / span * nb).astype(np.int64), nb - 1)
+    nb = int(min(MAX_NECK_BINS, max(8, span / max(L.min(), 1e-300))))
+    best = None
+    while True:
+        b = np.minimum(((z - z.min()) / span * nb).astype(np.int64), nb - 1)
+        found = _narrowest_ring(b, d, nb, min_ratio)
+        if found is not None and (best is None or found[0] < best[0]):
+            best = (found[0], found[1], nb, b)
+        if nb <= 8:
+            break
+        nb = max(8, nb // 2)
+    if best is None:
+        return None
+    _, k, nb, b = best
+    # the ring's own centre, which a neck off the principal axis does not share: its radius is
+    # the mean distance from there (a ring of radius r whose centre is 0.9 r off the axis reads
+    # 1.8 r from the axis)
+    ring = P[b == k]
+    offset = ring.mean(axis=0)
+    radius = float(np.linalg.norm(ring - offset, axis=1).mean())
+    centre = c + (z.min() + (k + 0.5) * span / nb) * axis + offset
+    return Neck(radius, centre, axis, _compartments(mesh, centre, axis))
+
+
+def _narrowest_ring(b, d, nb: int, min_ratio: float) -> tuple[float, int] | None:
+    """(mean distance from the axis, bin) of the narrowest one-ring bin among ``nb`` bins (the
+    bin ``b`` (n,) of each vertex) that is ``min_ratio`` times narrower than the widest bins on
+    both sides, from the distances ``d`` (n,) from the axis; None if there is none."""
     cnt = np.bincount(b, minlength=nb).astype(float)
     mean = np.bincount(b, d, nb) / np.maximum(cnt, 1)
     spread = np.sqrt(np.maximum(np.bincount(b, d**2, nb) / np.maximum(cnt, 1) - mean**2, 0.0))
@@ -171,8 +208,7 @@ def find_neck(mesh, min_ratio: float = 2.0) -> Neck | None:
     if not ok.any():
         return None
     k = int(np.flatnonzero(ok)[np.argmin(mean[ok])])
-    centre = c + (z.min() + (k + 0.5) * span / nb) * axis
-    return Neck(float(mean[k]), centre, axis, _compartments(mesh, centre, axis))
+    return float(mean[k]), k
 
 
 def _compartments(mesh, centre, axis) -> list:

@@ -259,7 +259,7 @@ def irregular_torus(R: float = 3.0, r: float = 1.0, resolution=32, jitter: float
     return Mesh(_jitter(place, P, step, normal_of, F, rng), F)
 
 
-def surface_of_revolution(r, z, edge: float = 0.08) -> Mesh:
+def surface_of_revolution(r, z, edge=0.08) -> Mesh:
     """The closed surface swept by the profile (r(s), z(s)) about the z axis, meshed in rings:
     rings every ``edge`` of arc length, each with round(2 pi r / edge) vertices (at least 3),
     alternate rings turned by half a segment, neighbouring rings zipped by angle, a fan at
@@ -272,8 +272,11 @@ def surface_of_revolution(r, z, edge: float = 0.08) -> Mesh:
     r, z : (k,) array_like
         The profile sampled densely from one pole to the other: r = 0 exactly at both ends
         and r > 0 in between. It may fold back in z (a cup).
-    edge : float
-        Target edge length, in the profile's units.
+    edge : float or (k,) array_like
+        Target edge length, in the profile's units: one for the whole surface, or one per
+        profile sample for a graded mesh (rings then lie at equal steps of the integral of
+        ds / edge, each with round(2 pi r / edge) vertices at its own edge), e.g. fine at a neck
+        and coarse on the bulbs.
 
     Returns
     -------
@@ -285,12 +288,24 @@ def surface_of_revolution(r, z, edge: float = 0.08) -> Mesh:
         raise ValueError("the profile must be two 1-D arrays of the same length (at least 8 samples), with r = 0 "
                          "at both ends and r > 0 in between")
     s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(r), np.diff(z)))])
-    if not (edge > 0 and 4 * edge < s[-1]):
-        raise ValueError(f"edge must be positive and well below the profile's length {s[-1]:.3g}, got {edge!r}")
-    n_rings = max(int(round(s[-1] / edge)) - 1, 2)
-    sk = np.linspace(0.0, s[-1], n_rings + 2)[1:-1]
+    graded = np.ndim(edge) > 0
+    if graded:
+        h = np.asarray(edge, dtype=float)
+        if h.shape != r.shape or not np.all(h > 0) or not 4 * h.max() < s[-1]:
+            raise ValueError(f"a graded edge must have one positive length per profile sample ({r.size}), each "
+                             f"well below the profile's length {s[-1]:.3g}")
+        t = np.concatenate([[0.0], np.cumsum(np.diff(s) * 2.0 / (h[1:] + h[:-1]))])  # rings at equal steps of it
+        n_rings = max(int(round(t[-1])) - 1, 2)
+        sk = np.interp(np.linspace(0.0, t[-1], n_rings + 2)[1:-1], t, s)
+        ek = np.interp(sk, s, h)
+    else:
+        if not (edge > 0 and 4 * edge < s[-1]):
+            raise ValueError(f"edge must be positive and well below the profile's length {s[-1]:.3g}, got {edge!r}")
+        n_rings = max(int(round(s[-1] / edge)) - 1, 2)
+        sk = np.linspace(0.0, s[-1], n_rings + 2)[1:-1]
+        ek = edge
     rk, zk = np.interp(sk, s, r), np.interp(sk, s, z)
-    counts = np.maximum(np.round(2 * np.pi * rk / edge).astype(np.int64), 3)
+    counts = np.maximum(np.round(2 * np.pi * rk / ek).astype(np.int64), 3)
     start = np.concatenate([[1], 1 + np.cumsum(counts)])  # vertex 0: first pole; rings; last vertex: other pole
     ring = np.repeat(np.arange(n_rings), counts)
     local = np.arange(counts.sum()) - (start[ring] - 1)

@@ -102,14 +102,19 @@ FAIRED_DEG = 30.0  # ... from a smooth stand-in (fairing, for non-star-shaped in
 # the optimizer's memory for a change the energy hardly sees
 ADAPT_FRACTION = 0.05
 ROUND_COMPARTMENT = 0.95  # reduced volume of a compartment close enough to a sphere for the limit
-NECK_RESOLUTION = 3  # a neck narrower than this many h_min is closed: the run ends "budded"
+# a neck narrower than this many h_min is closed: the run ends "budded". Its circumference then
+# holds about 16 edges of h_min. It was 3 while find_neck's bins were at most 400 (7 mm on a shape
+# 2.8 long): they read a neck 10-20 % wide, so 3 of those was 2.5-2.7 h_min of the finer measure.
+# With 3 and the finer measure the bud (H0 = 2, v = 0.75, h_min = 0.005) ended 2.1 %
+# above its limit with two BLAS threads, against 1.7 % before; with 2.5, 1.7 % and 1.4 %
+NECK_RESOLUTION = 2.5
 # on a fixed mesh: a neck whose radius is below half the mean edge has a circumference of about
 # three edges, one ring of triangles pinched to a point (measured: the 642-vertex dumbbell at H0 = 2,
 # v = 0.75 after its escape goes from 0.5 to 0.1 mean edges in 10 iterations, then its triangles
 # collapse and the line search fails)
 FIXED_NECK_EDGES = 0.5
 # iterations between neck checks, on fixed and adaptive meshes alike: Newton narrows a bud's neck
-# from above 3 h_min to 0.4 of it within one 25-iteration redistribution period, and the
+# from above 3 h_min to 1.2 h_min within one 25-iteration redistribution period, and the
 # under-resolved neck then puts e up (measured: H0 = 2, v = 0.75 budded 16 % above its two-sphere
 # limit when checked every 25 iterations, 3.4 % when checked every 5)
 NECK_EVERY = 5
@@ -162,7 +167,7 @@ class RelaxResult:
     gradient is still large: a degenerate mesh or a crease), ``line_search_failed``,
     ``non_finite``, ``mesh_degenerate``, ``self_intersecting`` (it would have converged, but the
     surface passes through itself), ``solver_failed`` (a linear solve failed; the message says
-    which), ``budded`` (a neck closed below what the mesh resolves: 3 ``h_min`` in an
+    which), ``budded`` (a neck closed below what the mesh resolves: 2.5 ``h_min`` in an
     adaptive run, half the mean edge on a fixed mesh; ``neck`` holds its radius, position,
     compartments and limit-shape energy), ``interrupted``.
     ``history`` has one dict per iteration (with ``neck_radius`` on those that measured a neck,

@@ -145,6 +145,29 @@ def test_surface_of_revolution_of_a_circle_is_a_sphere():
         surface_of_revolution(r + 0.1, z)
 
 
+def test_a_graded_surface_of_revolution_follows_its_edge_lengths():
+    """With one edge length per profile sample, rings lie at equal steps of the integral of
+    ds / edge: a sphere meshed at 0.02 on its upper half and 0.08 on its lower one has edges
+    near each; a constant array gives the scalar's mesh; a wrong-sized array is refused."""
+    t = np.linspace(-np.pi / 2, np.pi / 2, 4001)
+    r, z = np.cos(t), np.sin(t)
+    r[0] = r[-1] = 0.0
+    h = np.where(z > 0, 0.02, 0.08)
+    m = surface_of_revolution(r, z, h)
+    assert np.allclose(np.linalg.norm(m.vertices, axis=1), 1, atol=1e-6)
+    E = m.topology.edges
+    L = helfrich.geometry.edge_lengths(m.vertices, E)
+    zm = 0.5 * (m.vertices[E[:, 0], 2] + m.vertices[E[:, 1], 2])
+    # away from the poles and the step between the halves; a ring's zipped edges are the
+    # longest (the diagonal of a cell about an edge square: up to sqrt(2) edge)
+    assert 0.015 < np.median(L[zm > 0.3]) < 0.025 and 0.06 < np.median(L[zm < -0.3]) < 0.1
+    const = surface_of_revolution(r, z, np.full_like(r, 0.05))
+    same = surface_of_revolution(r, z, 0.05)
+    assert const.n_vertices == same.n_vertices and np.allclose(const.vertices, same.vertices, atol=1e-9)
+    with pytest.raises(ValueError, match="one positive length per profile sample"):
+        surface_of_revolution(r, z, h[:-1])
+
+
 # --- relax with an adaptive mesh ------------------------------------------------------------------
 
 COARSE = dict(adaptive=True, edge_angle=0.3, h_max=0.35, stability=False)
@@ -399,13 +422,14 @@ def test_second_spontaneous_curvature_branch_by_continuation_onto_an_adaptive_me
 def test_a_bud_is_caught_as_its_neck_crosses_the_resolution():
     """H0 = 2, v = 0.75 (R0 = 1) from the pear start with the adaptive defaults (Newton, h_min 0.01).
     The neck is checked every 5 iterations, so the run ends budded soon after the neck passes
-    3 h_min and before the neck, narrowing below what the mesh resolves, puts e up. Measured:
-    budded at iteration 40, neck radius 0.0247, e 3.4 % above the two-sphere limit; checked every
-    25 iterations, as before, the neck reached 0.0127 and e 16 % above the limit."""
+    2.5 h_min and before the neck, narrowing below what the mesh resolves, puts e up. Measured:
+    budded at iteration 40, neck radius 0.0248 (0.0234 with two BLAS threads), e 3.4 % (3.3 %)
+    above the two-sphere limit; checked every 25 iterations, as before, the neck reached 0.0127
+    and e 16 % above the limit."""
     r = helfrich.relax(budded_pear(0.75), reduced_volume=0.75, H0=2.0, area=4 * math.pi, adaptive=True,
                        max_iter=800, stability=False)
     assert r.status == "budded", r.message
-    assert 2 * 0.01 < r.neck["radius"] < 3 * 0.01
+    assert 2 * 0.01 < r.neck["radius"] < 2.5 * 0.01
     assert 0 < r.neck["e_over_limit"] < 0.05
     assert r.quality["min_angle_deg"] > 20  # measured 27
 
@@ -415,9 +439,10 @@ def test_a_bud_at_a_finer_neck_resolution_is_within_two_percent_of_its_limit():
     """The issue's budding case: H0 = 2, v = 0.75 from the pear start buds within 2 % of the
     energy of its limit shape (two spheres of the same total area and volume, 0.46253 here,
     solved for in the test). e approaches the limit about linearly in the neck
-    radius, so this needs h_min = 0.005 (the neck closes to 3 h_min = 0.015): measured budded at
-    iteration 60, neck 0.0108, +1.7 %, smallest angle 15 degrees (benchmarks/adaptive.py
-    --cases budding-fine); the default h_min = 0.01 gives +3.4 %."""
+    radius, so this needs h_min = 0.005 (the neck closes to 2.5 h_min = 0.0125): measured budded
+    at iteration 60, neck 0.0108, +1.7 %, smallest angle 15 degrees (benchmarks/adaptive.py
+    --cases budding-fine); with two BLAS threads at 65, neck 0.0090, +1.4 %, 10.7 degrees. The
+    default h_min = 0.01 gives +3.4 %."""
     r = helfrich.relax(budded_pear(0.75), reduced_volume=0.75, H0=2.0, area=4 * math.pi, adaptive=True,
                        h_min=0.005, max_iter=800, stability=False)
     assert r.status == "budded", r.message
@@ -428,7 +453,7 @@ def test_a_bud_at_a_finer_neck_resolution_is_within_two_percent_of_its_limit():
     t = brentq(lambda t: math.cos(t) ** 3 + math.sin(t) ** 3 - v, 1e-9, math.pi / 4)
     limit = (1 - 2.0 * math.cos(t)) ** 2 + (1 - 2.0 * math.sin(t)) ** 2
     assert r.neck["limit_e"] == pytest.approx(limit, rel=1e-9) and limit == pytest.approx(0.46253, abs=1e-5)
-    assert r.neck["radius"] < 3 * 0.005
+    assert r.neck["radius"] < 2.5 * 0.005
     assert 0 < r.neck["e_over_limit"] < 0.02
     assert np.isfinite(r.mesh.vertices).all() and r.quality["min_angle_deg"] > 5  # the issue's floor
 

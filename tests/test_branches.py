@@ -28,6 +28,39 @@ def test_limit_energy_is_the_sum_of_the_spheres():
     assert limit_energy(A, V, H0=2.0) == pytest.approx(1.0 + 0.0, abs=1e-9)
 
 
+def _graded_bud(neck: float, bend: float = 0.0):
+    """Two spheres (v = 0.75) joined by a neck of radius ``neck`` (lip 0.01), meshed with edges
+    of 0.2 neck at the neck growing to 0.06 on the bulbs (8k vertices: a shape 3.2 long), and
+    bent by x += bend z^2, which moves the neck off the principal axis."""
+    from helfrich.generators import budded_pear_profile, surface_of_revolution
+
+    r, z = budded_pear_profile(0.75, neck=neck, lip=0.01)
+    third = r.size // 3  # the profile's middle third is the lip's arc
+    k = third + int(np.argmin(r[third:2 * third]))
+    m = surface_of_revolution(r, z, np.clip(0.5 * np.abs(z - z[k]) + 0.2 * neck, 0.2 * neck, 0.06))
+    X = m.vertices.copy()
+    X[:, 0] += bend * X[:, 2] ** 2
+    return m.with_vertices(X), r[k]
+
+
+@pytest.mark.parametrize("neck", [0.004, 0.002])
+def test_find_neck_follows_a_neck_far_narrower_than_the_shape(neck):
+    """A neck a thousandth of the shape's length, on a mesh graded towards it: bins one shortest
+    edge wide measure it within 2 % (at most 400 bins, 8 mm here, read 5-7 % wide). Bent so that
+    the neck lies 0.45 of its radius off the principal axis (as a relaxed c0 = 3 bud's did: 0.0018
+    at radius 0.0044), its radius is read from the ring's own centre, within 2 % (400 bins: 10-12 %
+    wide); bent twice as much (the neck 1.1 and 1.5 radii off the axis), 400 bins lost it (another
+    cross-section, 22 times wider, was reported), and it is now still found, below twice its
+    radius."""
+    m, exact = _graded_bud(neck)
+    assert exact == pytest.approx(neck, rel=1e-3)
+    assert find_neck(m).radius == pytest.approx(neck, rel=0.02)
+    bent, _ = _graded_bud(neck, bend=0.5 * neck)
+    assert find_neck(bent).radius == pytest.approx(neck, rel=0.02)
+    far, _ = _graded_bud(neck, bend=neck)
+    assert find_neck(far).radius < 2 * neck
+
+
 @pytest.mark.parametrize("neck", [0.05, 0.02])
 def test_find_neck_measures_a_thin_neck_and_its_compartments(neck):
     m = budded_pear(0.75, neck=neck, lip=0.05)
@@ -75,13 +108,13 @@ def test_relax_result_and_summary_name_the_branch(tmp_path):
 
 
 def test_budded_status_when_a_neck_is_below_the_resolution():
-    """An adaptive run from two spheres joined by a neck of 0.02 (below 3 h_min = 0.03 R0) ends
+    """An adaptive run from two spheres joined by a neck of 0.02 (below 2.5 h_min = 0.025 R0) ends
     at the first check with status budded, the neck and the limit energy in the result."""
     m = budded_pear(0.75, neck=0.02, lip=0.05)
     r = helfrich.relax(m, reduced_volume=0.75, H0=2.0, adaptive=True, max_iter=50, stability=False)
     assert r.status == "budded" and r.branch == "budded", r.message
     R0 = math.sqrt(r.terms.area / (4 * math.pi))
-    assert r.neck["radius"] < 3 * 0.01 * R0
+    assert r.neck["radius"] < 2.5 * 0.01 * R0
     assert r.neck["limit_e"] == pytest.approx(limit_energy(r.terms.area, r.terms.volume, 2.0))
     assert sum(c["volume"] for c in r.neck["compartments"]) == pytest.approx(r.terms.volume, rel=1e-9)
     assert all(0.95 < c["reduced_volume"] <= 1.0 + 1e-3 for c in r.neck["compartments"])  # two near-spheres

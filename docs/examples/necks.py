@@ -6,7 +6,7 @@ python docs/examples/necks.py [OUT_DIR]
 The stomatocyte relaxes from the cup start ``generators.stomatocyte`` with Newton steps; the
 bud from the pear start ``generators.budded_pear``, with edges down to h_min = 0.005 at the
 neck, until the neck closes below the mesh's resolution (status ``budded``, neck radius
-< 3 h_min), where the result compares e with the two-sphere limit. The pear relaxes from the same
+< 2.5 h_min), where the result compares e with the two-sphere limit. The pear relaxes from the same
 start at H0 = 1.2, where its waist stays open (Seifert's pear branch), and is compared with the
 pear of revolution (``helfrich.axisymmetric``). The dumbbell is reached by
 continuation: the prolate relaxed on a fixed mesh at v = 0.72, where it is stable, then relaxed
