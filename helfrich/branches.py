@@ -32,7 +32,8 @@ BUDDED_NECK = 0.1  # a neck narrower than this many R0 makes a shape "budded"
 class Neck:
     """The narrowest cross-section along a shape's long axis, between two wider ones.
 
-    ``radius`` (length units), ``centre`` (3,) on the axis, ``axis`` (3,) unit vector from the
+    ``radius`` (length units), ``centre`` (3,) of the neck's ring (on the axis, or off it where
+    the neck is off the shape's principal axis), ``axis`` (3,) unit vector from the
     first compartment to the second; ``compartments``: [{"area", "volume"}, ...] of the two
     sides of the plane through the neck (volumes closed by the neck's disk).
     """

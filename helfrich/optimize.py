@@ -104,7 +104,7 @@ ADAPT_FRACTION = 0.05
 ROUND_COMPARTMENT = 0.95  # reduced volume of a compartment close enough to a sphere for the limit
 # a neck narrower than this many h_min is closed: the run ends "budded". Its circumference then
 # holds about 16 edges of h_min. It was 3 while find_neck's bins were at most 400 (7 mm on a shape
-# 2.8 long): they read a neck 10-20 % wide, so 3 of those was 2.5-2.7 h_min of the finer measure.
+# 2.8 long): they read a neck 5-20 % wide, so 3 of those was 2.5-2.9 h_min of the finer measure.
 # With 3 and the finer measure the bud (H0 = 2, v = 0.75, h_min = 0.005) ended 2.1 %
 # above its limit with two BLAS threads, against 1.7 % before; with 2.5, 1.7 % and 1.4 %
 NECK_RESOLUTION = 2.5
