@@ -108,6 +108,11 @@ ROUND_COMPARTMENT = 0.95  # reduced volume of a compartment close enough to a sp
 # With 3 and the finer measure the issue's bud (H0 = 2, v = 0.75, h_min = 0.005) ended 2.1 %
 # above its limit with two BLAS threads, against 1.7 % before; with 2.5, 1.7 % and 1.4 %
 NECK_RESOLUTION = 2.5
+# ... and a run that converges with its neck narrower than this many h_min ends "budded" too:
+# the neck stopped where the mesh can no longer tell an open neck from a closed one (measured:
+# c0 = 3, v = 0.80 from the pear start at h_min = 0.005 converged with the neck at 0.0144,
+# 2.9 h_min, e 0.03 % above its two-sphere limit; the coarser reading had budded it at 0.014)
+NECK_AT_CONVERGENCE = 3.0
 # on a fixed mesh: a neck whose radius is below half the mean edge has a circumference of about
 # three edges, one ring of triangles pinched to a point (measured: the 642-vertex dumbbell at H0 = 2,
 # v = 0.75 after its escape goes from 0.5 to 0.1 mean edges in 10 iterations, then its triangles
@@ -860,20 +865,22 @@ class Relaxation:
             return True
         return it % NECK_EVERY == 0
 
-    def check_neck(self, rec: dict | None = None):
+    def check_neck(self, rec: dict | None = None, converged: bool = False):
         """("budded", message) when the neck along the long axis is narrower than the mesh can
-        follow: NECK_RESOLUTION shortest target edges of an adaptive run, FIXED_NECK_EDGES mean
-        edges of a fixed mesh. The shape is then at its limit of two compartments joined at a
-        point. Records the neck and the limit energy. ``rec``, this iteration's history record,
-        gets the neck radius (``neck_radius``), so that the history shows a neck closing."""
+        follow: NECK_RESOLUTION shortest target edges of an adaptive run while it descends
+        (NECK_AT_CONVERGENCE once it has ``converged``), FIXED_NECK_EDGES mean edges of a fixed
+        mesh. The shape is then at its limit of two compartments joined at a point. Records the
+        neck and the limit energy. ``rec``, this iteration's history record, gets the neck radius
+        (``neck_radius``), so that the history shows a neck closing."""
         neck = find_neck(self.mesh)
         if neck is None:
             return None
         if rec is not None:
             rec["neck_radius"] = neck.radius
         if self.size_field is not None:
-            limit = NECK_RESOLUTION * self.size_field.h_min
-            below = f"below {NECK_RESOLUTION} x h_min = {limit:.3g}"
+            resolution = NECK_AT_CONVERGENCE if converged else NECK_RESOLUTION
+            limit = resolution * self.size_field.h_min
+            below = f"below {resolution:g} x h_min = {limit:.3g}" + (", where the run converged" if converged else "")
         else:
             X = self.mesh
             limit = FIXED_NECK_EDGES * float(edge_lengths(X.vertices, X.topology.edges).mean())
@@ -1156,6 +1163,9 @@ class Relaxation:
                 return None
             if self.polished_from is not None:
                 restored += f"; polished from the lowest state at the targets, iteration {self.polished_from}"
+            budded = self.check_neck(converged=True)
+            if budded:
+                return budded
             restored += self.redistribution_notes()
             done = self.second_order(it, stop[1] + restored)
             if done is None:  # stepped off a saddle: the run goes on, its end decides what is returned

@@ -458,6 +458,24 @@ def test_a_bud_at_a_finer_neck_resolution_is_within_two_percent_of_its_limit():
     assert np.isfinite(r.mesh.vertices).all() and r.quality["min_angle_deg"] > 5  # the issue's floor
 
 
+@pytest.mark.slow  # about 30 s
+def test_a_run_that_converges_with_its_neck_at_the_resolution_ends_budded():
+    """c0 = 3, v = 0.80 from the pear start at h_min = 0.005: the neck closes to about 3 h_min and
+    stops there, where the mesh cannot tell an open neck from a closed one; the surface of
+    revolution's waist closes as its modes increase, towards the two-sphere limit
+    (benchmarks/RESULTS.md). Measured: converged at iteration 107 with the neck at 0.0144
+    (2.9 h_min, above the 2.5 h_min a descending run stops at), e 0.03 % above the limit; the run
+    ends budded there instead of converged."""
+    r = helfrich.relax(budded_pear(0.8), reduced_volume=0.8, H0=1.5, area=4 * math.pi, adaptive=True,
+                       h_min=0.005, max_iter=600, stability=False)
+    assert r.status == "budded", r.message
+    assert "where the run converged" in r.message
+    assert 2.5 * 0.005 <= r.neck["radius"] < 3 * 0.005
+    assert r.neck["limit_e"] == pytest.approx(0.2127, abs=1e-4)
+    assert 0 < r.neck["e_over_limit"] < 0.005  # measured 3e-4
+    assert r.gradient_norm < 10 * r.options.gtol  # stationary: gtol, or the two-period stop's bound
+
+
 @pytest.mark.slow  # about 10 s
 def test_adaptive_pear_lies_on_the_pear_of_revolution():
     """c0 = 2.4, v = 0.75: Seifert, Berndl and Lipowsky's pear range (0.706 < v < 0.80). From the
