@@ -173,8 +173,8 @@ class RelaxResult:
     ``non_finite``, ``mesh_degenerate``, ``self_intersecting`` (it would have converged, but the
     surface passes through itself), ``solver_failed`` (a linear solve failed; the message says
     which), ``budded`` (a neck closed below what the mesh resolves: 2.5 ``h_min`` in an
-    adaptive run, 3 ``h_min`` once it has converged, half the mean edge on a fixed mesh; ``neck`` holds its radius, position,
-    compartments and limit-shape energy), ``interrupted``.
+    adaptive run, 3 ``h_min`` once it has converged, half the mean edge on a fixed mesh;
+    ``neck`` holds its radius, position, compartments and limit-shape energy), ``interrupted``.
     ``history`` has one dict per iteration (with ``neck_radius`` on those that measured a neck,
     every 5 iterations while the shape has one). ``branch`` names the shape reached, classified from
     the shape (:func:`helfrich.branches.classify_shape`).
