@@ -120,6 +120,8 @@ def test_budded_status_when_a_neck_is_below_the_resolution():
     assert all(0.95 < c["reduced_volume"] <= 1.0 + 1e-3 for c in r.neck["compartments"])  # two near-spheres
     assert "not yet round" not in r.message
     assert np.isfinite(r.e) and np.degrees(helfrich.geometry.corner_angles(r.mesh.vertices, r.mesh.faces).min()) > 5
+    # the check that budded it wrote its radius into the last iteration's history record
+    assert r.history[-1]["neck_radius"] == r.neck["radius"]
 
 
 @pytest.mark.parametrize("v, neck, edge", [(0.5, 0.15, 0.08), (0.6, 0.1, 0.04), (0.55, 0.2, 0.08)])
