@@ -155,7 +155,9 @@ FITS_AT_CONVERGENCE = 3
 RETRACTION_TOL = 1e-8  # relative constraint residual below which a retracted trial counts as on target
 METRIC_EVERY = 10  # iterations between refactorizations of the H1 metric (any SPD metric is valid)
 CHECKPOINT_KEYS = ("vertices", "faces", "A_t", "V_t", "iteration", "history", "targets", "options", "input_sha256")
-OPTIONAL_CHECKPOINT_KEYS = ("M_t",)  # the bilayer-coupling homotopy state (absent before 0.2)
+# the bilayer-coupling homotopy state (absent before 0.2); a neck check put off past an event
+# (W level, deadline), NaN when none is waiting (absent from older checkpoints)
+OPTIONAL_CHECKPOINT_KEYS = ("M_t", "neck_wait")
 # may change on resume (the second-order check acts only once the run has converged)
 RUN_LENGTH_OPTIONS = ("max_iter", "progress_every", "checkpoint_every", "stability", "escape_saddles")
 STABILITY_MODES = 6  # eigenpairs computed after convergence: enough to see whether any is negative
@@ -488,6 +490,9 @@ class Relaxation:
                                   "reduced_area_difference): resume with the options of that run")
         self.it0 = int(ck["iteration"])
         self.history = json.loads(str(ck["history"]))
+        wait = ck.get("neck_wait")
+        if wait is not None and wait.shape == (2,) and np.all(np.isfinite(wait)):
+            self.neck_wait = (float(wait[0]), int(wait[1]))
         return X
 
     def _check_resumed_options(self, path, stored: dict) -> None:
@@ -884,8 +889,8 @@ class Relaxation:
         else:
             X = self.mesh
             limit = FIXED_NECK_EDGES * float(edge_lengths(X.vertices, X.topology.edges).mean())
-            below = (f"below {FIXED_NECK_EDGES:g} mean edge = {limit:.3g}: this fixed mesh cannot resolve it, "
-                     "adaptive=True (--adaptive) follows the neck further")
+            below = (f"below {FIXED_NECK_EDGES:g} mean edge = {limit:.3g}" + (", where the run converged" if converged else "")
+                     + ": this fixed mesh cannot resolve it, adaptive=True (--adaptive) follows the neck further")
         if neck.radius >= limit:
             return None
         o, terms = self.options, self.current.terms
@@ -1234,6 +1239,7 @@ class Relaxation:
         if self.checkpoint is not None:
             _atomic_save_npz(Path(self.checkpoint), vertices=self.mesh.vertices, faces=self.mesh.faces,
                              A_t=self.A_t, V_t=self.V_t, M_t=math.nan if self.M_t is None else self.M_t,
+                             neck_wait=np.array(self.neck_wait if self.neck_wait is not None else (math.nan, math.nan)),
                              iteration=iteration, history=json.dumps(self.history),
                              targets=np.array([self.targets.area, self.targets.volume]),
                              options=json.dumps(self.options.to_dict()), input_sha256=self.input_sha256)

@@ -634,6 +634,49 @@ def test_the_neck_check_waits_out_a_remeshing_event():
     assert not due(25, 1.0, before=0.9) and due(30, 1.2)  # never recovered: checked at the deadline
 
 
+def test_a_fixed_mesh_says_when_its_neck_closed_where_the_run_converged():
+    """The fixed-mesh budded message, as the adaptive one, says whether the neck was found
+    below the resolution while descending or at convergence: a bud of neck radius 0.01 on a
+    mesh graded from 0.005 at the neck to 0.15 (mean edge 0.065, so half a mean edge is 0.032)."""
+    from helfrich.generators import budded_pear_profile, surface_of_revolution
+    from helfrich.optimize import Relaxation
+
+    r, z = budded_pear_profile(0.75, neck=0.01, lip=0.01)
+    third = r.size // 3
+    k = third + int(np.argmin(r[third:2 * third]))
+    m = surface_of_revolution(r, z, np.clip(0.5 * np.abs(z - z[k]) + 0.005, 0.005, 0.15))
+    opts = helfrich.RelaxOptions(reduced_volume=m.reduced_volume, H0=2.0)
+    rel = Relaxation(m, opts, opts.targets(m))
+    status, converged = rel.check_neck(converged=True)
+    _, descending = rel.check_neck()
+    assert status == "budded" and rel.neck["radius"] == pytest.approx(0.01, rel=0.05)
+    assert "mean edge" in converged and "fixed mesh cannot resolve it" in converged
+    assert "where the run converged" in converged and "where the run converged" not in descending
+
+
+def test_a_neck_check_put_off_past_an_event_survives_a_checkpoint(tmp_path):
+    """The pending neck check (W level, deadline) is saved with the checkpoint and restored on
+    resume, so that a run resumed during the wait checks when the uninterrupted run would; a
+    checkpoint with none pending, or from before the key existed, resumes with none."""
+    from helfrich.optimize import Relaxation
+
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    opts = helfrich.RelaxOptions(reduced_volume=0.9)
+    ck = tmp_path / "ck.npz"
+    rel = Relaxation(start, opts, opts.targets(start), checkpoint=ck)
+    rel.neck_wait = (1.2345678901234567, 17)
+    rel.save_checkpoint(12)
+    again = Relaxation(start, opts, opts.targets(start), resume=ck)
+    assert again.neck_wait == (1.2345678901234567, 17) and again.it0 == 12
+    rel.neck_wait = None
+    rel.save_checkpoint(13)
+    assert Relaxation(start, opts, opts.targets(start), resume=ck).neck_wait is None
+    with np.load(ck) as data:  # an older checkpoint: the same arrays without the key
+        older = {k: data[k] for k in data.files if k != "neck_wait"}
+    np.savez(ck, **older)
+    assert Relaxation(start, opts, opts.targets(start), resume=ck).neck_wait is None
+
+
 def test_converged_runs_carry_their_stability():
     r = helfrich.relax(helfrich.ellipsoid(1, 1, 1.6, resolution=2), reduced_volume=0.9, max_iter=500)
     assert r.converged and r.stability is not None and r.stability.checked and r.stability.n_negative == 0
