@@ -1165,7 +1165,9 @@ class Relaxation:
         if stop and stop[0] == "converged":
             restored = self.restore_best()
             if not restored and self.polish_from_best(it):
-                return None
+                # this iteration's step is the polish's first, from the lowest state: the history
+                # keeps one record per iteration
+                return self.iterate(it)
             if self.polished_from is not None:
                 restored += f"; polished from the lowest state at the targets, iteration {self.polished_from}"
             budded = self.check_neck(converged=True)

@@ -845,6 +845,35 @@ def test_an_adaptive_run_polishes_from_a_lower_less_stationary_state_once(adapti
     assert rel.remesh(every * (it // every + 1)) is None and rel.mesh is best_mesh
 
 
+def test_the_polish_takes_its_first_step_in_the_iteration_that_starts_it(monkeypatch):
+    """The iteration that finds the run converged above its lowest state goes back to that state
+    and takes the polish's first step from it, so that the history keeps one record per
+    iteration (before, that iteration recorded nothing: a polished adaptive L-BFGS prolate had 892
+    records numbered up to 893, and the summary's iteration count disagreed with its history)."""
+    from helfrich.optimize import Relaxation, RelaxOptions
+    from helfrich.remesh import redistribute_tangentially
+
+    opts = RelaxOptions.coerce(None, reduced_volume=0.9, stability=False, gtol=1e-14, max_iter=200,
+                               optimizer="lbfgs", adaptive=True, edge_angle=0.5, h_min=0.05, h_max=0.5)
+    start = helfrich.ellipsoid(1, 1, 1.6, resolution=2)
+    rel = Relaxation(start, opts, opts.targets(start))
+    for it in range(1, 31):
+        assert rel.iterate(it) is None
+    rel.keep_best(it)
+    best_W = rel.best.W
+    moved, _ = rel.place(redistribute_tangentially(rel.best.mesh))
+    rel.mesh, rel.current = moved, rel.evaluate(moved)
+    assert rel.objective(rel.current) > best_W
+    stops = iter([("converged", "test")])  # this iteration finds the run converged, the next ones do not
+    monkeypatch.setattr(rel, "stop_reason", lambda cg: next(stops, None))
+    monkeypatch.setattr(rel, "restore_best", lambda: "")  # the lowest state is the less stationary one
+    n = len(rel.history)
+    assert rel.iterate(it + 1) is None
+    assert rel.polished_from is not None and rel.polish_began == it + 1
+    assert len(rel.history) == n + 1 and rel.history[-1]["iteration"] == it + 1
+    assert rel.history[-1]["energy"] < best_W  # a descent step from the lowest state
+
+
 def test_a_polish_that_degrades_a_triangle_is_abandoned(monkeypatch):
     """Polishing descends without the scheduled redistributions. When a triangle falls below the
     angle that forces a redistribution (10 degrees) or a remeshing (15), the descent is drifting
