@@ -882,15 +882,16 @@ class Relaxation:
             return None
         if rec is not None:
             rec["neck_radius"] = neck.radius
+        where = ", where the run converged" if converged else ""
         if self.size_field is not None:
             resolution = NECK_AT_CONVERGENCE if converged else NECK_RESOLUTION
             limit = resolution * self.size_field.h_min
-            below = f"below {resolution:g} x h_min = {limit:.3g}" + (", where the run converged" if converged else "")
+            below = f"below {resolution:g} x h_min = {limit:.3g}{where}"
         else:
             X = self.mesh
             limit = FIXED_NECK_EDGES * float(edge_lengths(X.vertices, X.topology.edges).mean())
-            below = (f"below {FIXED_NECK_EDGES:g} mean edge = {limit:.3g}" + (", where the run converged" if converged else "")
-                     + ": this fixed mesh cannot resolve it, adaptive=True (--adaptive) follows the neck further")
+            below = (f"below {FIXED_NECK_EDGES:g} mean edge = {limit:.3g}{where}: this fixed mesh cannot resolve it, "
+                     "adaptive=True (--adaptive) follows the neck further")
         if neck.radius >= limit:
             return None
         o, terms = self.options, self.current.terms
