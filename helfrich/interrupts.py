@@ -7,7 +7,7 @@ import contextlib
 import signal
 import threading
 
-__all__ = ["Terminated", "deferred_interrupts"]
+__all__ = ["Terminated", "deferred_interrupts", "first_signal_stops"]
 
 
 class Terminated(KeyboardInterrupt):
@@ -44,6 +44,37 @@ def deferred_interrupts():
 
     for s in previous:
         signal.signal(s, record)
+    try:
+        yield pending
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+@contextlib.contextmanager
+def first_signal_stops():
+    """Run the block with the first SIGINT raised as KeyboardInterrupt and the first SIGTERM as
+    :class:`Terminated`, as usual, and every signal after it recorded instead: the record it
+    yields is true if one arrived. The first signal stops the work; a second one, however soon,
+    cannot then break off the saving and reporting of the first (with Python's own handler a
+    Ctrl-C 20 ms after a SIGTERM lost the output mesh). Outside the main thread the block runs
+    unprotected."""
+    pending = _Pending()
+    if threading.current_thread() is not threading.main_thread():
+        yield pending
+        return
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def record(signum, frame):
+        pending.signals.append(signum)
+
+    def first(signum, frame):
+        for s in previous:  # before raising: the unwinding must not meet another signal
+            signal.signal(s, record)
+        raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+
+    for s in previous:
+        signal.signal(s, first)
     try:
         yield pending
     finally:

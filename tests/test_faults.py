@@ -250,6 +250,30 @@ def test_a_second_signal_does_not_lose_the_outputs(tmp_path):
     assert json.loads(out.with_suffix(".json").read_text())["status"] == "interrupted"
 
 
+def test_after_the_first_signal_the_next_ones_are_recorded_not_raised():
+    """The first SIGTERM stops the work (Terminated); a SIGINT and a SIGTERM while its exception
+    unwinds, before any critical section is entered, are recorded instead of raised. This is the
+    window in which the test above lost the output mesh under load (Python's own SIGINT handler
+    was still in place). Signals are delivered synchronously here, so no timing is involved."""
+    from helfrich.interrupts import Terminated, first_signal_stops
+
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    unwound = False
+    with first_signal_stops() as again:
+        try:
+            signal.raise_signal(signal.SIGTERM)
+            raise AssertionError("the first signal was not raised")
+        except Terminated:
+            signal.raise_signal(signal.SIGINT)  # would raise KeyboardInterrupt with Python's handler
+            signal.raise_signal(signal.SIGTERM)
+            unwound = True
+    assert unwound and again.signals == [signal.SIGINT, signal.SIGTERM] and again.name == "SIGTERM"
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+    with pytest.raises(KeyboardInterrupt), first_signal_stops() as again:  # Ctrl-C first
+        signal.raise_signal(signal.SIGINT)
+    assert not again
+
+
 def test_temporary_files_of_a_killed_run_are_removed(tmp_path):
     """SIGKILL runs no cleanup: the next write of the same output removes what it left."""
     out = tmp_path / "e.vtu"

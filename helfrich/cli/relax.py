@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import signal
 import sys
 import time
 import warnings
@@ -25,7 +24,7 @@ from ..errors import MeshError
 from ..fitting import FIT_DEGREES, fit_curvature
 from ..estimators import DEFAULT_SMOOTHING, METHODS
 from ..geometry import vertex_areas
-from ..interrupts import Terminated, deferred_interrupts
+from ..interrupts import deferred_interrupts, first_signal_stops
 from ..intersections import self_intersections
 from ..branches import classify_shape
 from ..io import SUPPORTED_READ, SUPPORTED_WRITE, file_sha256, read, write, write_json, write_jsonl, write_text_atomic
@@ -391,21 +390,20 @@ class _Run:
         args, o = self.args, self.options
         history_path, checkpoint = self.history_path, self.checkpoint
         series = _Series(Path(args.series), args.series_every) if args.series else None
-        # a kill (SIGTERM) ends the run like Ctrl-C: the last accepted mesh and a checkpoint are written
-        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-        try:
+        # a kill (SIGTERM) ends the run like Ctrl-C: the last accepted mesh and a checkpoint are written;
+        # any signal after the first is only recorded until they are
+        with first_signal_stops() as again:
             if args.refine:
                 res = relax_coarse_to_fine(self.mesh, o, levels=args.refine, accuracy=args.accuracy, callback=series,
                                            checkpoint=checkpoint)
             else:
                 res = relax(self.mesh, o, callback=series, checkpoint=checkpoint, resume=args.resume,
                             resume_with_new_options=args.resume_with_new_options)
-        finally:
-            signal.signal(signal.SIGTERM, previous)
-        with deferred_interrupts() as late:  # Ctrl-C now would lose the mesh, summary and history
-            self._write_result(res, history_path, checkpoint)
-        if late:
-            print(f"{PROG}: interrupted ({late.name}) after the run; its outputs are written", file=sys.stderr)
+            with deferred_interrupts() as late:  # Ctrl-C now would lose the mesh, summary and history
+                self._write_result(res, history_path, checkpoint)
+        if late or (again and res.status != "interrupted"):
+            name = late.name if late else again.name
+            print(f"{PROG}: interrupted ({name}) after the run; its outputs are written", file=sys.stderr)
             return EXIT_INTERRUPTED
         _pictures(args, res.mesh, res.H, o.method, res.history, f"e = {res.e:.4f}, v = {res.reduced_volume:.4f}")
         logger.info("%s: %s", res.status, res.message)
@@ -483,9 +481,6 @@ def _pictures(args, mesh, H, method, history, title) -> None:
         except ImportError as exc:  # matplotlib missing: the viz extra
             print(f"{PROG}: warning: no chart: {exc}", file=sys.stderr)
 
-
-def _raise_interrupt(signum, frame):
-    raise Terminated
 
 
 def _fitted_curvature(mesh, degree):
