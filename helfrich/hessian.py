@@ -28,12 +28,42 @@ import math
 
 import numpy as np
 
-from .geometry import vertex_areas
+from .geometry import corner_angles, vertex_areas
 from .gradient import energy_and_gradient
 
-__all__ = ["LagrangianHessian", "least_squares_multipliers", "DEFAULT_RELATIVE_STEP"]
+__all__ = ["LagrangianHessian", "least_squares_multipliers", "balanced_relative_step", "DEFAULT_RELATIVE_STEP"]
 
 DEFAULT_RELATIVE_STEP = 1e-4
+# c in balanced_relative_step: (0.12 eps / (2 * 15))^(1/3), from the two measured constants there
+BALANCE_COEFFICIENT = 9.6e-7
+BALANCE_ANGLE = math.radians(20.0)  # smallest angle of the meshes on which the constants were measured
+
+
+def balanced_relative_step(mesh) -> float:
+    """The difference step s (in mean edges) that balances rounding against truncation on ``mesh``.
+
+    ``max(1e-4, c (R0 / h)^(5/3) min(1, sin(theta_min) / sin(20 deg)))`` with
+    R0 / h = sqrt(n_faces / 4 pi), c = 9.6e-7 and theta_min the smallest corner angle. Two errors of
+    a product ``Hess(L) D``, relative to a low eigenvalue, measured on relaxed (1, 1, 2) prolates at
+    v = 0.8 whose smallest angle is 23 deg (benchmarks/RESULTS.md, "Stability checks on fine
+    meshes"):
+
+    * rounding, ~0.12 eps (R0 / h)^5 / s: X +- t D is rounded to eps |X|, a rough displacement
+      that the second variation (~kappa_b / h^4 at the mesh scale) turns into a gradient error,
+      then divided by t ~ s h. It grew 32-fold per refinement (2.9e-5 at 10242 vertices, 9.3e-4
+      at 40962, for s = 1e-4);
+    * truncation, ~15 s^2 on the block vectors of an eigensolver (a residual of 1.5e-3 at
+      s = 1e-2 and 40962 vertices), independent of the mesh size. It grows like
+      (s / sin theta_min)^2 where a triangle is thin, the angles varying on the scale of its
+      height rather than of an edge: hence the factor, which keeps it in place.
+
+    Their sum is least at s^3 = 0.12 eps (R0 / h)^5 / 30. Coarse meshes keep the default 1e-4,
+    whose rounding is below 1e-5 there (up to ~3300 faces on a healthy mesh). At 163842 vertices
+    and 23 deg this gives 4.6e-3.
+    """
+    theta = float(corner_angles(mesh.vertices, mesh.faces).min())
+    quality = min(1.0, math.sin(theta) / math.sin(BALANCE_ANGLE))
+    return max(DEFAULT_RELATIVE_STEP, BALANCE_COEFFICIENT * (mesh.n_faces / (4 * math.pi)) ** (5 / 6) * quality)
 
 
 def least_squares_multipliers(g: np.ndarray, constraint_gradients: list, weights: np.ndarray) -> tuple:

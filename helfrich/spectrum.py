@@ -22,13 +22,17 @@ lambda_l = kappa_b (l - 1) l (l + 1) (l + 2) / R^4, multiplicity 2l + 1; see doc
 
 The eigenproblem is solved by LOBPCG (:func:`scipy.sparse.linalg.lobpcg`) on the operator
 products, preconditioned by ``kappa_b^-1 B^-1 A B^-1`` with B = K_1 + M / R0^2 the H1 metric
-(K_1 the P1 stiffness matrix, A the lumped mass): the biharmonic part kappa_b Delta^2 dominates
-the second variation at high frequency, and this approximates its inverse to a factor of about
-2 on a sphere, so the iteration count hardly grows with the mesh. No dense Hessian is formed.
+(K_1 the P1 stiffness matrix, A the lumped mass), deflated so that it inverts the biharmonic
+part on the complement of the excluded fields: kappa_b Delta^2 dominates the second variation at
+high frequency, and this approximates its inverse to a factor of about 2 on a sphere. On the
+few fields through which that model couples to the excluded ones, the operator's own inverse is
+used instead (a coarse space). The iteration count hardly grows with the mesh. No dense Hessian
+is formed.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import warnings
@@ -41,7 +45,7 @@ import scipy.sparse.linalg as spla
 from .assembly import lumped_mass, mass_matrix, stiffness_matrix
 from .errors import SolverError
 from .geometry import vertex_normals
-from .hessian import DEFAULT_RELATIVE_STEP, LagrangianHessian
+from .hessian import LagrangianHessian, balanced_relative_step
 from .options import RelaxOptions
 from .solvers import SPDSolver
 from .validate import finite_number, integer
@@ -52,8 +56,8 @@ NEGATIVE_TOL = 1e-3  # eigenvalues below -NEGATIVE_TOL kappa_b / R0^4 count as u
 DENSE_MAX = 200  # vertices up to which the reduced operator is formed as a matrix (n Hessian products)
 ROUND = 5  # LOBPCG iterations between convergence checks of the wanted pairs
 # a converged pair: relative residual <= RESIDUAL_TOL, so |d lambda| <= |r|^2 / gap ~ 1e-4 lambda. The
-# products' rounding noise sets a floor under LOBPCG's residuals that grows with refinement (4e-4 on
-# a 10242-vertex sphere, with the eigenvalues already fixed to 1e-9 after 3 rounds)
+# products' rounding noise sets a floor under LOBPCG's residuals, ~(R0 / h)^5 / s; the balanced step
+# (hessian.balanced_relative_step) keeps it near 1e-3 at 163842 vertices, where s = 1e-4 gave 3e-2
 RESIDUAL_TOL = 1e-2
 STAGNATION = 1e-8  # relative change of the wanted eigenvalues between rounds below which they have converged
 
@@ -209,10 +213,54 @@ class _ReducedProblem:
         W = W.reshape(self.n, -1)
         return self.project(self.normal_op(self.project(W) / self.s[:, None]) / self.s[:, None])
 
-    def preconditioner(self, R: np.ndarray) -> np.ndarray:
-        """S B^-1 A B^-1 S R / kappa_b: the inverse of the biharmonic part, about."""
-        R = R.reshape(self.n, -1)
+    def _inverse_biharmonic(self, R: np.ndarray) -> np.ndarray:
+        """T R = S B^-1 A B^-1 S R / kappa_b for R (n, b): the inverse of the biharmonic part, about."""
         return self.s[:, None] * self.B.solve(self.a[:, None] * self.B.solve(self.s[:, None] * R)) / self.kappa_b
+
+    @functools.cached_property
+    def _deflation(self):
+        """(T Y (n, c), Cholesky factor of Y^T T Y), made on first use (dense solves need neither)."""
+        TY = self._inverse_biharmonic(self.Y)
+        return TY, sla.cho_factor(self.Y.T @ TY)
+
+    def _deflated(self, R: np.ndarray) -> np.ndarray:
+        """T_P R = (T - T Y (Y^T T Y)^-1 Y^T T) R: the inverse of T^-1 on the complement of Y."""
+        TY, factor = self._deflation
+        return self._inverse_biharmonic(R) - TY @ sla.cho_solve(factor, TY.T @ R)
+
+    @functools.cached_property
+    def _coarse(self):
+        """(Z (n, r), 1 / |mu| (r,)): an orthonormal basis of span(P T Y) in which the operator is
+        diagonal, mu its eigenvalues there (floored at 1e-3 kappa_b / R0^4). 2r Hessian products."""
+        Z, sv, _ = np.linalg.svd(self.project(self._deflation[0]), full_matrices=False)
+        Z = Z[:, sv > 1e-8 * sv[0]]
+        AZ = self.operator(Z)
+        mu, Q = np.linalg.eigh(0.5 * (Z.T @ AZ + AZ.T @ Z))
+        return Z @ Q, 1.0 / np.maximum(np.abs(mu), 1e-3 * self.unit)
+
+    def preconditioner(self, R: np.ndarray) -> np.ndarray:
+        """T_P R + Z |Z^T K Z|^-1 Z^T R, symmetric positive definite on the complement of Y.
+
+        T_P is the exact inverse of the biharmonic model on the complement; on its own it can be a
+        poor inverse of the operator in span(P T Y), the fields through which T^-1 couples the
+        complement to Y, and the operator's own inverse is used there instead (a coarse space of
+        at most c vectors). Why both parts, measured (benchmarks/RESULTS.md, "Stability checks on
+        fine meshes"):
+
+        * projecting T R instead (P T P = T_P + a rank-c term) fails on fine meshes: Y carries the
+          mesh's roughness (the noise of the discrete mean-curvature normal in the area
+          gradient), and the rank-c term with it. The largest eigenvalue of (P T P) K was 102,
+          3800 and 48 000 at 2562, 10242 and 40962 vertices of relaxed (1, 1, 2) prolates at
+          v = 0.8, and LOBPCG stopped above the verdict's residual; with T_P it is 0.99-1.00;
+        * T_P alone fails where a low mode lies in that span: the two negative modes of the
+          saddle of a 3696-vertex torus at v = 0.75 (-30 kappa_b / R0^4) sat at -0.105 in its
+          preconditioned spectrum, next to the positive cluster from 0.43, and LOBPCG did not
+          converge in 200 iterations (14 with P T P, where they sat at -1.42). With the
+          coarse space: 14 iterations there and 17 on the 40962-vertex prolate.
+        """
+        R = R.reshape(self.n, -1)
+        Z, inv = self._coarse
+        return self._deflated(R) + Z @ (inv[:, None] * (Z.T @ R))
 
     def linear_operators(self):
         shape = (self.n, self.n)
@@ -269,7 +317,7 @@ def _check_request(mesh, k: int) -> int:
 
 def stability(mesh, options: RelaxOptions | dict | None = None, *, k: int = 12, multipliers=None,
               tol: float = 1e-4, maxiter: int = 200, seed: int = 0,
-              relative_step: float = DEFAULT_RELATIVE_STEP, **changes) -> StabilityResult:
+              relative_step: float | None = None, **changes) -> StabilityResult:
     """The k lowest eigenvalues of the second variation at fixed constraints, with their modes.
 
     Parameters
@@ -289,9 +337,11 @@ def stability(mesh, options: RelaxOptions | dict | None = None, *, k: int = 12, 
     tol, maxiter, seed
         LOBPCG tolerance (relative to the scale of the block), iteration limit and the seed of
         its random start.
-    relative_step : float
+    relative_step : float, optional
         Difference step of the Hessian products in mean edges (see
-        :class:`helfrich.hessian.LagrangianHessian`).
+        :class:`helfrich.hessian.LagrangianHessian`). Default
+        :func:`helfrich.hessian.balanced_relative_step`: 1e-4 up to ~3300 faces, growing with the
+        mesh so that the products' rounding does not set a floor above the verdict's residual.
 
     Returns
     -------
@@ -317,7 +367,9 @@ def stability(mesh, options: RelaxOptions | dict | None = None, *, k: int = 12, 
     k = _check_request(mesh, k)
     tol = finite_number("tol", tol, positive=True)
     maxiter = integer("maxiter", maxiter, minimum=1)
-    hess = LagrangianHessian(mesh, opts, multipliers, relative_step)
+    if relative_step is None:
+        relative_step = balanced_relative_step(mesh)
+    hess = LagrangianHessian(mesh, opts, multipliers, finite_number("relative_step", relative_step, positive=True))
     n, unit = mesh.n_vertices, natural_unit(mesh, opts.kappa_b)
     try:  # the gradient at X, the metric's factor and LOBPCG can all fail on a degenerate mesh
         prob = _ReducedProblem(mesh, hess, opts.kappa_b)

@@ -99,6 +99,82 @@ def test_modes_are_normal_and_normalized(prolate):
         assert abs(np.sum(ev.volume_gradient * mode)) < 1e-8 * np.linalg.norm(ev.volume_gradient) * np.linalg.norm(mode)
 
 
+def _jittered_sphere(subdivisions, amplitude=0.2, seed=0):
+    """An icosphere whose vertices slid along the sphere by ``amplitude`` edges (random): irregular
+    vertex areas, as on a relaxed mesh, on a surface with a known spectrum."""
+    m = helfrich.icosphere(subdivisions)
+    V = m.vertices
+    h = math.sqrt(m.area / m.n_faces)
+    J = np.random.default_rng(seed).standard_normal(V.shape) * amplitude * h
+    J -= np.sum(J * V, axis=1, keepdims=True) * V  # tangential (V is its own unit normal)
+    W = V + J
+    return helfrich.Mesh(W / np.linalg.norm(W, axis=1, keepdims=True), m.faces)
+
+
+def _reduced_problem(mesh):
+    from helfrich.hessian import LagrangianHessian
+    from helfrich.spectrum import _ReducedProblem
+    return _ReducedProblem(mesh, LagrangianHessian(mesh, helfrich.RelaxOptions(), (0.0, 0.0)), 1.0)
+
+
+def test_preconditioner_inverts_the_biharmonic_model_on_the_complement_of_the_excluded_fields():
+    # T_P must be the exact inverse of P T^-1 P on the complement of the excluded fields Y (the
+    # constraint gradients and rigid motions), with its range orthogonal to Y, and so must the
+    # preconditioner with its coarse space. P T P is not: Y carries the mesh's roughness, which
+    # T^-1 couples to the complement.
+    from helfrich.assembly import mass_matrix, stiffness_matrix
+    m = _jittered_sphere(3)
+    prob = _reduced_problem(m)
+    B = stiffness_matrix(m.vertices, m.topology) + mass_matrix(m.vertices, m.topology) / prob.R0**2
+
+    def model(W):  # P T^-1 P W, T^-1 = kappa_b S^-1 B A^-1 B S^-1
+        W = prob.project(W)
+        return prob.project((B @ ((B @ (W / prob.s[:, None])) / prob.a[:, None])) / prob.s[:, None])
+
+    X = prob.project(np.random.default_rng(2).standard_normal((m.n_vertices, 3)))
+    Z = prob._deflated(model(X))
+    assert np.linalg.norm(Z - X) <= 1e-9 * np.linalg.norm(X)  # a direct solve's rounding
+    for TX in (prob._deflated(X), prob.preconditioner(X)):  # with the coarse space too
+        assert np.abs(prob.Y.T @ TX).max() <= 1e-9 * np.abs(TX).max()
+
+
+@pytest.mark.parametrize("subdivisions", [3, 4])
+def test_preconditioned_operator_is_bounded_on_an_irregular_mesh(subdivisions):
+    # The lumped estimator's second variation at high frequency is kappa_b K A^-1 K to 3e-4
+    # (measured on white noise on icospheres of 2562-40962 vertices), which T_P inverts: the
+    # largest eigenvalue of T_P A must stay near 1 whatever the mesh. The coarse space adds the
+    # operator's own inverse on its span, where the sum is then at most about 2. With the
+    # projected P T P it was 9.5 at 642 and 37 at 2562 vertices on these meshes, and 48 000 on a
+    # relaxed 40962-vertex prolate, where LOBPCG's residuals then stalled above the verdict's 1e-2.
+    m = _jittered_sphere(subdivisions)
+    prob = _reduced_problem(m)
+
+    def largest(preconditioner):
+        x = prob.project(np.random.default_rng(1).standard_normal((m.n_vertices, 1)))
+        for _ in range(40):  # power iteration
+            y = prob.project(preconditioner(prob.operator(x)))
+            mu = np.linalg.norm(y)
+            x = y / mu
+        return mu
+
+    assert 0.9 <= largest(prob._deflated) <= 1.2
+    assert 0.9 <= largest(prob.preconditioner) <= 2.1
+
+
+def test_check_converges_on_a_torus_saddle_whose_negative_modes_the_model_couples_to_the_constraints():
+    # Newton's first stationary point from a torus of revolution at v = 0.75 is a saddle with two
+    # negative eigenvalues (-30 kappa_b / R0^4 at 3696 vertices). Its negative modes lie in the
+    # span of P T Y, where the deflated model alone maps them to -0.105 beside the positive
+    # cluster from 0.43: LOBPCG then ran 200 iterations without converging (residual 3e-1). With
+    # the coarse space it takes 14, as P T P does.
+    r = helfrich.relax(helfrich.torus(1.6, 1.0, 48), reduced_volume=0.75, optimizer="newton", stability=False)
+    assert r.status == "converged" and r.mesh.n_vertices == 3696
+    st = stability(r.mesh, r.options, k=6, multipliers=r.multipliers)
+    assert st.checked and st.iterations <= 30
+    assert st.n_negative == 2 and np.all(st.residuals <= 1e-3)
+    assert st.eigenvalues[0] / st.unit == pytest.approx(st.eigenvalues[1] / st.unit, rel=1e-3)  # a pair
+
+
 def test_unconverged_eigensolver_says_so():
     r = stability(helfrich.icosphere(3), k=6, multipliers=(0.0, 0.0), maxiter=1)
     assert not r.checked
