@@ -482,7 +482,6 @@ def _pictures(args, mesh, H, method, history, title) -> None:
             print(f"{PROG}: warning: no chart: {exc}", file=sys.stderr)
 
 
-
 def _fitted_curvature(mesh, degree):
     """Point data, summary entry and warnings of ``--fit-curvature DEGREE`` (({}, None, []) without it).
     A mesh too coarse for any fit is a warning, not an error: the run's own outputs come first."""
