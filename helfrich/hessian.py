@@ -48,9 +48,9 @@ def balanced_relative_step(mesh) -> float:
     v = 0.8 whose smallest angle is 23 deg (benchmarks/RESULTS.md, "Stability checks on fine
     meshes"):
 
-    * rounding, ~0.12 eps (R0 / h)^5 / s: X +- t D is rounded to eps |X|, a rough displacement
-      that the second variation (~kappa_b / h^4 at the mesh scale) turns into a gradient error,
-      then divided by t ~ s h. It grew 32-fold per refinement (2.9e-5 at 10242 vertices, 9.3e-4
+    * rounding, ~0.12 eps (R0 / h)^5 / s: ``X +- t D`` is rounded to ``eps |X|``, a rough
+      displacement that the second variation (~kappa_b / h^4 at the mesh scale) turns into a
+      gradient error, then divided by t ~ s h. It grew 32-fold per refinement (2.9e-5 at 10242 vertices, 9.3e-4
       at 40962, for s = 1e-4);
     * truncation, ~15 s^2 on the block vectors of an eigensolver (a residual of 1.5e-3 at
       s = 1e-2 and 40962 vertices), independent of the mesh size. It grows like
