@@ -349,9 +349,11 @@ def stability(mesh, options: RelaxOptions | dict | None = None, *, k: int = 12, 
 
     Notes
     -----
-    Cost (lumped estimator): LOBPCG with k + 4 vectors needs 13-16 iterations, each two gradient
-    evaluations per vector: about 550-800 gradient evaluations, 1.4 s at 642 vertices and 8 s at
-    2562 for k = 12. Up to 200 vertices the reduced operator is formed as a matrix instead.
+    Cost (lumped estimator): LOBPCG with k + 4 vectors needs 13-19 iterations from 642 to 163842
+    vertices, each two gradient evaluations per vector: for k = 12 about 550-800 gradient
+    evaluations, 0.22 s at 642 vertices and 0.71 s at 2562 (one BLAS thread, 2026-12-24); for
+    the k = 6 of ``relax``, 46 s at 163842. Up to 200 vertices the reduced operator is formed as a
+    matrix instead.
     Failure (no convergence, a singular matrix) is reported in ``checked=False`` and ``reason``,
     never raised.
 
