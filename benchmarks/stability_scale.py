@@ -7,18 +7,22 @@ Relaxes the (1, 1, 2) ellipsoid at v = 0.8 (L-BFGS, stability off), then Loop-su
 relaxes each finer level with Newton, as ``relax_coarse_to_fine`` does. On every level it runs
 ``helfrich.stability`` (k = STABILITY_MODES, the run's multipliers) twice:
 
-* "projected, s = 1e-4": the check as it was before 2026-12-24, the preconditioner T projected
-  onto the complement of the excluded fields and a fixed difference step of 1e-4 edges;
-* "deflated only": T deflated T-orthogonally off them, without the coarse space, and
-  ``helfrich.hessian.balanced_relative_step``;
+* "as it was": the check before 2026-12-24, every rotation's normal field excluded (normalized,
+  however small), the preconditioner T projected onto the complement of the excluded fields
+  and a fixed difference step of 1e-4 edges;
+* "projected": rotations about an axis of symmetry no longer excluded (``ROTATION_TOL``), T
+  projected, and ``helfrich.hessian.balanced_relative_step``;
+* "deflated only": T deflated T-orthogonally off the excluded fields, without the coarse space,
+  and the balanced step;
 * "default": the deflated T with the coarse space, and the balanced step.
 
-Then the same three on the saddle that Newton reaches from ``torus(1.6, 1.0, 48)`` at v = 0.75
+Then the same four on the saddle that Newton reaches from ``torus(1.6, 1.0, 48)`` at v = 0.75
 (3696 vertices, two negative modes), where the deflated model alone does not converge.
 
 It also gives each preconditioner's largest eigenvalue on the complement (power iteration, 40
-steps), the conditioning that decides LOBPCG's rate. The old check is skipped above
-``--old-max-vertices`` (1220 s at 163842 vertices without a verdict, RESULTS.md). Prints a
+steps), the conditioning that decides LOBPCG's rate. All but the default are skipped
+above ``--old-max-vertices`` (the check as it was: 1220 s at 163842 vertices without a verdict,
+RESULTS.md). Prints a
 Markdown table and writes stability_scale.json. One BLAS thread; one process, so the ratios
 are what counts.
 """
@@ -55,7 +59,20 @@ class _DeflatedOnly(spectrum._ReducedProblem):
         return self._deflated(R.reshape(self.n, -1))
 
 
-VARIANTS = {"projected": (_Projected, 1e-4), "deflated only": (_DeflatedOnly, None),
+class _AsItWas(_Projected):
+    """T projected, and every rotation's normal field excluded, normalized, however small."""
+
+    def _excluded(self, mesh, constraint_gradients):
+        X, nrm = mesh.vertices - mesh.vertices.mean(axis=0), self.normals
+        cols = [np.einsum("id,id->i", c, nrm) / self.s for c in constraint_gradients]
+        cols += [self.s * nrm[:, d] for d in range(3)]
+        cols += [self.s * np.einsum("id,id->i", np.cross(np.eye(3)[d], X), nrm) for d in range(3)]
+        Y = np.stack(cols, axis=1)
+        Q, sv, _ = np.linalg.svd(Y / np.linalg.norm(Y, axis=0), full_matrices=False)
+        return Q[:, sv > 1e-8 * sv[0]]
+
+
+VARIANTS = {"as it was": (_AsItWas, 1e-4), "projected": (_Projected, None), "deflated only": (_DeflatedOnly, None),
             "default": (spectrum._ReducedProblem, None)}
 
 
@@ -85,7 +102,7 @@ def check(mesh, result, variant):
     mu = largest_preconditioned(problem(mesh, hess, result.options.kappa_b))
     return {"variant": variant, "vertices": mesh.n_vertices, "checked": st.checked, "stable": st.stable,
             "iterations": st.iterations, "seconds": seconds, "step": hess.relative_step,
-            "lowest": [float(x) for x in st.eigenvalues[:4] / st.unit],
+            "lowest": [float(x) for x in st.eigenvalues / st.unit],
             "largest_residual": float(np.nanmax(st.residuals)), "largest_preconditioned": mu}
 
 

@@ -59,6 +59,9 @@ ROUND = 5  # LOBPCG iterations between convergence checks of the wanted pairs
 # products' rounding noise sets a floor under LOBPCG's residuals, ~(R0 / h)^5 / s; the balanced step
 # (hessian.balanced_relative_step) keeps it near 1e-3 at 163842 vertices, where s = 1e-4 gave 3e-2
 RESIDUAL_TOL = 1e-2
+# a rotation whose normal field has an L2 norm below ROTATION_TOL R0 sqrt(area) is a symmetry of the
+# shape, not a motion the spectrum must leave out (see _ReducedProblem._excluded)
+ROTATION_TOL = 1e-2
 STAGNATION = 1e-8  # relative change of the wanted eigenvalues between rounds below which they have converged
 
 
@@ -194,12 +197,25 @@ class _ReducedProblem:
     def _excluded(self, mesh, constraint_gradients) -> np.ndarray:
         """An orthonormal basis (n, c) of what the spectrum must not contain: S^-1 N^T dc_i (so
         that orthogonality to them is ``dc_i . N u = 0``) and S times the rigid motions' normal
-        fields, dropping dependent columns (the normal field of a rotation about a symmetry axis
-        vanishes)."""
+        fields, dropping dependent columns.
+
+        A rotation about an axis of symmetry moves no point of the surface off it: its normal
+        field vanishes in the continuum, and on a mesh it is discretization error (relative
+        L2 norm 2e-4, 5e-5, 1.4e-5 on the v = 0.8 prolate at 2562, 10242, 40962 vertices, 1.7e-3
+        on a 2562-vertex icosphere, against 0.19-0.53 for rotations of a (1, 2, 3) ellipsoid).
+        Normalized and kept, that error excluded a direction with a large smooth part: one mode
+        of a degenerate pair of the prolate (30.067 and 30.071 kappa_b / R0^4 at 40962 vertices)
+        was pushed out of the lowest six. So the rotations' normal fields enter through the
+        singular vectors of their (n, 3) block whose singular values are at least
+        ``ROTATION_TOL`` R0 sqrt(area), the L2 norm of a rotation's field on a shape without
+        that symmetry."""
         X, nrm = mesh.vertices - mesh.vertices.mean(axis=0), self.normals
         cols = [np.einsum("id,id->i", c, nrm) / self.s for c in constraint_gradients]
         cols += [self.s * nrm[:, d] for d in range(3)]
-        cols += [self.s * np.einsum("id,id->i", np.cross(np.eye(3)[d], X), nrm) for d in range(3)]
+        rotations = np.stack([self.s * np.einsum("id,id->i", np.cross(np.eye(3)[d], X), nrm) for d in range(3)], axis=1)
+        U, sv, _ = np.linalg.svd(rotations, full_matrices=False)
+        keep = sv >= ROTATION_TOL * self.R0 * math.sqrt(mesh.area)
+        cols += list(U[:, keep].T)
         Y = np.stack(cols, axis=1)
         Y = Y / np.linalg.norm(Y, axis=0)
         Q, sv, _ = np.linalg.svd(Y, full_matrices=False)
@@ -247,16 +263,22 @@ class _ReducedProblem:
         at most c vectors). Why both parts, measured (benchmarks/RESULTS.md, "Stability checks on
         fine meshes"):
 
-        * projecting T R instead (P T P = T_P + a rank-c term) fails on fine meshes: Y carries the
-          mesh's roughness (the noise of the discrete mean-curvature normal in the area
-          gradient), and the rank-c term with it. The largest eigenvalue of (P T P) K was 102,
-          3800 and 48 000 at 2562, 10242 and 40962 vertices of relaxed (1, 1, 2) prolates at
-          v = 0.8, and LOBPCG stopped above the verdict's residual; with T_P it is 0.99-1.00;
-        * T_P alone fails where a low mode lies in that span: the two negative modes of the
-          saddle of a 3696-vertex torus at v = 0.75 (-30 kappa_b / R0^4) sat at -0.105 in its
-          preconditioned spectrum, next to the positive cluster from 0.43, and LOBPCG did not
-          converge in 200 iterations (14 with P T P, where they sat at -1.42). With the
-          coarse space: 14 iterations there and 17 on the 40962-vertex prolate.
+        * projecting T R instead (P T P = T_P + a rank-c term) fails where Y is rough, and the
+          rank-c term with it: the area gradient's normal component is the discrete
+          mean-curvature normal, noisy on an irregular mesh. On icospheres whose vertices slid
+          randomly by 0.2 edges the largest eigenvalue of (P T P) K was 9.5, 37 and 139 at 642,
+          2562 and 10242 vertices, and 1.0 with T_P. (On relaxed (1, 1, 2) prolates at v = 0.8 it
+          was 102, 3800 and 48 000 at 2562, 10242 and 40962 vertices while the rotation about the
+          axis was still excluded, see ``_excluded``; LOBPCG stopped above the verdict's
+          residual);
+        * T_P alone failed where a low mode lay in that span: the two negative modes of the
+          saddle of a 3696-vertex torus at v = 0.75 (-30 kappa_b / R0^4), with the axial
+          rotation's field still excluded, sat at -0.105 in its preconditioned spectrum, next
+          to the positive cluster from 0.43, and LOBPCG did not converge in 200 iterations (14
+          with P T P, where they sat at -1.42; 14 with the coarse space). Without that field
+          T_P alone converges there too; the coarse space stays as the guard for low modes
+          coupled to Y. It costs 2r products once, and on the 40962-vertex prolate the check
+          ends at a residual of 2.8e-4 with it and 1.8e-3 without, in 17 iterations each.
         """
         R = R.reshape(self.n, -1)
         Z, inv = self._coarse
@@ -352,7 +374,7 @@ def stability(mesh, options: RelaxOptions | dict | None = None, *, k: int = 12, 
     Cost (lumped estimator): LOBPCG with k + 4 vectors needs 13-19 iterations from 642 to 163842
     vertices, each two gradient evaluations per vector: for k = 12 about 550-800 gradient
     evaluations, 0.22 s at 642 vertices and 0.71 s at 2562 (one BLAS thread, 2026-12-24); for
-    the k = 6 of ``relax``, 46 s at 163842. Up to 200 vertices the reduced operator is formed as a
+    the k = 6 of ``relax``, 45 s at 163842. Up to 200 vertices the reduced operator is formed as a
     matrix instead.
     Failure (no convergence, a singular matrix) is reported in ``checked=False`` and ``reason``,
     never raised.

@@ -30,8 +30,8 @@ def test_phase_diagram_points_follow_seifert(tmp_path):
     pts = studies.phase_diagram_points(volumes=(0.8,), resolution=3)
     e = {b: e for _, e, b, _ in pts}
     assert abs(e["prolate"] / SEIFERT_PROLATE[0.8] - 1) < 0.015 and abs(e["oblate"] / SEIFERT_OBLATE[0.8] - 1) < 0.015
-    # the oblate stationary shape at v = 0.8 is a saddle (one negative eigenvalue, -2.53 and -2.52
-    # kappa_b / R0^4 at 642 and 2562 vertices); the prolate is stable
+    # the oblate stationary shape at v = 0.8 is a saddle (a pair of negative eigenvalues, -2.53 and
+    # -2.52 kappa_b / R0^4 at 642 vertices: its unstable mode is not axisymmetric); the prolate is stable
     assert {b: u for _, _, b, u in pts} == {"prolate": False, "oblate": True}
     assert png_size(charts.phase_diagram_chart(pts, tmp_path / "ph.png"))[1] > 600
 

@@ -84,6 +84,25 @@ def test_relaxed_prolate_is_stable(prolate):
     np.testing.assert_allclose(r2.eigenvalues, r.eigenvalues, rtol=1e-3)
 
 
+def test_an_axisymmetric_prolate_keeps_both_modes_of_each_pair_whatever_its_orientation(prolate):
+    """On a shape of revolution every mode with angular number m != 0 comes as a pair (cos m phi,
+    sin m phi), split only by the mesh: measured at 642 vertices 19.243 / 19.456 and 27.998 /
+    28.127 kappa_b / R0^4 (1.1 % and 0.5 %). The rotation about the axis is a symmetry, not a
+    motion to exclude: its normal field on the mesh is discretization error, which, normalized
+    and excluded, had pushed 28.127 out of the lowest eight (the eighth was then 89.7). The
+    spectrum of a rotated copy must be the same."""
+    r = stability(prolate.mesh, prolate.options, k=8, multipliers=prolate.multipliers)
+    lam = r.eigenvalues / r.unit
+    assert r.checked
+    assert lam[1] / lam[0] - 1 < 0.02 and lam[4] / lam[3] - 1 < 0.02  # two pairs ...
+    assert abs(lam[2] / lam[1] - 1) > 0.1  # ... around a single mode
+    c, s_ = math.cos(0.7), math.sin(0.7)
+    tilt = np.array([[1, 0, 0], [0, c, -s_], [0, s_, c]]) @ np.array([[c, 0, s_], [0, 1, 0], [-s_, 0, c]])
+    turned = helfrich.Mesh(prolate.mesh.vertices @ tilt.T, prolate.mesh.faces)
+    r2 = stability(turned, prolate.options, k=8, multipliers=prolate.multipliers)
+    np.testing.assert_allclose(r2.eigenvalues, r.eigenvalues, rtol=1e-5)
+
+
 def test_modes_are_normal_and_normalized(prolate):
     r = stability(prolate.mesh, prolate.options, k=3, multipliers=prolate.multipliers)
     a = helfrich.geometry.vertex_areas(prolate.mesh.vertices, prolate.mesh.faces)
@@ -163,10 +182,11 @@ def test_preconditioned_operator_is_bounded_on_an_irregular_mesh(subdivisions):
 
 def test_check_converges_on_a_torus_saddle_whose_negative_modes_the_model_couples_to_the_constraints():
     # Newton's first stationary point from a torus of revolution at v = 0.75 is a saddle with two
-    # negative eigenvalues (-30 kappa_b / R0^4 at 3696 vertices). Its negative modes lie in the
-    # span of P T Y, where the deflated model alone maps them to -0.105 beside the positive
-    # cluster from 0.43: LOBPCG then ran 200 iterations without converging (residual 3e-1). With
-    # the coarse space it takes 14, as P T P does.
+    # negative eigenvalues (-30 kappa_b / R0^4 at 3696 vertices). With the axial rotation's
+    # normal field excluded (discretization error, normalized) its negative modes lay in the span
+    # of P T Y, where the deflated model alone maps them to -0.105 beside the positive cluster
+    # from 0.43: LOBPCG then ran 200 iterations without converging (residual 3e-1). With the
+    # coarse space, or without that field, it takes 14, as P T P does.
     r = helfrich.relax(helfrich.torus(1.6, 1.0, 48), reduced_volume=0.75, optimizer="newton", stability=False)
     assert r.status == "converged" and r.mesh.n_vertices == 3696
     st = stability(r.mesh, r.options, k=6, multipliers=r.multipliers)

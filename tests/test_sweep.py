@@ -52,8 +52,8 @@ def test_prolate_chain_on_its_branch(done):
 
 def test_oblate_chain_on_its_branch(done):
     """The oblate chain walks v upwards from its lowest point, which stays oblate. Where the
-    oblate is unstable in the spontaneous-curvature model (v = 0.8 is a saddle: one negative
-    eigenvalue at 642 and 2562 vertices) descent leaves it for the prolate, the ground state;
+    oblate is unstable in the spontaneous-curvature model (v = 0.8 is a saddle: a pair of negative
+    eigenvalues at 642 vertices) descent leaves it for the prolate, the ground state;
     each point is then on one of the two branches at that branch's energy."""
     recs = [r for r in done[1].values() if r["shape"] == "oblate"]
     assert min(recs, key=lambda r: r["v"])["branch"] == "oblate"
@@ -314,19 +314,22 @@ def test_area_difference_given_as_an_option_is_part_of_the_point_identity():
 
 
 def test_points_record_stability_and_saddles_are_kept_and_drawn_open(tmp_path, monkeypatch):
-    """With escape_saddles=False the oblate branch at v = 0.8 (a saddle: one negative eigenvalue,
-    measured -2.5 kappa_b/R0^4 at 642 and 2562 vertices) stays a point of the sweep with status
-    'saddle'; the table says unstable and the phase diagram draws it with an open marker."""
+    """With escape_saddles=False the oblate branch at v = 0.8 (a saddle: two negative eigenvalues,
+    -2.526 and -2.518 kappa_b/R0^4 at 642 vertices, the two members of a mode that is not
+    axisymmetric, cos and sin of its angle) stays a point of the sweep with status 'saddle'; the
+    table says unstable and the phase diagram draws it with an open marker. (One was counted
+    until the rotation about the axis stopped being excluded from the spectrum: it had hidden
+    the second member.)"""
     recs = S.sweep(tmp_path, [0.8], shapes=("prolate", "oblate"), resolution=3, workers=1, escape_saddles=False)
     by = {r["shape"]: r for r in recs.values()}
     assert by["prolate"]["status"] == "converged" and by["prolate"]["stability"]["n_negative"] == 0
-    assert by["oblate"]["status"] == "saddle" and by["oblate"]["stability"]["n_negative"] == 1
+    assert by["oblate"]["status"] == "saddle" and by["oblate"]["stability"]["n_negative"] == 2
     assert all(r["polished_from"] is None for r in recs.values())  # recorded; fixed meshes never polish
     assert all(r["drift_control_from"] is None for r in recs.values())  # recorded; fixed meshes have no drift control
     drawn = []
     monkeypatch.setattr(S, "phase_diagram_chart", lambda pts, path, title=None, notes=(): drawn.extend(pts))
     table = S.sweep_report(tmp_path, chart=str(tmp_path / "phase.png"))
-    assert "unstable (1)" in table and "| stable |" in table
+    assert "unstable (2)" in table and "| stable |" in table
     assert {(p[2], p[3]) for p in drawn} == {("prolate", False), ("oblate", True)}
     assert sweep_cli.main([str(tmp_path), "--reduced-volume", "0.8", "--resolution", "3", "--workers", "1",
                            "--no-escape-saddles"]) == 0  # a saddle is a result, not a failure
