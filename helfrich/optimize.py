@@ -965,8 +965,8 @@ class Relaxation:
     def check_stability(self) -> StabilityResult:
         """Lowest eigenpairs of the constrained second variation at the current mesh, with the
         run's multipliers; a solver failure becomes an unchecked result, never an exception."""
-        # on fine meshes the check can take longer than the relaxation (20 minutes at 164k
-        # vertices): say what the wait is for and how to skip it
+        # on fine meshes the check can take longer than the relaxation (45 s at 164k vertices,
+        # four times that level's relaxation): say what the wait is for and how to skip it
         logger.info("converged; checking stability: the %d lowest eigenpairs of the second variation at %d vertices "
                     "(stability=False, --no-stability, skips it)", STABILITY_MODES, self.mesh.n_vertices)
         try:
@@ -1593,8 +1593,8 @@ def _result_warnings(e, e_check, q, n_crossing: int = 0, adaptive: bool = False,
 
 # the lowest eigenvalue, in kappa_b / R0^4, above which a coarse level's minimum is one on its
 # refinements too. Measured on the v = 0.8 prolate: 19.353, 19.361, 19.363 at 2562, 10242 and
-# 40962 vertices; the check itself took 0.5, 1.9 and 12.8 s there, and at 163842 vertices
-# 1220 s without converging (docs/stability.md, "Coarse to fine")
+# 40962 vertices; the check itself takes 0.3, 1.0 and 8 s there, and 45 s at 163842 vertices
+# (docs/stability.md, "Coarse to fine")
 CARRY_MARGIN = 1.0
 
 
@@ -1623,8 +1623,8 @@ def relax_coarse_to_fine(mesh, options: RelaxOptions | dict | None = None, *, le
     ``CARRY_MARGIN`` kappa_b / R0^4 above zero. Such a level carries that verdict: its
     ``stability`` holds the coarser level's eigenvalues, its modes mapped onto the finer mesh
     by the Loop subdivision (:meth:`helfrich.StabilityResult.on_refinement`), and ``vertices``
-    says where they were computed. The check costs seconds at 10k vertices and ran 20 minutes
-    without converging at 164k; :func:`helfrich.stability` runs it on the final mesh on request.
+    says where they were computed. The check costs about a second at 10k vertices and 45 s at
+    164k (one BLAS thread); :func:`helfrich.stability` runs it on the final mesh on request.
 
     Returns the last level's :class:`RelaxResult`, with ``levels`` (list of per-level dicts:
     vertices, e, status, iterations, seconds, error_estimate, optimizer, stability_from_level)
